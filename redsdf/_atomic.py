@@ -1,0 +1,39 @@
+"""Write files atomically: to a temporary name in the target folder, then rename."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+from redsdf.errors import RedsdfError
+
+
+def check_output_path(path: str | os.PathLike) -> Path:
+    """Return ``path`` as a Path, or raise if its folder does not exist."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise RedsdfError(f"output folder '{parent}' does not exist: create it first (mkdir -p {parent})")
+    return path
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; rename it onto ``path`` only on success.
+
+    If the body raises (or the process is killed), ``path`` is left untouched and the
+    temporary file is removed, so no partially written output ever appears under ``path``.
+    """
+    path = check_output_path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()

@@ -1,0 +1,4 @@
+"""Command line: filled in below."""
+
+def main(argv=None) -> int:
+    raise SystemExit("not yet")

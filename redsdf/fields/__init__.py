@@ -1,0 +1,6 @@
+"""Distance fields: the common protocol, analytic primitives, the exact mesh field and ReDSDF."""
+
+from redsdf.fields.base import DistanceField, check_points
+from redsdf.fields.primitives import Box, Capsule, Plane, Sphere
+
+__all__ = ["DistanceField", "check_points", "Box", "Capsule", "Plane", "Sphere"]

@@ -1,0 +1,71 @@
+"""The distance-field protocol shared by every field in redsdf.
+
+A field maps points ``x`` of shape ``(..., 3)`` in metres (and, for articulated objects, a
+configuration ``q`` of shape ``(..., Q)`` that broadcasts against the leading dimensions of
+``x``) to signed distances of shape ``(...)`` in metres: positive outside, negative inside.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from redsdf.errors import RedsdfError
+
+
+def check_points(x: torch.Tensor, q: torch.Tensor | None = None, q_dim: int = 0) -> None:
+    """Raise :class:`RedsdfError` if ``x`` (or ``q``) has the wrong shape or is not finite."""
+    if not isinstance(x, torch.Tensor):
+        raise RedsdfError(f"points must be a torch.Tensor of shape (..., 3), got {type(x).__name__}")
+    if x.ndim == 0 or x.shape[-1] != 3:
+        raise RedsdfError(f"points must have shape (..., 3), got {tuple(x.shape)}: put x, y, z in the last dimension")
+    if not torch.isfinite(x).all():
+        raise RedsdfError("points contain NaN or inf: filter them out before querying the field")
+    if q_dim == 0:
+        if q is not None and q.numel() > 0:
+            raise RedsdfError("this field is not articulated: call it without a configuration q")
+        return
+    if q is None:
+        raise RedsdfError(f"this field is articulated with {q_dim} joints: pass q of shape (..., {q_dim})")
+    if q.ndim == 0 or q.shape[-1] != q_dim:
+        raise RedsdfError(f"q must have shape (..., {q_dim}), got {tuple(q.shape)}")
+    if not torch.isfinite(q).all():
+        raise RedsdfError("configuration q contains NaN or inf: check the joint values")
+
+
+class DistanceField(nn.Module):
+    """Base class of all fields: ``forward(x, q=None) -> d`` plus its spatial gradient.
+
+    Subclasses implement :meth:`distance`; the base class validates the input in
+    :meth:`forward` and derives :meth:`distance_and_gradient` by autograd. Subclasses with a
+    closed-form gradient may override it.
+    """
+
+    #: number of configuration variables; 0 for a rigid object
+    q_dim: int = 0
+
+    def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        """Signed distance ``(...)`` in metres at points ``x`` ``(..., 3)``; no input checks."""
+        raise NotImplementedError
+
+    def forward(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        """Signed distance ``(...)`` in metres at points ``x`` ``(..., 3)`` (configuration ``q`` ``(..., Q)``)."""
+        check_points(x, q, self.q_dim)
+        return self.distance(x, q)
+
+    def distance_and_gradient(
+        self, x: torch.Tensor, q: torch.Tensor | None = None, create_graph: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return ``(d, grad)``: distances ``(...)`` and their gradient w.r.t. ``x``, ``(..., 3)``.
+
+        ``create_graph=True`` keeps the graph of the gradient so a loss on it can be
+        back-propagated (used in training). Works under ``torch.no_grad()`` too.
+        """
+        check_points(x, q, self.q_dim)
+        with torch.enable_grad():
+            x_req = x if (x.requires_grad and create_graph) else x.detach().requires_grad_(True)
+            d = self.distance(x_req, q)
+            (grad,) = torch.autograd.grad(d.sum(), x_req, create_graph=create_graph)
+        if not create_graph:
+            d = d.detach()
+        return d, grad

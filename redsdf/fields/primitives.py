@@ -1,0 +1,102 @@
+"""Analytic signed distance fields of primitives: sphere, box, capsule, plane.
+
+All are exact signed distances (positive outside), differentiable almost everywhere, and
+keep the dtype and device of the query points. Parameters are buffers, so ``.to()`` moves
+them and they are saved in the state dict.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+
+from redsdf.errors import RedsdfError
+from redsdf.fields.base import DistanceField
+
+Vector = Sequence[float] | torch.Tensor
+
+
+def _vec(value: Vector, n: int, name: str) -> torch.Tensor:
+    t = torch.as_tensor(value, dtype=torch.get_default_dtype()).reshape(-1)
+    if t.numel() != n or not torch.isfinite(t).all():
+        raise RedsdfError(f"{name} must be {n} finite numbers, got {value!r}")
+    return t
+
+
+class Sphere(DistanceField):
+    """Sphere of ``radius`` (m) about ``center`` (3,): d = ||x - c|| - r."""
+
+    def __init__(self, center: Vector = (0.0, 0.0, 0.0), radius: float = 1.0):
+        super().__init__()
+        if not radius > 0:
+            raise RedsdfError(f"sphere radius must be positive, got {radius}")
+        self.register_buffer("center", _vec(center, 3, "center"))
+        self.radius = float(radius)
+
+    def distance(self, x, q=None):
+        c = self.center.to(x)
+        return torch.linalg.vector_norm(x - c, dim=-1) - self.radius
+
+
+class Box(DistanceField):
+    """Box with ``half_extents`` (3,) in metres, centred at ``center``, rotated by ``rotation``.
+
+    ``rotation`` (3, 3) maps box axes to world axes (columns are the box axes); identity
+    gives an axis-aligned box. Exact signed distance, including inside the box.
+    """
+
+    def __init__(self, center: Vector = (0.0, 0.0, 0.0), half_extents: Vector = (0.5, 0.5, 0.5),
+                 rotation: torch.Tensor | None = None):
+        super().__init__()
+        half = _vec(half_extents, 3, "half_extents")
+        if not (half > 0).all():
+            raise RedsdfError(f"box half_extents must be positive, got {half.tolist()}")
+        rot = torch.eye(3) if rotation is None else torch.as_tensor(rotation, dtype=torch.get_default_dtype())
+        if rot.shape != (3, 3) or not torch.allclose(rot @ rot.T, torch.eye(3), atol=1e-5):
+            raise RedsdfError("box rotation must be a 3x3 rotation matrix")
+        self.register_buffer("center", _vec(center, 3, "center"))
+        self.register_buffer("half_extents", half)
+        self.register_buffer("rotation", rot)
+
+    def distance(self, x, q=None):
+        local = (x - self.center.to(x)) @ self.rotation.to(x)
+        excess = local.abs() - self.half_extents.to(x)
+        outside = torch.linalg.vector_norm(excess.clamp(min=0.0), dim=-1)
+        inside = excess.max(dim=-1).values.clamp(max=0.0)
+        return outside + inside
+
+
+class Capsule(DistanceField):
+    """Capsule: all points within ``radius`` of the segment from ``a`` to ``b`` (metres)."""
+
+    def __init__(self, a: Vector, b: Vector, radius: float):
+        super().__init__()
+        if not radius > 0:
+            raise RedsdfError(f"capsule radius must be positive, got {radius}")
+        self.register_buffer("a", _vec(a, 3, "a"))
+        self.register_buffer("b", _vec(b, 3, "b"))
+        self.radius = float(radius)
+
+    def distance(self, x, q=None):
+        a, b = self.a.to(x), self.b.to(x)
+        ab = b - a
+        length_sq = (ab * ab).sum().clamp(min=torch.finfo(x.dtype).tiny)
+        t = (((x - a) * ab).sum(-1, keepdim=True) / length_sq).clamp(0.0, 1.0)
+        return torch.linalg.vector_norm(x - (a + t * ab), dim=-1) - self.radius
+
+
+class Plane(DistanceField):
+    """Half-space below a plane: d = n·x - offset, positive on the side ``normal`` points to."""
+
+    def __init__(self, normal: Vector = (0.0, 0.0, 1.0), offset: float = 0.0):
+        super().__init__()
+        n = _vec(normal, 3, "normal")
+        norm = torch.linalg.vector_norm(n)
+        if norm < 1e-9:
+            raise RedsdfError("plane normal must be non-zero")
+        self.register_buffer("normal", n / norm)
+        self.offset = float(offset)
+
+    def distance(self, x, q=None):
+        return x @ self.normal.to(x) - self.offset
