@@ -1,4 +1,169 @@
-"""Command line: filled in below."""
+"""The `redsdf` command line: generate | train | eval | show.
 
-def main(argv=None) -> int:
-    raise SystemExit("not yet")
+Heavy imports happen inside each command, so `redsdf --help` is instant and only `train`
+imports Lightning. Problems the user can fix print one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+
+from redsdf.errors import RedsdfError
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    return f"redsdf: warning: {message}\n"
+
+
+def cmd_generate(args) -> int:
+    from redsdf._atomic import check_output_path
+    from redsdf.data.dataset import write_dataset
+    from redsdf.data.generate import generate_mesh_dataset
+    from redsdf.data.meshes import load_mesh
+    from redsdf.data.sampling import SamplingConfig
+
+    check_output_path(args.output)
+    config = SamplingConfig(surface=args.surface, near=args.near, mid=args.mid, far=args.far,
+                            near_sigma=args.near_sigma, mid_max=args.mid_max, far_radius=args.far_radius,
+                            seed=args.seed)
+    mesh = load_mesh(args.mesh)
+    data = generate_mesh_dataset(mesh, config, source=args.mesh, progress=not args.quiet)
+    write_dataset(args.output, data)
+    print(f"wrote {len(data)} labelled points of {args.mesh} to {args.output}")
+    return 0
+
+
+def cmd_train(args) -> int:
+    from redsdf.training.fit import TrainConfig, train_field
+    from redsdf.training.losses import LossWeights
+
+    devices = int(args.devices) if str(args.devices).isdigit() else args.devices
+    config = TrainConfig(max_minutes=args.max_minutes, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                         seed=args.seed, hidden=args.hidden, layers=args.layers,
+                         fourier_frequencies=args.fourier_frequencies, far_field=args.far_field,
+                         val_fraction=args.val_fraction, patience=args.patience,
+                         loss=LossWeights(args.distance_weight, args.normal_weight, args.rho_weight),
+                         accelerator=args.accelerator, devices=devices, strategy=args.strategy,
+                         num_nodes=args.num_nodes, threads=args.threads)
+    meta = train_field(args.data, args.output, config, run_dir=args.run_dir, resume=args.resume,
+                       progress=not args.quiet)
+    best = meta["train"]["best_val_mae_mm"]
+    print(f"wrote {args.output}: {meta['train']['steps']} steps, validation MAE "
+          f"{'n/a' if best is None else f'{best:.3f} mm'}")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from redsdf.data.meshes import load_mesh
+    from redsdf.evaluation.shells import evaluate_field
+    from redsdf.fields.io import load_field
+
+    field = load_field(args.field)
+    mesh = load_mesh(args.mesh)
+    metrics = evaluate_field(field, mesh, n_per_shell=args.points, seed=args.seed)
+    if args.plot:
+        from redsdf.evaluation.plot import plot_slice
+        plot_slice(field, mesh, args.plot, normal_axis=args.slice_axis)
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        print(f"{'shell':<8}{'n':>8}{'MAE mm':>10}{'p95 mm':>10}{'max mm':>10}{'over 1 cm':>11}")
+        for name, m in metrics.items():
+            print(f"{name:<8}{m['n']:>8}{m['mae_mm']:>10.3f}{m['p95_mm']:>10.3f}{m['max_mm']:>10.2f}{m['over_1cm_frac']:>11.4f}")
+        if args.plot:
+            print(f"wrote {args.plot}")
+    return 0
+
+
+def cmd_show(args) -> int:
+    if args.path.endswith((".h5", ".hdf5")):
+        from redsdf.data.dataset import read_dataset
+        data = read_dataset(args.path)
+        print(json.dumps({"points": len(data), "configs": len(data.configs), "q_dim": data.q_dim, **data.attrs}, indent=2))
+    else:
+        from redsdf.fields.io import read_field_file
+        payload = read_field_file(args.path)
+        print(json.dumps({"class": payload["class"], "config": payload["config"], "metadata": payload["metadata"]}, indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="redsdf", description="Regularized deep signed distance fields for safe robot learning.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser("generate", help="sample and exactly label points around a mesh, write HDF5")
+    g.add_argument("mesh", help="mesh file (anything trimesh reads) or builtin:table / builtin:shelf")
+    g.add_argument("-o", "--output", required=True, help="dataset file to write (.h5)")
+    g.add_argument("--surface", type=int, default=50_000, help="points on the surface (default 50000)")
+    g.add_argument("--near", type=int, default=300_000, help="points offset along the normal by N(0, near-sigma) (default 300000)")
+    g.add_argument("--mid", type=int, default=150_000, help="points 1 cm - mid-max from the surface and in the grown box (default 150000)")
+    g.add_argument("--far", type=int, default=50_000, help="points in the far shell (default 50000)")
+    g.add_argument("--near-sigma", type=float, default=0.01, help="std of near offsets, m (default 0.01)")
+    g.add_argument("--mid-max", type=float, default=0.5, help="largest mid offset, m (default 0.5)")
+    g.add_argument("--far-radius", type=float, default=3.0, help="far shell reaches this far beyond the bounding sphere, m (default 3)")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=cmd_generate)
+
+    t = sub.add_parser("train", help="train a ReDSDF field on a dataset (Lightning)")
+    t.add_argument("data", help="dataset written by `redsdf generate`")
+    t.add_argument("-o", "--output", required=True, help="field file to write (.pt)")
+    t.add_argument("--max-minutes", type=float, default=10.0, help="training time budget (default 10)")
+    t.add_argument("--epochs", type=int, default=None, help="epoch budget (an epoch = one pass worth of batches)")
+    t.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
+    t.add_argument("--run-dir", default=None, help="checkpoints and logs (default: OUTPUT_STEM_run next to the output)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--batch-size", type=int, default=4096)
+    t.add_argument("--lr", type=float, default=2e-3)
+    t.add_argument("--hidden", type=int, default=128, help="trunk width (default 128)")
+    t.add_argument("--layers", type=int, default=4, help="trunk depth (default 4)")
+    t.add_argument("--fourier-frequencies", type=int, default=6, help="octaves of Fourier features (default 6)")
+    t.add_argument("--far-field", choices=["box", "sphere", "point"], default="box",
+                   help="far prior: box (default, conservative), sphere (||x-c||-r), point (the paper's ||x-c||)")
+    t.add_argument("--val-fraction", type=float, default=0.05)
+    t.add_argument("--patience", type=int, default=20, help="early stopping: validations without improvement")
+    t.add_argument("--distance-weight", type=float, default=1.0)
+    t.add_argument("--normal-weight", type=float, default=0.01)
+    t.add_argument("--rho-weight", type=float, default=1e-4, help="γ on (ρ/r)²")
+    t.add_argument("--accelerator", default="auto", help="Lightning accelerator (cpu, gpu, auto)")
+    t.add_argument("--devices", default="auto", help="Lightning devices (e.g. 1, 4, auto)")
+    t.add_argument("--strategy", default="auto", help="Lightning strategy (e.g. ddp)")
+    t.add_argument("--num-nodes", type=int, default=1)
+    t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_train)
+
+    e = sub.add_parser("eval", help="accuracy of a field against exact distances in four shells")
+    e.add_argument("field", help="field file written by `redsdf train`")
+    e.add_argument("--mesh", required=True, help="the object's mesh file or builtin:NAME")
+    e.add_argument("--json", action="store_true", help="print one JSON object {near, mid, far, beyond}")
+    e.add_argument("--plot", default=None, help="write a slice plot (PNG) here")
+    e.add_argument("--slice-axis", choices=["x", "y", "z"], default="y", help="normal of the slice plane (default y)")
+    e.add_argument("--points", type=int, default=20_000, help="test points per shell (default 20000)")
+    e.add_argument("--seed", type=int, default=12345)
+    e.set_defaults(func=cmd_eval)
+
+    s = sub.add_parser("show", help="print the metadata of a dataset (.h5) or field file")
+    s.add_argument("path")
+    s.set_defaults(func=cmd_show)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    warnings.formatwarning = _one_line_warning
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except RedsdfError as err:
+        print(f"redsdf: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("redsdf: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""The HDF5 dataset format: labelled points plus the metadata a field needs.
+
+Datasets (one row per point):
+    points (N, 3) float32, m          query points
+    distance (N,) float32, m          exact signed distance (positive outside)
+    normal (N, 3) float32             unit gradient of the exact signed distance (zero: undefined)
+    weight (N,) float32               per-point loss weight
+    region (N,) uint8                 how the point was drawn (see redsdf.data.sampling)
+    config_index (N,) int32           row of ``configs`` the point belongs to
+    configs (C, Q) float32, rad/m     object configurations (Q = 0 for a rigid mesh)
+Attributes: format, format_version, units, centre (3,), bounding_radius, box_center (3,),
+box_half_extents (3,), box_rotation (3, 3) (the oriented bounding box, world from box),
+source, source_hash, generator (JSON of the generator parameters), library_version.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from redsdf._atomic import atomic_path
+from redsdf._version import __version__
+from redsdf.errors import RedsdfError
+
+FORMAT = "redsdf-dataset"
+FORMAT_VERSION = 1
+COLUMNS = {"points": 2, "distance": 1, "normal": 2, "weight": 1, "region": 1, "config_index": 1}
+ATTRIBUTES = ("units", "centre", "bounding_radius", "box_center", "box_half_extents", "box_rotation",
+              "source", "source_hash", "generator", "library_version")
+
+
+@dataclass
+class PointDataset:
+    """Labelled points in memory (numpy arrays, shapes as in the module docstring)."""
+
+    points: np.ndarray
+    distance: np.ndarray
+    normal: np.ndarray
+    weight: np.ndarray
+    region: np.ndarray
+    config_index: np.ndarray
+    configs: np.ndarray
+    attrs: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def q_dim(self) -> int:
+        return int(self.configs.shape[1])
+
+
+def write_dataset(path: str | Path, data: PointDataset) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file, then rename)."""
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["format_version"] = FORMAT_VERSION
+            f.create_dataset("points", data=data.points.astype(np.float32), compression="lzf")
+            f.create_dataset("distance", data=data.distance.astype(np.float32), compression="lzf")
+            f.create_dataset("normal", data=data.normal.astype(np.float32), compression="lzf")
+            f.create_dataset("weight", data=data.weight.astype(np.float32), compression="lzf")
+            f.create_dataset("region", data=data.region.astype(np.uint8), compression="lzf")
+            f.create_dataset("config_index", data=data.config_index.astype(np.int32), compression="lzf")
+            f.create_dataset("configs", data=data.configs.astype(np.float32))
+            for key, value in data.attrs.items():
+                f.attrs[key] = json.dumps(value) if isinstance(value, dict) else value
+            f.attrs["library_version"] = __version__
+
+
+def read_dataset(path: str | Path) -> PointDataset:
+    """Read a dataset written by :func:`write_dataset`, checking format, columns and shapes."""
+    path = Path(path)
+    if not path.is_file():
+        raise RedsdfError(f"dataset '{path}' not found: create it with `redsdf generate MESH -o {path}`")
+    try:
+        f = h5py.File(path, "r")
+    except OSError:
+        raise RedsdfError(f"'{path}' is not a readable HDF5 file (truncated or another format): "
+                          "regenerate it with `redsdf generate`") from None
+    with f:
+        if f.attrs.get("format") != FORMAT:
+            raise RedsdfError(f"'{path}' is an HDF5 file but not a redsdf dataset: create one with `redsdf generate`")
+        missing = [c for c in (*COLUMNS, "configs") if c not in f]
+        if missing:
+            raise RedsdfError(f"dataset '{path}' lacks column(s) {', '.join(missing)}: regenerate it with `redsdf generate`")
+        try:
+            arrays = {name: f[name][()] for name in (*COLUMNS, "configs")}
+        except OSError:
+            raise RedsdfError(f"dataset '{path}' is corrupt (a column cannot be read): regenerate it") from None
+        attrs = {}
+        for key in ATTRIBUTES:
+            if key not in f.attrs:
+                raise RedsdfError(f"dataset '{path}' lacks attribute '{key}': regenerate it with `redsdf generate`")
+            value = f.attrs[key]
+            attrs[key] = json.loads(value) if key == "generator" else (value.tolist() if isinstance(value, np.ndarray) else value)
+    n = len(arrays["points"])
+    for name, ndim in COLUMNS.items():
+        a = arrays[name]
+        if a.ndim != ndim or len(a) != n or (name in ("points", "normal") and a.shape[1] != 3):
+            raise RedsdfError(f"dataset '{path}': column '{name}' has shape {a.shape}, expected {n} rows: regenerate it")
+    if n == 0:
+        raise RedsdfError(f"dataset '{path}' has no points: regenerate it with non-zero counts")
+    if arrays["configs"].ndim != 2 or (n and arrays["config_index"].max() >= len(arrays["configs"])):
+        raise RedsdfError(f"dataset '{path}': config_index points past the configs table: regenerate it")
+    if not (np.isfinite(arrays["points"]).all() and np.isfinite(arrays["distance"]).all()):
+        raise RedsdfError(f"dataset '{path}' contains NaN or inf points or distances: regenerate it")
+    return PointDataset(**arrays, attrs=attrs)

@@ -1,0 +1,97 @@
+"""Meshes for field generation: loading user files, the builtin objects, validation, hashing.
+
+Builtin objects are procedural (no files): ``builtin:table`` is a 1.2 x 0.8 m table top on four
+legs, ``builtin:shelf`` a shelf with three boards between two side walls. Both are built as
+boolean unions (manifold3d), so they are watertight. Units are metres; the floor is z = 0.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from redsdf.errors import RedsdfError
+
+BUILTIN_PREFIX = "builtin:"
+
+
+def _box(extents: tuple[float, float, float], center: tuple[float, float, float]) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=extents, transform=trimesh.transformations.translation_matrix(center))
+
+
+def make_table(length: float = 1.2, width: float = 0.8, height: float = 0.75,
+               top_thickness: float = 0.04, leg_side: float = 0.05, leg_inset: float = 0.05) -> trimesh.Trimesh:
+    """A table: top ``length`` x ``width`` (m) whose upper face is at ``height``, on four square legs."""
+    top = _box((length, width, top_thickness), (0.0, 0.0, height - top_thickness / 2))
+    leg_height = height - top_thickness
+    dx = length / 2 - leg_inset - leg_side / 2
+    dy = width / 2 - leg_inset - leg_side / 2
+    # legs reach 1 mm into the top so the union is one solid without coplanar internal faces
+    legs = [_box((leg_side, leg_side, leg_height + 1e-3), (sx * dx, sy * dy, (leg_height + 1e-3) / 2))
+            for sx in (-1, 1) for sy in (-1, 1)]
+    return trimesh.boolean.union([top, *legs], engine="manifold")
+
+
+def make_shelf(width: float = 0.8, depth: float = 0.4, height: float = 1.2,
+               board_thickness: float = 0.02, wall_thickness: float = 0.02, boards: int = 3) -> trimesh.Trimesh:
+    """A shelf: ``boards`` horizontal boards (bottom, middle, top) between two side walls (m)."""
+    inner = width - 2 * wall_thickness
+    walls = [_box((wall_thickness, depth, height), (sx * (width - wall_thickness) / 2, 0.0, height / 2))
+             for sx in (-1, 1)]
+    levels = np.linspace(board_thickness / 2, height - board_thickness / 2, boards)
+    shelf_boards = [_box((inner + 2e-3, depth, board_thickness), (0.0, 0.0, float(z))) for z in levels]
+    return trimesh.boolean.union([*walls, *shelf_boards], engine="manifold")
+
+
+BUILTINS = {"table": make_table, "shelf": make_shelf}
+
+
+def load_mesh(source: str) -> trimesh.Trimesh:
+    """Load ``source`` (a file trimesh reads, or ``builtin:NAME``) as one validated triangle mesh.
+
+    Raises :class:`RedsdfError` for a missing, unreadable, empty or degenerate mesh. Warns for
+    a mesh that is not watertight (labels stay correct: the sign comes from the winding number).
+    """
+    if source.startswith(BUILTIN_PREFIX):
+        name = source[len(BUILTIN_PREFIX):]
+        if name not in BUILTINS:
+            raise RedsdfError(f"unknown builtin object '{name}': choose one of {', '.join(BUILTIN_PREFIX + n for n in BUILTINS)}")
+        return BUILTINS[name]()
+    path = Path(source)
+    if not path.is_file():
+        raise RedsdfError(f"mesh file '{source}' not found: check the path, or use builtin:table / builtin:shelf")
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=True)
+    except Exception as err:  # trimesh raises many types for unreadable files
+        raise RedsdfError(f"could not read mesh '{source}' ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else 'no details'}): "
+                          "use a mesh format trimesh reads (STL, OBJ, PLY, OFF, GLB)") from None
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise RedsdfError(f"mesh '{source}' holds no triangles: export the object as a triangle mesh")
+    return validate_mesh(mesh, source)
+
+
+def validate_mesh(mesh: trimesh.Trimesh, name: str = "mesh") -> trimesh.Trimesh:
+    """Check that ``mesh`` has finite vertices and non-zero area; warn if not watertight."""
+    if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+        raise RedsdfError(f"mesh '{name}' is empty (no faces): export the object's surface, not just points or lines")
+    if not np.isfinite(mesh.vertices).all():
+        raise RedsdfError(f"mesh '{name}' has NaN or inf vertex coordinates: repair or re-export it")
+    if mesh.area <= 1e-12 or np.ptp(mesh.vertices, axis=0).max() <= 1e-9:
+        raise RedsdfError(f"mesh '{name}' is degenerate (zero surface area): its faces collapse to a point or line")
+    if not mesh.is_watertight:
+        warnings.warn(f"mesh '{name}' is not watertight: signs still follow the generalized winding number, "
+                      "which is correct for small holes and overlapping parts; check the eval plot for large openings",
+                      stacklevel=2)
+    return mesh
+
+
+def mesh_hash(mesh: trimesh.Trimesh) -> str:
+    """SHA-256 of the mesh's vertices (float64) and faces (int64): identifies the geometry."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()

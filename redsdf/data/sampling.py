@@ -1,0 +1,99 @@
+"""Training points around a mesh: on the surface, near it, in a mid shell and far away.
+
+Every point, wherever it was drawn, is then labelled with the exact signed distance
+(:mod:`redsdf.data.labels`); the way a point was drawn only decides where points are dense.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import trimesh
+
+from redsdf.errors import RedsdfError
+
+#: region codes stored per point in the dataset
+SURFACE, NEAR, MID, FAR = 0, 1, 2, 3
+REGION_NAMES = {SURFACE: "surface", NEAR: "near", MID: "mid", FAR: "far"}
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """How many points to draw where. Distances in metres.
+
+    surface: points on the faces, area-weighted (label 0, normal = face normal).
+    near: surface points moved along the normal by N(0, near_sigma), both sides.
+    mid: half moved along the normal by a log-uniform offset in [near_sigma, mid_max] (either
+        side), half uniform in the bounding box grown by mid_max.
+    far: uniform directions about the centre, at radii uniform between the bounding radius and
+        the bounding radius plus far_radius.
+    """
+
+    surface: int = 50_000
+    near: int = 300_000
+    mid: int = 150_000
+    far: int = 50_000
+    near_sigma: float = 0.01
+    mid_max: float = 0.5
+    far_radius: float = 3.0
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("surface", "near", "mid", "far"):
+            if getattr(self, name) < 0:
+                raise RedsdfError(f"--{name} must be a non-negative count, got {getattr(self, name)}")
+        if self.surface + self.near + self.mid + self.far == 0:
+            raise RedsdfError("all point counts are zero: ask for at least some --near or --surface points")
+        if not 0 < self.near_sigma < self.mid_max < self.far_radius:
+            raise RedsdfError("need 0 < --near-sigma < --mid-max < --far-radius (metres), got "
+                              f"{self.near_sigma}, {self.mid_max}, {self.far_radius}")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def bounding_sphere(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float]:
+    """Centre (3,) of the mesh's axis-aligned bounds and the radius (m) that encloses all vertices."""
+    centre = mesh.bounds.mean(axis=0)
+    radius = float(np.linalg.norm(mesh.vertices - centre, axis=1).max())
+    return centre, radius
+
+
+def _unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def sample_points(mesh: trimesh.Trimesh, config: SamplingConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Draw points as ``config`` says.
+
+    Returns:
+        ``(points (N, 3), surface_normal (N, 3), region (N,))``: the surface normal is the
+        face normal for surface points and zero elsewhere; region codes are SURFACE/NEAR/MID/FAR.
+    """
+    rng = np.random.default_rng(config.seed)
+    centre, radius = bounding_sphere(mesh)
+    n_mid_offset = config.mid // 2
+    n_on_faces = config.surface + config.near + n_mid_offset
+    on_faces, face_index = trimesh.sample.sample_surface(mesh, n_on_faces, seed=int(rng.integers(2**31)))
+    normals = mesh.face_normals[face_index]
+    surface = slice(0, config.surface)
+    near = slice(config.surface, config.surface + config.near)
+    mid = slice(config.surface + config.near, n_on_faces)
+
+    near_points = on_faces[near] + normals[near] * rng.normal(0.0, config.near_sigma, (config.near, 1))
+    log_offset = rng.uniform(np.log(config.near_sigma), np.log(config.mid_max), (n_mid_offset, 1))
+    side = rng.choice([-1.0, 1.0], size=(n_mid_offset, 1))
+    mid_offset_points = on_faces[mid] + normals[mid] * side * np.exp(log_offset)
+    lo, hi = mesh.bounds[0] - config.mid_max, mesh.bounds[1] + config.mid_max
+    mid_box_points = rng.uniform(lo, hi, (config.mid - n_mid_offset, 3))
+    far_r = rng.uniform(radius, config.far_radius + radius, (config.far, 1))
+    far_points = centre + _unit_vectors(rng, config.far) * far_r
+
+    points = np.concatenate([on_faces[surface], near_points, mid_offset_points, mid_box_points, far_points])
+    surface_normal = np.zeros_like(points)
+    surface_normal[surface] = normals[surface]
+    region = np.concatenate([np.full(config.surface, SURFACE), np.full(config.near, NEAR),
+                             np.full(config.mid, MID), np.full(config.far, FAR)]).astype(np.uint8)
+    return points, surface_normal, region

@@ -1,0 +1,73 @@
+"""Accuracy of a field against exact distances, in four shells around the object.
+
+Shells by the exact unsigned distance |d|: near (< 5 cm), mid (5-50 cm), far (0.5-3 m) and
+beyond (3-10 m, pure extrapolation: training data stop at a few metres). Test points are
+drawn fresh (a seed unlike the generator's) and labelled exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import trimesh
+
+from redsdf.data.labels import exact_signed_distance
+from redsdf.data.sampling import bounding_sphere
+
+SHELLS = {"near": (0.0, 0.05), "mid": (0.05, 0.5), "far": (0.5, 3.0), "beyond": (3.0, 10.0)}
+UNSAFE_OVERESTIMATE_M = 0.01
+
+
+def sample_shell_points(mesh: trimesh.Trimesh, n_per_shell: int = 20_000, seed: int = 12345
+                        ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Fresh test points per shell: ``{shell: (points (n, 3), exact distance (n,))}`` in metres."""
+    rng = np.random.default_rng(seed)
+    centre, radius = bounding_sphere(mesh)
+    out = {}
+    for name, (lo, hi) in SHELLS.items():
+        kept_points, kept_dist, have = [], [], 0
+        for _ in range(50):
+            m = 4 * n_per_shell
+            if name in ("near", "mid"):
+                base, face = trimesh.sample.sample_surface(mesh, m, seed=int(rng.integers(2**31)))
+                scale = 0.02 if name == "near" else rng.uniform(lo, hi, (m, 1))
+                offset = rng.normal(0.0, 1.0, (m, 1)) * scale if name == "near" else scale * rng.choice([-1.0, 1.0], (m, 1))
+                points = base + mesh.face_normals[face] * offset
+            else:
+                direction = rng.normal(size=(m, 3))
+                direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+                points = centre + direction * rng.uniform(lo, hi + radius, (m, 1))
+            dist, _ = exact_signed_distance(mesh, points)
+            keep = (np.abs(dist) >= lo) & (np.abs(dist) < hi)
+            kept_points.append(points[keep])
+            kept_dist.append(dist[keep])
+            have += int(keep.sum())
+            if have >= n_per_shell:
+                break
+        out[name] = (np.concatenate(kept_points)[:n_per_shell], np.concatenate(kept_dist)[:n_per_shell])
+    return out
+
+
+def shell_metrics(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
+    """n, MAE, p95 and max absolute error (mm), and the share of points over-estimated by > 1 cm."""
+    err = pred - true
+    abs_mm = np.abs(err) * 1000.0
+    return {"n": int(len(true)), "mae_mm": float(abs_mm.mean()), "p95_mm": float(np.percentile(abs_mm, 95)),
+            "max_mm": float(abs_mm.max()), "over_1cm_frac": float((err > UNSAFE_OVERESTIMATE_M).mean())}
+
+
+@torch.no_grad()
+def predict(field: torch.nn.Module, points: np.ndarray, q: torch.Tensor | None = None, batch: int = 65536) -> np.ndarray:
+    """Evaluate ``field`` at ``points`` (N, 3) in batches; returns distances (N,) as float64."""
+    param = next(iter(field.buffers()), None)
+    device = param.device if param is not None else torch.device("cpu")
+    chunks = [field(torch.as_tensor(points[i:i + batch], dtype=torch.float32, device=device), q).cpu().numpy()
+              for i in range(0, len(points), batch)]
+    return np.concatenate(chunks).astype(np.float64)
+
+
+def evaluate_field(field: torch.nn.Module, mesh: trimesh.Trimesh, n_per_shell: int = 20_000,
+                   seed: int = 12345) -> dict[str, dict[str, float]]:
+    """Per-shell metrics of ``field`` against ``mesh``'s exact signed distance."""
+    shells = sample_shell_points(mesh, n_per_shell, seed)
+    return {name: shell_metrics(predict(field, points), dist) for name, (points, dist) in shells.items()}

@@ -1,0 +1,143 @@
+"""The ReDSDF model: a learned signed distance regularised towards a far-field prior.
+
+    d(x, q) = (1 - σ) f(x, q) + σ g(x),   σ = sigmoid(α (||x - x_c|| - ρ)),
+
+where f is an MLP, α > 0 and ρ > 0 come from a small head on the MLP's trunk (so they may
+depend on x and q), and g is the far-field prior:
+
+    "box"    signed distance to the object's oriented bounding box (default). The object lies
+             inside the box, so outside it g never exceeds the true distance: far from the
+             object d tends to a lower bound, the safe direction for a constraint.
+    "sphere" ||x - x_c|| - r, with r the bounding radius about x_c: also a lower bound, looser.
+    "point"  ||x - x_c||, the paper's choice; it overestimates far away by up to about r.
+
+x is normalised as (x - x_c) / r before the network, and f is scaled by r, so the same
+hyper-parameters work for objects of any size. Units are metres throughout.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+from torch import nn
+
+from redsdf.errors import RedsdfError
+from redsdf.fields.base import DistanceField
+from redsdf.fields.primitives import Box
+
+FAR_FIELDS = ("box", "sphere", "point")
+
+
+class FourierFeatures(nn.Module):
+    """x (..., D) -> [x, sin(2^k π x), cos(2^k π x) for k < n_frequencies] (..., D (1 + 2 n))."""
+
+    def __init__(self, n_frequencies: int):
+        super().__init__()
+        self.register_buffer("scales", math.pi * 2.0 ** torch.arange(n_frequencies, dtype=torch.float32))
+
+    def out_dim(self, in_dim: int) -> int:
+        return in_dim * (1 + 2 * len(self.scales))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if len(self.scales) == 0:
+            return x
+        angles = (x.unsqueeze(-1) * self.scales.to(x)).flatten(-2)
+        return torch.cat([x, torch.sin(angles), torch.cos(angles)], dim=-1)
+
+
+class ReDSDF(DistanceField):
+    """Regularized deep signed distance field (Liu et al., IROS 2022), with a conservative far field.
+
+    Args:
+        centre: x_c (3,) in metres; any sign. For articulated objects a fixed point of the root.
+        bounding_radius: r (m), radius about x_c that encloses the object (normalises inputs).
+        box_center, box_half_extents, box_rotation: the oriented bounding box for ``far_field="box"``.
+        q_dim: number of configuration variables (0 for a rigid object).
+        hidden, layers: width and number of hidden layers of the trunk.
+        fourier_frequencies: octaves of Fourier features of the normalised x (0 disables them).
+        far_field: "box" | "sphere" | "point", see the module docstring.
+        rho_init, alpha_init: initial gate radius (in units of r) and sharpness (per unit of r).
+        input_clip: radius (units of r) of the ball the network's input is projected onto.
+    """
+
+    def __init__(self, centre: Sequence[float], bounding_radius: float,
+                 box_center: Sequence[float] | None = None, box_half_extents: Sequence[float] | None = None,
+                 box_rotation: Sequence[Sequence[float]] | None = None, q_dim: int = 0,
+                 hidden: int = 128, layers: int = 4, fourier_frequencies: int = 6,
+                 far_field: str = "box", rho_init: float = 1.0, alpha_init: float = 10.0,
+                 input_clip: float = 2.0):
+        super().__init__()
+        if far_field not in FAR_FIELDS:
+            raise RedsdfError(f"unknown far_field '{far_field}': choose one of {', '.join(FAR_FIELDS)}")
+        if not bounding_radius > 0:
+            raise RedsdfError(f"bounding_radius must be positive, got {bounding_radius}")
+        if far_field == "box" and (box_center is None or box_half_extents is None):
+            raise RedsdfError("far_field='box' needs box_center and box_half_extents (the oriented bounding box)")
+        self.config = {
+            "centre": [float(c) for c in centre], "bounding_radius": float(bounding_radius),
+            "box_center": None if box_center is None else [float(c) for c in box_center],
+            "box_half_extents": None if box_half_extents is None else [float(h) for h in box_half_extents],
+            "box_rotation": None if box_rotation is None else [[float(v) for v in row] for row in box_rotation],
+            "q_dim": int(q_dim), "hidden": int(hidden), "layers": int(layers),
+            "fourier_frequencies": int(fourier_frequencies), "far_field": far_field,
+            "rho_init": float(rho_init), "alpha_init": float(alpha_init), "input_clip": float(input_clip),
+        }
+        self.input_clip = float(input_clip)
+        self.q_dim = int(q_dim)
+        self.far_field = far_field
+        self.radius = float(bounding_radius)
+        self.register_buffer("centre", torch.tensor(self.config["centre"], dtype=torch.float32))
+        self.box = (Box(box_center, box_half_extents,
+                        None if box_rotation is None else torch.tensor(box_rotation, dtype=torch.float32))
+                    if far_field == "box" else None)
+        self.features = FourierFeatures(fourier_frequencies)
+        width_in = self.features.out_dim(3) + self.q_dim
+        trunk: list[nn.Module] = []
+        for i in range(layers):
+            trunk += [nn.Linear(width_in if i == 0 else hidden, hidden), nn.SiLU()]
+        self.trunk = nn.Sequential(*trunk)
+        self.distance_head = nn.Linear(hidden, 1)
+        self.gate_head = nn.Sequential(nn.Linear(hidden, 32), nn.SiLU(), nn.Linear(32, 2))
+        nn.init.zeros_(self.gate_head[-1].weight)
+        with torch.no_grad():  # softplus(b) = init value at the start
+            self.gate_head[-1].bias.copy_(torch.tensor([_inv_softplus(alpha_init), _inv_softplus(rho_init)]))
+
+    def gate_parameters(self) -> list[nn.Parameter]:
+        """Parameters of the α/ρ head (trained with a larger learning rate)."""
+        return list(self.gate_head.parameters())
+
+    def far_prior(self, x: torch.Tensor) -> torch.Tensor:
+        """The far-field prior g(x) (...) in metres."""
+        if self.far_field == "box":
+            return self.box.distance(x)
+        r = torch.linalg.vector_norm(x - self.centre.to(x), dim=-1)
+        return r - self.radius if self.far_field == "sphere" else r
+
+    def components(self, x: torch.Tensor, q: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """All parts of the model at ``x`` (..., 3), each (...): the distance d, the network's f,
+        the prior g (m), the gate σ, its sharpness α (1/m) and radius ρ (m)."""
+        local = (x - self.centre.to(x)) / self.radius
+        local_norm = torch.linalg.vector_norm(local, dim=-1, keepdim=True)
+        # the network sees x pulled back onto a ball of radius input_clip (units of r): f stays
+        # bounded far away, so (1 - σ) f vanishes there and d tends to the prior g
+        clipped = local * (self.input_clip / local_norm.clamp(min=self.input_clip))
+        h = self.features(clipped)
+        if self.q_dim:
+            h = torch.cat([h, q.to(x).expand(*x.shape[:-1], self.q_dim)], dim=-1)
+        h = self.trunk(h)
+        f = self.distance_head(h).squeeze(-1) * self.radius
+        raw_alpha, raw_rho = nn.functional.softplus(self.gate_head(h)).unbind(-1)
+        alpha, rho = raw_alpha / self.radius, raw_rho * self.radius
+        sigma = torch.sigmoid(alpha * (local_norm.squeeze(-1) * self.radius - rho))
+        g = self.far_prior(x)
+        d = (1.0 - sigma) * f + sigma * g
+        return {"d": d, "f": f, "g": g, "sigma": sigma, "alpha": alpha, "rho": rho}
+
+    def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        return self.components(x, q)["d"]
+
+
+def _inv_softplus(y: float) -> float:
+    return y + math.log(-math.expm1(-y))

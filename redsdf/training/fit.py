@@ -1,0 +1,156 @@
+"""`redsdf train`: fit a ReDSDF field to a dataset with Lightning, then save the field file.
+
+A run keeps its checkpoints and logs in a run folder (default: next to the output, named
+``<output stem>_run``): ``checkpoints/last.ckpt`` is what ``resume=True`` continues from,
+``checkpoints/best.ckpt`` the best validation error, ``logs/`` the CSV (and TensorBoard, when
+installed) logs. Lightning's accelerator / devices / strategy / num_nodes pass through, so the
+same call trains on many GPUs or nodes with DDP.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import logging
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
+from redsdf._atomic import check_output_path
+from redsdf.data.dataset import PointDataset, read_dataset
+from redsdf.data.torch_data import RandomBatches, SequentialBatches, split_rows, to_tensors
+from redsdf.errors import RedsdfError
+from redsdf.fields.io import save_field
+from redsdf.fields.redsdf import ReDSDF
+from redsdf.training.losses import LossWeights
+from redsdf.training.module import FieldModule
+
+
+@dataclass
+class TrainConfig:
+    """Everything `redsdf train` can set. Times in minutes; None means no limit."""
+
+    max_minutes: float | None = 10.0
+    epochs: int | None = None
+    batch_size: int = 4096
+    lr: float = 2e-3
+    gate_lr_factor: float = 10.0
+    val_fraction: float = 0.05
+    val_every_epochs: int = 5
+    patience: int = 20
+    seed: int = 0
+    hidden: int = 128
+    layers: int = 4
+    fourier_frequencies: int = 6
+    far_field: str = "box"
+    loss: LossWeights = field(default_factory=LossWeights)
+    accelerator: str = "auto"
+    devices: str | int = "auto"
+    strategy: str = "auto"
+    num_nodes: int = 1
+    threads: int | None = None
+
+    def __post_init__(self):
+        if self.max_minutes is None and self.epochs is None:
+            raise RedsdfError("give a budget: --max-minutes M and/or --epochs E")
+        if self.max_minutes is not None and self.max_minutes <= 0:
+            raise RedsdfError(f"--max-minutes must be positive, got {self.max_minutes}")
+        if self.epochs is not None and self.epochs <= 0:
+            raise RedsdfError(f"--epochs must be positive, got {self.epochs}")
+        if not 0 < self.val_fraction < 1:
+            raise RedsdfError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def build_field(data: PointDataset, config: TrainConfig) -> ReDSDF:
+    """A fresh ReDSDF sized to the dataset's object (centre, radius, oriented box)."""
+    a = data.attrs
+    return ReDSDF(a["centre"], a["bounding_radius"], a["box_center"], a["box_half_extents"], a["box_rotation"],
+                  q_dim=data.q_dim, hidden=config.hidden, layers=config.layers,
+                  fourier_frequencies=config.fourier_frequencies, far_field=config.far_field)
+
+
+def default_run_dir(output: Path) -> Path:
+    return output.with_name(output.stem + "_run")
+
+
+def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfig,
+                run_dir: str | Path | None = None, resume: bool = False, progress: bool = True) -> dict:
+    """Train a field on ``dataset_path``, save it to ``output``; returns the saved metadata."""
+    output = check_output_path(output)
+    run_dir = Path(run_dir) if run_dir else default_run_dir(output)
+    last_ckpt = run_dir / "checkpoints" / "last.ckpt"
+    if resume and not last_ckpt.is_file():
+        raise RedsdfError(f"nothing to resume: '{last_ckpt}' does not exist (train once without --resume)")
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    data = read_dataset(dataset_path)
+    train_rows, val_rows = split_rows(data, config.val_fraction, config.seed)
+    if len(val_rows) == 0 or len(train_rows) == 0:
+        raise RedsdfError(f"dataset '{dataset_path}' is too small to split off validation points: generate more points")
+    L.seed_everything(config.seed, verbose=False)
+    field_model = build_field(data, config)
+    train_set = RandomBatches(to_tensors(data, train_rows), config.batch_size, config.seed)
+    val_set = SequentialBatches(to_tensors(data, val_rows), 65536)
+    steps_per_epoch = len(train_set)
+    max_steps = config.epochs * steps_per_epoch if config.epochs else None
+    max_seconds = config.max_minutes * 60 if config.max_minutes else None
+    module = FieldModule(field_model, lr=config.lr, gate_lr_factor=config.gate_lr_factor, weights=config.loss,
+                         max_steps=max_steps, max_seconds=max_seconds)
+    best = ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best", monitor="val/mae_mm", mode="min",
+                           save_top_k=1, save_last=True, enable_version_counter=False)
+    callbacks = [best, EarlyStopping(monitor="val/mae_mm", mode="min", patience=config.patience)]
+    if progress:
+        callbacks.append(TQDMProgressBar(refresh_rate=20))
+    loggers = [CSVLogger(run_dir, name="logs", version="")]
+    if importlib.util.find_spec("tensorboard") is not None:
+        loggers.append(TensorBoardLogger(run_dir, name="logs", version="", default_hp_metric=False))
+    logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", module="lightning")
+        trainer = L.Trainer(
+            max_epochs=config.epochs if config.epochs else -1,
+            max_time={"seconds": max_seconds} if max_seconds else None,
+            accelerator=config.accelerator, devices=config.devices, strategy=config.strategy, num_nodes=config.num_nodes,
+            callbacks=callbacks, logger=loggers, check_val_every_n_epoch=config.val_every_epochs,
+            log_every_n_steps=50, enable_progress_bar=progress, enable_model_summary=False,
+            num_sanity_val_steps=0, default_root_dir=run_dir,
+        )
+        started = time.perf_counter()
+        trainer.fit(module, train_dataloaders=_loader(train_set), val_dataloaders=_loader(val_set),
+                    ckpt_path=str(last_ckpt) if resume else None)
+    wall_seconds = time.perf_counter() - started
+    if trainer.interrupted:
+        raise RedsdfError(f"training interrupted: continue it with `redsdf train {dataset_path} -o {output} --resume`")
+    if best.best_model_path:
+        state = torch.load(best.best_model_path, map_location="cpu", weights_only=True)["state_dict"]
+        module.load_state_dict(state)
+    metadata = {
+        "object": str(data.attrs["source"]), "source_hash": str(data.attrs["source_hash"]),
+        "centre": list(data.attrs["centre"]), "bounding_radius": float(data.attrs["bounding_radius"]),
+        "training_data": str(Path(dataset_path).name), "training_data_sha256": file_sha256(Path(dataset_path)),
+        "train": {**{k: v for k, v in asdict(config).items() if k != "loss"}, "loss": config.loss.as_dict(),
+                  "steps": int(trainer.global_step), "wall_seconds_this_run": wall_seconds,
+                  "best_val_mae_mm": float(best.best_model_score) if best.best_model_score is not None else None},
+    }
+    if trainer.is_global_zero:
+        save_field(module.field.cpu().eval(), output, metadata)
+    return metadata
+
+
+def _loader(dataset) -> torch.utils.data.DataLoader:
+    return torch.utils.data.DataLoader(dataset, batch_size=None, num_workers=0)

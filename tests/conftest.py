@@ -1,0 +1,23 @@
+import numpy as np
+import pytest
+import trimesh
+
+
+@pytest.fixture
+def box_mesh() -> trimesh.Trimesh:
+    """A 0.4 x 0.3 x 0.2 m box centred at (0.1, -0.2, 0.3): its exact SDF is known in closed form."""
+    return trimesh.creation.box(extents=(0.4, 0.3, 0.2),
+                                transform=trimesh.transformations.translation_matrix((0.1, -0.2, 0.3)))
+
+
+@pytest.fixture
+def box_mesh_file(tmp_path, box_mesh) -> str:
+    path = tmp_path / "box.stl"
+    box_mesh.export(path)
+    return str(path)
+
+
+def box_sdf(points: np.ndarray, center=(0.1, -0.2, 0.3), half=(0.2, 0.15, 0.1)) -> np.ndarray:
+    """Exact signed distance to the box of the ``box_mesh`` fixture."""
+    excess = np.abs(points - np.asarray(center)) - np.asarray(half)
+    return np.linalg.norm(np.maximum(excess, 0), axis=1) + np.minimum(excess.max(axis=1), 0)

@@ -1,0 +1,74 @@
+import pytest
+import torch
+
+from redsdf import RedsdfError
+from redsdf.fields.io import load_field, save_field
+from redsdf.fields.primitives import Box
+from redsdf.fields.redsdf import ReDSDF
+
+BOX = dict(box_center=(0.5, -1.0, 0.2), box_half_extents=(0.3, 0.2, 0.1))
+
+
+def make_field(far_field="box", **kw):
+    torch.manual_seed(0)
+    return ReDSDF(centre=(0.5, -1.0, 0.2), bounding_radius=0.4, far_field=far_field, hidden=32, layers=2, **BOX, **kw)
+
+
+def test_gradient_matches_finite_differences_float64():
+    field = make_field().double()
+    x = torch.randn(64, 3, dtype=torch.float64) * 0.5 + torch.tensor([0.5, -1.0, 0.2], dtype=torch.float64)
+    _, grad = field.distance_and_gradient(x)
+    eps = 1e-6
+    fd = torch.stack([(field(x + eps * e) - field(x - eps * e)) / (2 * eps)
+                      for e in torch.eye(3, dtype=torch.float64)], dim=-1)
+    torch.testing.assert_close(grad, fd, atol=1e-6, rtol=1e-5)
+
+
+@pytest.mark.parametrize("far_field", ["box", "sphere", "point"])
+def test_far_away_the_field_tends_to_its_prior(far_field):
+    field = make_field(far_field)
+    direction = torch.nn.functional.normalize(torch.randn(500, 3), dim=-1)
+    x = torch.tensor([0.5, -1.0, 0.2]) + direction * 50.0
+    parts = field.components(x)
+    torch.testing.assert_close(parts["d"], parts["g"], atol=1e-4, rtol=0)
+
+
+def test_box_prior_is_the_oriented_box_distance():
+    field = make_field("box")
+    x = torch.randn(300, 3) * 5
+    torch.testing.assert_close(field.far_prior(x), Box(BOX["box_center"], BOX["box_half_extents"])(x))
+
+
+def test_centre_of_any_sign_and_shapes():
+    field = ReDSDF(centre=(-3.0, 2.0, -7.5), bounding_radius=1.0, far_field="point", hidden=16, layers=2)
+    d = field(torch.randn(2, 5, 3))
+    assert d.shape == (2, 5)
+    assert torch.isfinite(d).all()
+
+
+def test_articulated_field_needs_and_broadcasts_q():
+    field = ReDSDF(centre=(0, 0, 0), bounding_radius=1.0, far_field="sphere", q_dim=2, hidden=16, layers=2)
+    x, q = torch.randn(4, 6, 3), torch.randn(4, 1, 2)
+    assert field(x, q).shape == (4, 6)
+    with pytest.raises(RedsdfError, match="articulated"):
+        field(x)
+    with pytest.raises(RedsdfError, match="q must have shape"):
+        field(x, torch.randn(4, 1, 3))
+
+
+def test_save_load_round_trip_gives_identical_outputs(tmp_path):
+    field = make_field()
+    path = tmp_path / "field.pt"
+    save_field(field, path, {"object": "test"})
+    loaded = load_field(path)
+    x = torch.randn(100, 3)
+    assert torch.equal(field(x), loaded(x))
+    assert loaded.metadata["object"] == "test" and loaded.metadata["units"] == "m"
+    assert not loaded.training
+
+
+def test_bad_configuration_is_refused():
+    with pytest.raises(RedsdfError, match="far_field"):
+        ReDSDF(centre=(0, 0, 0), bounding_radius=1.0, far_field="banana")
+    with pytest.raises(RedsdfError, match="oriented bounding box"):
+        ReDSDF(centre=(0, 0, 0), bounding_radius=1.0, far_field="box")
