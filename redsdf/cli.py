@@ -37,13 +37,16 @@ def cmd_generate(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from redsdf.training.fit import TrainConfig, train_field
+    from redsdf.training.config import TrainConfig
+    from redsdf.training.fit import train_field
     from redsdf.training.losses import LossWeights
 
     devices = int(args.devices) if str(args.devices).isdigit() else args.devices
     config = TrainConfig(max_minutes=args.max_minutes, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                          seed=args.seed, hidden=args.hidden, layers=args.layers,
                          fourier_frequencies=args.fourier_frequencies, far_field=args.far_field,
+                         grid_levels=args.grid_levels, grid_max_resolution=args.grid_max_resolution,
+                         grid_features=args.grid_features,
                          val_fraction=args.val_fraction, patience=args.patience,
                          loss=LossWeights(args.distance_weight, args.normal_weight, args.rho_weight),
                          accelerator=args.accelerator, devices=devices, strategy=args.strategy,
@@ -91,43 +94,56 @@ def cmd_show(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from redsdf.data.sampling import SamplingConfig as S
+    from redsdf.training.config import TrainConfig
+    from redsdf.training.losses import LossWeights
+
     parser = argparse.ArgumentParser(prog="redsdf", description="Regularized deep signed distance fields for safe robot learning.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     g = sub.add_parser("generate", help="sample and exactly label points around a mesh, write HDF5")
     g.add_argument("mesh", help="mesh file (anything trimesh reads) or builtin:table / builtin:shelf")
     g.add_argument("-o", "--output", required=True, help="dataset file to write (.h5)")
-    g.add_argument("--surface", type=int, default=50_000, help="points on the surface (default 50000)")
-    g.add_argument("--near", type=int, default=300_000, help="points offset along the normal by N(0, near-sigma) (default 300000)")
-    g.add_argument("--mid", type=int, default=150_000, help="points 1 cm - mid-max from the surface and in the grown box (default 150000)")
-    g.add_argument("--far", type=int, default=50_000, help="points in the far shell (default 50000)")
-    g.add_argument("--near-sigma", type=float, default=0.01, help="std of near offsets, m (default 0.01)")
-    g.add_argument("--mid-max", type=float, default=0.5, help="largest mid offset, m (default 0.5)")
-    g.add_argument("--far-radius", type=float, default=3.0, help="far shell reaches this far beyond the bounding sphere, m (default 3)")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--surface", type=int, default=S.surface, help=f"points on the surface (default {S.surface})")
+    g.add_argument("--near", type=int, default=S.near,
+                   help=f"points offset along the normal by N(0, near-sigma) (default {S.near})")
+    g.add_argument("--mid", type=int, default=S.mid,
+                   help=f"points near-sigma .. mid-max off the surface, and in the grown box (default {S.mid})")
+    g.add_argument("--far", type=int, default=S.far, help=f"points in the far shell (default {S.far})")
+    g.add_argument("--near-sigma", type=float, default=S.near_sigma, help=f"std of near offsets, m (default {S.near_sigma})")
+    g.add_argument("--mid-max", type=float, default=S.mid_max, help=f"largest mid offset, m (default {S.mid_max})")
+    g.add_argument("--far-radius", type=float, default=S.far_radius,
+                   help=f"the far shell reaches this far beyond the bounding sphere, m (default {S.far_radius})")
+    g.add_argument("--seed", type=int, default=S.seed)
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate)
 
     t = sub.add_parser("train", help="train a ReDSDF field on a dataset (Lightning)")
     t.add_argument("data", help="dataset written by `redsdf generate`")
     t.add_argument("-o", "--output", required=True, help="field file to write (.pt)")
-    t.add_argument("--max-minutes", type=float, default=10.0, help="training time budget (default 10)")
+    t.add_argument("--max-minutes", type=float, default=TrainConfig.max_minutes, help=f"training time budget (default {TrainConfig.max_minutes})")
     t.add_argument("--epochs", type=int, default=None, help="epoch budget (an epoch = one pass worth of batches)")
     t.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
     t.add_argument("--run-dir", default=None, help="checkpoints and logs (default: OUTPUT_STEM_run next to the output)")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--batch-size", type=int, default=4096)
-    t.add_argument("--lr", type=float, default=2e-3)
-    t.add_argument("--hidden", type=int, default=128, help="trunk width (default 128)")
-    t.add_argument("--layers", type=int, default=4, help="trunk depth (default 4)")
-    t.add_argument("--fourier-frequencies", type=int, default=6, help="octaves of Fourier features (default 6)")
-    t.add_argument("--far-field", choices=["box", "sphere", "point"], default="box",
+    t.add_argument("--seed", type=int, default=TrainConfig.seed)
+    t.add_argument("--batch-size", type=int, default=TrainConfig.batch_size)
+    t.add_argument("--lr", type=float, default=TrainConfig.lr)
+    t.add_argument("--hidden", type=int, default=TrainConfig.hidden, help=f"trunk width (default {TrainConfig.hidden})")
+    t.add_argument("--layers", type=int, default=TrainConfig.layers, help=f"trunk depth (default {TrainConfig.layers})")
+    t.add_argument("--fourier-frequencies", type=int, default=TrainConfig.fourier_frequencies,
+                   help=f"octaves of Fourier features (default {TrainConfig.fourier_frequencies})")
+    t.add_argument("--grid-levels", type=int, default=TrainConfig.grid_levels,
+                   help=f"levels of multi-resolution feature grids, 0 = plain MLP (default {TrainConfig.grid_levels})")
+    t.add_argument("--grid-max-resolution", type=int, default=TrainConfig.grid_max_resolution,
+                   help=f"cells along the longest side at the finest grid level (default {TrainConfig.grid_max_resolution})")
+    t.add_argument("--grid-features", type=int, default=TrainConfig.grid_features, help="values per grid vertex")
+    t.add_argument("--far-field", choices=["box", "sphere", "point"], default=TrainConfig.far_field,
                    help="far prior: box (default, conservative), sphere (||x-c||-r), point (the paper's ||x-c||)")
-    t.add_argument("--val-fraction", type=float, default=0.05)
-    t.add_argument("--patience", type=int, default=20, help="early stopping: validations without improvement")
-    t.add_argument("--distance-weight", type=float, default=1.0)
-    t.add_argument("--normal-weight", type=float, default=0.01)
-    t.add_argument("--rho-weight", type=float, default=1e-4, help="γ on (ρ/r)²")
+    t.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction)
+    t.add_argument("--patience", type=int, default=TrainConfig.patience, help="early stopping: validations without improvement")
+    t.add_argument("--distance-weight", type=float, default=LossWeights.distance_weight)
+    t.add_argument("--normal-weight", type=float, default=LossWeights.normal_weight)
+    t.add_argument("--rho-weight", type=float, default=LossWeights.rho_weight, help="γ on (ρ/r)²")
     t.add_argument("--accelerator", default="auto", help="Lightning accelerator (cpu, gpu, auto)")
     t.add_argument("--devices", default="auto", help="Lightning devices (e.g. 1, 4, auto)")
     t.add_argument("--strategy", default="auto", help="Lightning strategy (e.g. ddp)")

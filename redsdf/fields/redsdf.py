@@ -25,26 +25,10 @@ from torch import nn
 
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
+from redsdf.fields.encoding import FourierFeatures, GridFeatures
 from redsdf.fields.primitives import Box
 
 FAR_FIELDS = ("box", "sphere", "point")
-
-
-class FourierFeatures(nn.Module):
-    """x (..., D) -> [x, sin(2^k π x), cos(2^k π x) for k < n_frequencies] (..., D (1 + 2 n))."""
-
-    def __init__(self, n_frequencies: int):
-        super().__init__()
-        self.register_buffer("scales", math.pi * 2.0 ** torch.arange(n_frequencies, dtype=torch.float32))
-
-    def out_dim(self, in_dim: int) -> int:
-        return in_dim * (1 + 2 * len(self.scales))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if len(self.scales) == 0:
-            return x
-        angles = (x.unsqueeze(-1) * self.scales.to(x)).flatten(-2)
-        return torch.cat([x, torch.sin(angles), torch.cos(angles)], dim=-1)
 
 
 class ReDSDF(DistanceField):
@@ -60,6 +44,10 @@ class ReDSDF(DistanceField):
         far_field: "box" | "sphere" | "point", see the module docstring.
         rho_init, alpha_init: initial gate radius (in units of r) and sharpness (per unit of r).
         input_clip: radius (units of r) of the ball the network's input is projected onto.
+        grid_levels: levels of multi-resolution feature grids added to the input (0: none);
+            grid_max_resolution cells along the longest side at the finest level,
+            grid_features values per vertex, grid_bounds ((3,), (3,)) the world box (m) the
+            grids cover (default: the cube of half-side r about x_c).
     """
 
     def __init__(self, centre: Sequence[float], bounding_radius: float,
@@ -67,7 +55,8 @@ class ReDSDF(DistanceField):
                  box_rotation: Sequence[Sequence[float]] | None = None, q_dim: int = 0,
                  hidden: int = 128, layers: int = 4, fourier_frequencies: int = 6,
                  far_field: str = "box", rho_init: float = 1.0, alpha_init: float = 10.0,
-                 input_clip: float = 2.0):
+                 input_clip: float = 2.0, grid_levels: int = 0, grid_max_resolution: int = 128,
+                 grid_features: int = 4, grid_bounds: Sequence[Sequence[float]] | None = None):
         super().__init__()
         if far_field not in FAR_FIELDS:
             raise RedsdfError(f"unknown far_field '{far_field}': choose one of {', '.join(FAR_FIELDS)}")
@@ -83,6 +72,9 @@ class ReDSDF(DistanceField):
             "q_dim": int(q_dim), "hidden": int(hidden), "layers": int(layers),
             "fourier_frequencies": int(fourier_frequencies), "far_field": far_field,
             "rho_init": float(rho_init), "alpha_init": float(alpha_init), "input_clip": float(input_clip),
+            "grid_levels": int(grid_levels), "grid_max_resolution": int(grid_max_resolution),
+            "grid_features": int(grid_features),
+            "grid_bounds": None if grid_bounds is None else [[float(v) for v in corner] for corner in grid_bounds],
         }
         self.input_clip = float(input_clip)
         self.q_dim = int(q_dim)
@@ -94,6 +86,13 @@ class ReDSDF(DistanceField):
                     if far_field == "box" else None)
         self.features = FourierFeatures(fourier_frequencies)
         width_in = self.features.out_dim(3) + self.q_dim
+        self.grid = None
+        if grid_levels:
+            lower, upper = ((torch.tensor(grid_bounds, dtype=torch.float32) - self.centre) / self.radius
+                            if grid_bounds is not None else (-torch.ones(3), torch.ones(3)))
+            self.grid = GridFeatures(lower.tolist(), upper.tolist(), levels=grid_levels,
+                                     max_resolution=grid_max_resolution, features=grid_features)
+            width_in += self.grid.out_dim()
         trunk: list[nn.Module] = []
         for i in range(layers):
             trunk += [nn.Linear(width_in if i == 0 else hidden, hidden), nn.SiLU()]
@@ -107,6 +106,10 @@ class ReDSDF(DistanceField):
     def gate_parameters(self) -> list[nn.Parameter]:
         """Parameters of the α/ρ head (trained with a larger learning rate)."""
         return list(self.gate_head.parameters())
+
+    def grid_parameters(self) -> list[nn.Parameter]:
+        """The feature-grid tables (trained with a larger learning rate), empty without grids."""
+        return [] if self.grid is None else list(self.grid.parameters())
 
     def far_prior(self, x: torch.Tensor) -> torch.Tensor:
         """The far-field prior g(x) (...) in metres."""
@@ -124,6 +127,8 @@ class ReDSDF(DistanceField):
         # bounded far away, so (1 - σ) f vanishes there and d tends to the prior g
         clipped = local * (self.input_clip / local_norm.clamp(min=self.input_clip))
         h = self.features(clipped)
+        if self.grid is not None:
+            h = torch.cat([h, self.grid(clipped)], dim=-1)
         if self.q_dim:
             h = torch.cat([h, q.to(x).expand(*x.shape[:-1], self.q_dim)], dim=-1)
         h = self.trunk(h)

@@ -14,10 +14,11 @@ import importlib.util
 import logging
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import lightning as L
+import numpy as np
 import torch
 from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
@@ -28,43 +29,8 @@ from redsdf.data.torch_data import RandomBatches, SequentialBatches, split_rows,
 from redsdf.errors import RedsdfError
 from redsdf.fields.io import save_field
 from redsdf.fields.redsdf import ReDSDF
-from redsdf.training.losses import LossWeights
+from redsdf.training.config import TrainConfig
 from redsdf.training.module import FieldModule
-
-
-@dataclass
-class TrainConfig:
-    """Everything `redsdf train` can set. Times in minutes; None means no limit."""
-
-    max_minutes: float | None = 10.0
-    epochs: int | None = None
-    batch_size: int = 4096
-    lr: float = 2e-3
-    gate_lr_factor: float = 10.0
-    val_fraction: float = 0.05
-    val_every_epochs: int = 5
-    patience: int = 20
-    seed: int = 0
-    hidden: int = 128
-    layers: int = 4
-    fourier_frequencies: int = 6
-    far_field: str = "box"
-    loss: LossWeights = field(default_factory=LossWeights)
-    accelerator: str = "auto"
-    devices: str | int = "auto"
-    strategy: str = "auto"
-    num_nodes: int = 1
-    threads: int | None = None
-
-    def __post_init__(self):
-        if self.max_minutes is None and self.epochs is None:
-            raise RedsdfError("give a budget: --max-minutes M and/or --epochs E")
-        if self.max_minutes is not None and self.max_minutes <= 0:
-            raise RedsdfError(f"--max-minutes must be positive, got {self.max_minutes}")
-        if self.epochs is not None and self.epochs <= 0:
-            raise RedsdfError(f"--epochs must be positive, got {self.epochs}")
-        if not 0 < self.val_fraction < 1:
-            raise RedsdfError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
 
 
 def file_sha256(path: Path) -> str:
@@ -77,11 +43,20 @@ def file_sha256(path: Path) -> str:
 
 
 def build_field(data: PointDataset, config: TrainConfig) -> ReDSDF:
-    """A fresh ReDSDF sized to the dataset's object (centre, radius, oriented box)."""
+    """A fresh ReDSDF sized to the dataset's object (centre, radius, oriented box).
+
+    Feature grids, if any, cover the axis-aligned bounds of the oriented box grown by
+    ``config.grid_padding`` metres.
+    """
     a = data.attrs
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(a["box_half_extents"])
+    world = corners @ np.asarray(a["box_rotation"]).T + np.asarray(a["box_center"])
+    grid_bounds = [(world.min(0) - config.grid_padding).tolist(), (world.max(0) + config.grid_padding).tolist()]
     return ReDSDF(a["centre"], a["bounding_radius"], a["box_center"], a["box_half_extents"], a["box_rotation"],
                   q_dim=data.q_dim, hidden=config.hidden, layers=config.layers,
-                  fourier_frequencies=config.fourier_frequencies, far_field=config.far_field)
+                  fourier_frequencies=config.fourier_frequencies, far_field=config.far_field,
+                  grid_levels=config.grid_levels, grid_max_resolution=config.grid_max_resolution,
+                  grid_features=config.grid_features, grid_bounds=grid_bounds)
 
 
 def default_run_dir(output: Path) -> Path:
@@ -109,7 +84,8 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     steps_per_epoch = len(train_set)
     max_steps = config.epochs * steps_per_epoch if config.epochs else None
     max_seconds = config.max_minutes * 60 if config.max_minutes else None
-    module = FieldModule(field_model, lr=config.lr, gate_lr_factor=config.gate_lr_factor, weights=config.loss,
+    module = FieldModule(field_model, lr=config.lr, gate_lr_factor=config.gate_lr_factor,
+                         grid_lr_factor=config.grid_lr_factor, weights=config.loss,
                          max_steps=max_steps, max_seconds=max_seconds)
     best = ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best", monitor="val/mae_mm", mode="min",
                            save_top_k=1, save_last=True, enable_version_counter=False)

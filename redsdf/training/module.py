@@ -16,23 +16,26 @@ class FieldModule(L.LightningModule):
 
     The decay follows whichever budget runs out first: ``max_steps`` or ``max_seconds`` of
     training time (kept across resumes by Lightning's Timer). The α/ρ head learns
-    ``gate_lr_factor`` times faster than the trunk: at the trunk's rate the gate barely moves.
+    ``gate_lr_factor`` times faster than the trunk (at the trunk's rate the gate barely moves),
+    the feature grids ``grid_lr_factor`` times faster (each table entry sees few points).
     """
 
-    def __init__(self, field: ReDSDF, lr: float = 2e-3, gate_lr_factor: float = 10.0,
+    def __init__(self, field: ReDSDF, lr: float = 2e-3, gate_lr_factor: float = 10.0, grid_lr_factor: float = 10.0,
                  weights: LossWeights = LossWeights(), max_steps: int | None = None,
                  max_seconds: float | None = None, final_lr_fraction: float = 0.01):
         super().__init__()
         self.field = field
-        self.lr, self.gate_lr_factor = lr, gate_lr_factor
+        self.lr = lr
+        self.lr_factors = (1.0, gate_lr_factor, grid_lr_factor)
         self.weights = weights
         self.max_steps, self.max_seconds, self.final_lr_fraction = max_steps, max_seconds, final_lr_fraction
 
     def configure_optimizers(self):
-        gate = {id(p) for p in self.field.gate_parameters()}
-        trunk = [p for p in self.field.parameters() if id(p) not in gate]
-        return torch.optim.Adam([{"params": trunk, "lr": self.lr},
-                                 {"params": self.field.gate_parameters(), "lr": self.lr * self.gate_lr_factor}])
+        gate, grid = self.field.gate_parameters(), self.field.grid_parameters()
+        special = {id(p) for p in gate + grid}
+        trunk = [p for p in self.field.parameters() if id(p) not in special]
+        groups = [(trunk, 1.0), (gate, self.lr_factors[1]), (grid, self.lr_factors[2])]
+        return torch.optim.Adam([{"params": params, "lr": self.lr * factor} for params, factor in groups])
 
     def progress(self) -> float:
         """Fraction of the training budget used, in [0, 1]."""
@@ -48,7 +51,7 @@ class FieldModule(L.LightningModule):
     def on_train_batch_start(self, batch, batch_idx):
         scale = self.final_lr_fraction + (1 - self.final_lr_fraction) * 0.5 * (1 + math.cos(math.pi * self.progress()))
         optimizer = self.optimizers().optimizer if hasattr(self.optimizers(), "optimizer") else self.optimizers()
-        for group, factor in zip(optimizer.param_groups, (1.0, self.gate_lr_factor)):
+        for group, factor in zip(optimizer.param_groups, self.lr_factors):
             group["lr"] = self.lr * factor * scale
 
     def training_step(self, batch, batch_idx):

@@ -72,3 +72,38 @@ def test_bad_configuration_is_refused():
         ReDSDF(centre=(0, 0, 0), bounding_radius=1.0, far_field="banana")
     with pytest.raises(RedsdfError, match="oriented bounding box"):
         ReDSDF(centre=(0, 0, 0), bounding_radius=1.0, far_field="box")
+
+
+def grid_field():
+    torch.manual_seed(1)
+    field = make_field(grid_levels=3, grid_max_resolution=16, grid_features=2,
+                       grid_bounds=[[0.1, -1.4, -0.2], [0.9, -0.6, 0.6]]).double()
+    for table in field.grid_parameters():
+        table.data.uniform_(-1, 1)
+    return field
+
+
+def test_grid_features_gradient_matches_finite_differences():
+    field = grid_field()
+    x = torch.rand(64, 3, dtype=torch.float64) * 0.8 + torch.tensor([0.1, -1.4, -0.2], dtype=torch.float64)
+    _, grad = field.distance_and_gradient(x)
+    eps = 1e-7
+    fd = torch.stack([(field(x + eps * e) - field(x - eps * e)) / (2 * eps)
+                      for e in torch.eye(3, dtype=torch.float64)], dim=-1)
+    torch.testing.assert_close(grad, fd, atol=1e-5, rtol=1e-5)
+
+
+def test_grid_features_interpolate_linearly_between_vertices_and_clamp_outside():
+    from redsdf.fields.encoding import GridFeatures
+    grid = GridFeatures([0, 0, 0], [1, 1, 1], levels=1, base_resolution=4, max_resolution=4, features=1).double()
+    grid.tables[0].data = torch.arange(125, dtype=torch.float64).reshape(125, 1)  # value = 25 i + 5 j + k
+    x = torch.tensor([[0.125, 0.25, 0.5], [2.0, -1.0, 0.5]], dtype=torch.float64)
+    expected = torch.tensor([[25 * 0.5 + 5 * 1 + 2], [25 * 4 + 5 * 0 + 2]], dtype=torch.float64)
+    torch.testing.assert_close(grid(x), expected)
+
+
+def test_grid_field_round_trip(tmp_path):
+    field = grid_field().float()
+    save_field(field, tmp_path / "g.pt")
+    x = torch.randn(50, 3)
+    assert torch.equal(load_field(tmp_path / "g.pt")(x), field(x))

@@ -1,0 +1,106 @@
+"""End to end through the command line: generate -> train (seconds) -> eval, and bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from redsdf.cli import main
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "redsdf.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny dataset and a field trained for a few seconds on the box mesh."""
+    import trimesh
+    tmp = tmp_path_factory.mktemp("e2e")
+    mesh = tmp / "box.stl"
+    trimesh.creation.box(extents=(0.4, 0.3, 0.2)).export(mesh)
+    data, field = tmp / "box.h5", tmp / "box.pt"
+    gen = run_cli("generate", str(mesh), "-o", str(data), "--surface", "500", "--near", "3000", "--mid", "1500",
+                  "--far", "500", "--quiet")
+    assert gen.returncode == 0, gen.stderr
+    train = run_cli("train", str(data), "-o", str(field), "--epochs", "10", "--hidden", "32", "--layers", "2",
+                    "--batch-size", "512", "--quiet", "--threads", "1")
+    assert train.returncode == 0, train.stderr
+    return tmp, mesh, data, field
+
+
+def test_generate_train_eval_end_to_end(trained):
+    tmp, mesh, data, field = trained
+    assert (tmp / "box_run" / "checkpoints" / "last.ckpt").is_file()
+    assert (tmp / "box_run" / "logs" / "metrics.csv").is_file()
+    plot = tmp / "slice.png"
+    out = run_cli("eval", str(field), "--mesh", str(mesh), "--json", "--points", "500", "--plot", str(plot))
+    assert out.returncode == 0, out.stderr
+    metrics = json.loads(out.stdout)  # exactly one JSON document on stdout
+    assert set(metrics) == {"near", "mid", "far", "beyond"}
+    for shell in metrics.values():
+        assert set(shell) == {"n", "mae_mm", "p95_mm", "max_mm", "over_1cm_frac"} and shell["n"] == 500
+    assert metrics["beyond"]["over_1cm_frac"] == 0.0  # the box prior never overestimates far away
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_resume_continues_training(trained):
+    tmp, mesh, data, field = trained
+    last = tmp / "box_run" / "checkpoints" / "last.ckpt"
+    steps_before = torch.load(last, weights_only=True)["global_step"]
+    out = run_cli("train", str(data), "-o", str(field), "--epochs", "12", "--hidden", "32", "--layers", "2",
+                  "--batch-size", "512", "--quiet", "--threads", "1", "--resume")
+    assert out.returncode == 0, out.stderr
+    steps_after = torch.load(last, weights_only=True)["global_step"]
+    assert steps_before > 0 and steps_after > steps_before  # continued, not restarted
+
+
+def test_loaded_field_is_a_working_module(trained):
+    import redsdf
+    _, _, _, field_path = trained
+    field = redsdf.load_field(field_path)
+    d, grad = field.distance_and_gradient(torch.zeros(4, 3))
+    assert (d < 0).all() and grad.shape == (4, 3)
+    assert field.metadata["training_data_sha256"] and field.metadata["units"] == "m"
+
+
+def expect_one_line_error(capsys, argv, pattern):
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert pattern in err
+
+
+def test_bad_inputs_fail_with_one_line(tmp_path, capsys, trained):
+    _, mesh, data, field = trained
+    expect_one_line_error(capsys, ["generate", str(tmp_path / "nope.stl"), "-o", str(tmp_path / "x.h5")], "not found")
+    empty = tmp_path / "empty.obj"
+    empty.write_text("")
+    expect_one_line_error(capsys, ["generate", str(empty), "-o", str(tmp_path / "x.h5")], "mesh")
+    expect_one_line_error(capsys, ["generate", str(mesh), "-o", str(tmp_path / "missing" / "x.h5")], "does not exist")
+    expect_one_line_error(capsys, ["train", str(tmp_path / "none.h5"), "-o", str(tmp_path / "f.pt")], "not found")
+    corrupt = tmp_path / "corrupt.h5"
+    corrupt.write_bytes(data.read_bytes()[:1000])
+    expect_one_line_error(capsys, ["train", str(corrupt), "-o", str(tmp_path / "f.pt")], "HDF5")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(field.read_bytes()[:500])
+    expect_one_line_error(capsys, ["eval", str(truncated), "--mesh", str(mesh)], "not a readable field file")
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    expect_one_line_error(capsys, ["eval", str(foreign), "--mesh", str(mesh)], "not a redsdf field")
+    expect_one_line_error(capsys, ["train", str(data), "-o", str(tmp_path / "f.pt"), "--resume"], "nothing to resume")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["corrupt.h5", "empty.obj", "foreign.pt", "truncated.pt"]
+
+
+def test_field_rejects_nan_and_wrong_shapes(trained):
+    import redsdf
+    field = redsdf.load_field(trained[3])
+    with pytest.raises(redsdf.RedsdfError, match="NaN"):
+        field(torch.tensor([[0.0, float("nan"), 0.0]]))
+    with pytest.raises(redsdf.RedsdfError, match="shape"):
+        field(torch.zeros(3, 2))
