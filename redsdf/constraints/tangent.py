@@ -1,0 +1,75 @@
+"""Batched linear algebra of ATACOM: the damped pseudo-inverse and the smooth tangent basis.
+
+The augmented control Jacobian has inequality rows ``[H, diag(a)]`` (``H = J_k G`` ``(B, N, U)``,
+slack gains ``a`` ``(B, N)``) and equality rows ``[E, 0]`` (``E = J_l G`` ``(B, L, U)``).
+Equality rows are treated as rows with a fixed, tiny virtual slack gain ``eps``; then every
+row has its own slack column, the Jacobian always has full row rank, and redundant rows
+(two constraints with the same gradient, an over-determined equality set) cannot break it.
+
+With ``Hf = [H; E]`` and row weights ``D = [a², eps²]``, every quantity reduces to
+``U x U`` SPD matrices (Woodbury identity), never ``M x M`` ones:
+
+* tangent basis: the null vectors ``[u; -H u / a]`` are parametrised by their control part
+  ``u``, i.e. the fixed reference complement ``[I; 0]`` projected onto the null space along
+  the slack coordinates. Orthonormalising ``N0 = [I; -D^-1/2 Hf]`` by Cholesky
+  (Gram-Schmidt in the fixed order of the controls) gives ``B_u = N0 L⁻ᵀ`` with
+  ``L Lᵀ = K = I + Hfᵀ D⁻¹ Hf``. ``K ⪰ I`` always, ``L`` has a positive diagonal, so the
+  basis is smooth in the state, with no sign or order flips and no rank decisions. ``K`` is
+  formed explicitly, so ``B_uᵀ B_u = I`` holds to about ``eps_machine · max(|h|² / a²)``: to
+  1e-9 inside the safe set, and to about 1e-4 for rows whose gain sits at the slack's lower
+  clip (violated constraints). ``J_u B_u = 0`` holds to rounding on inequality rows and to
+  ``O(eps)`` on equality rows.
+* damped pseudo-inverse: ``v = J_uᵀ (J_u J_uᵀ + δ² I)⁻¹ r``, whose control part is
+  ``K_δ⁻¹ Hfᵀ (r / (D + δ²))`` with ``K_δ = I + Hfᵀ (D + δ²)⁻¹ Hf``. ``|v| ≤ |r| / (2 δ)``
+  near singular ``J_u``; far from singular the damping changes ``J_u v`` by a relative
+  ``δ² / σ²``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass
+class TangentSystem:
+    """Factorised ATACOM system for a batch.
+
+    ``rows`` ``(B, M, U)`` is ``Hf``; ``damped_weights`` ``(B, M)`` is ``D + δ²``; ``chol``
+    ``(B, U, U)`` is the lower Cholesky factor of ``K`` (basis) and ``chol_damped`` that of ``K_δ``.
+    """
+
+    rows: torch.Tensor
+    damped_weights: torch.Tensor
+    chol: torch.Tensor
+    chol_damped: torch.Tensor
+
+    @classmethod
+    def build(cls, rows: torch.Tensor, weights: torch.Tensor, damping: float) -> "TangentSystem":
+        """Factorise ``K`` and (if ``damping > 0``) ``K_δ`` with one batched Cholesky call."""
+        damped = weights + damping * damping
+        grams = [_gram(rows, weights)] + ([_gram(rows, damped)] if damping > 0 else [])
+        chol = torch.linalg.cholesky_ex(torch.stack(grams, 1))[0]  # (B, 1 or 2, U, U)
+        return cls(rows, damped, chol[:, 0], chol[:, -1])
+
+    def particular(self, rhs: torch.Tensor) -> torch.Tensor:
+        """Control part ``(B, U)`` of ``J_u⁺ rhs`` (damped) for ``rhs`` ``(B, M)``."""
+        proj = self.rows.mT @ (rhs / self.damped_weights).unsqueeze(-1)
+        return torch.cholesky_solve(proj, self.chol_damped).squeeze(-1)
+
+    def tangent(self, action: torch.Tensor) -> torch.Tensor:
+        """Control part ``(B, U)`` of ``B_u a`` for actions ``a`` ``(B, U)``: ``L⁻ᵀ a``."""
+        return torch.linalg.solve_triangular(self.chol.mT, action.unsqueeze(-1), upper=True).squeeze(-1)
+
+    def basis_controls(self) -> torch.Tensor:
+        """Control block ``L⁻ᵀ`` ``(B, U, U)`` of the tangent basis."""
+        eye = torch.eye(self.chol.shape[-1], dtype=self.chol.dtype, device=self.chol.device)
+        return torch.linalg.solve_triangular(self.chol.mT, eye.expand_as(self.chol), upper=True)
+
+
+def _gram(rows: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """``I + rowsᵀ diag(1 / weights) rows`` ``(B, U, U)`` (SPD, ``⪰ I``)."""
+    gram = (rows * weights.reciprocal().unsqueeze(-1)).mT @ rows
+    gram.diagonal(dim1=-2, dim2=-1).add_(1.0)
+    return gram
