@@ -21,7 +21,7 @@ demo: venv
 	mkdir -p demo_out
 	$(BIN)/redsdf generate builtin:table -o demo_out/table.h5
 	$(BIN)/redsdf train demo_out/table.h5 -o demo_out/table_field.pt --max-minutes 10
-	$(BIN)/redsdf eval demo_out/table_field.pt --mesh builtin:table --plot demo_out/table_slice.png
+	$(BIN)/redsdf eval demo_out/table_field.pt --mesh builtin:table --plot demo_out/table_slice.png --slice-at 0.325
 
 ## test: the default test suite (slow tests excluded)
 test: venv

@@ -48,7 +48,9 @@ def cmd_train(args) -> int:
                          grid_levels=args.grid_levels, grid_max_resolution=args.grid_max_resolution,
                          grid_features=args.grid_features,
                          val_fraction=args.val_fraction, patience=args.patience,
-                         loss=LossWeights(args.distance_weight, args.normal_weight, args.rho_weight),
+                         alpha_min=args.alpha_min, rho_max=args.rho_max,
+                         loss=LossWeights(args.distance_weight, args.normal_weight, args.rho_weight,
+                                          args.overestimate_weight),
                          accelerator=args.accelerator, devices=devices, strategy=args.strategy,
                          num_nodes=args.num_nodes, threads=args.threads)
     meta = train_field(args.data, args.output, config, run_dir=args.run_dir, resume=args.resume,
@@ -69,7 +71,7 @@ def cmd_eval(args) -> int:
     metrics = evaluate_field(field, mesh, n_per_shell=args.points, seed=args.seed)
     if args.plot:
         from redsdf.evaluation.plot import plot_slice
-        plot_slice(field, mesh, args.plot, normal_axis=args.slice_axis)
+        plot_slice(field, mesh, args.plot, normal_axis=args.slice_axis, at=args.slice_at)
     if args.json:
         print(json.dumps(metrics))
     else:
@@ -139,11 +141,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--grid-features", type=int, default=TrainConfig.grid_features, help="values per grid vertex")
     t.add_argument("--far-field", choices=["box", "sphere", "point"], default=TrainConfig.far_field,
                    help="far prior: box (default, conservative), sphere (||x-c||-r), point (the paper's ||x-c||)")
+    t.add_argument("--alpha-min", type=float, default=TrainConfig.alpha_min,
+                   help=f"lower bound of the gate sharpness α, per bounding radius (default {TrainConfig.alpha_min})")
+    t.add_argument("--rho-max", type=float, default=TrainConfig.rho_max,
+                   help=f"upper bound of the gate radius ρ, in bounding radii (default {TrainConfig.rho_max})")
     t.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction)
     t.add_argument("--patience", type=int, default=TrainConfig.patience, help="early stopping: validations without improvement")
     t.add_argument("--distance-weight", type=float, default=LossWeights.distance_weight)
     t.add_argument("--normal-weight", type=float, default=LossWeights.normal_weight)
     t.add_argument("--rho-weight", type=float, default=LossWeights.rho_weight, help="γ on (ρ/r)²")
+    t.add_argument("--overestimate-weight", type=float, default=LossWeights.overestimate_weight,
+                   help="cost factor of overestimates more than 5 cm from the surface (default %(default)s)")
     t.add_argument("--accelerator", default="auto", help="Lightning accelerator (cpu, gpu, auto)")
     t.add_argument("--devices", default="auto", help="Lightning devices (e.g. 1, 4, auto)")
     t.add_argument("--strategy", default="auto", help="Lightning strategy (e.g. ddp)")
@@ -158,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print one JSON object {near, mid, far, beyond}")
     e.add_argument("--plot", default=None, help="write a slice plot (PNG) here")
     e.add_argument("--slice-axis", choices=["x", "y", "z"], default="y", help="normal of the slice plane (default y)")
+    e.add_argument("--slice-at", type=float, default=None, help="coordinate of the slice plane, m (default: the centre)")
     e.add_argument("--points", type=int, default=20_000, help="test points per shell (default 20000)")
     e.add_argument("--seed", type=int, default=12345)
     e.set_defaults(func=cmd_eval)

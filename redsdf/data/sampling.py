@@ -26,14 +26,14 @@ class SamplingConfig:
     near: surface points moved along the normal by N(0, near_sigma), both sides.
     mid: half moved along the normal by a log-uniform offset in [near_sigma, mid_max] (either
         side), half uniform in the bounding box grown by mid_max.
-    far: uniform directions about the centre, at radii uniform between the bounding radius and
-        the bounding radius plus far_radius.
+    far: uniform directions about the centre, at radius R + far_radius u² (u uniform in [0, 1],
+        R the bounding radius): denser near the object.
     """
 
     surface: int = 50_000
     near: int = 300_000
     mid: int = 150_000
-    far: int = 50_000
+    far: int = 150_000
     near_sigma: float = 0.01
     mid_max: float = 0.5
     far_radius: float = 3.0
@@ -88,7 +88,9 @@ def sample_points(mesh: trimesh.Trimesh, config: SamplingConfig) -> tuple[np.nda
     mid_offset_points = on_faces[mid] + normals[mid] * side * np.exp(log_offset)
     lo, hi = mesh.bounds[0] - config.mid_max, mesh.bounds[1] + config.mid_max
     mid_box_points = rng.uniform(lo, hi, (config.mid - n_mid_offset, 3))
-    far_r = rng.uniform(radius, config.far_radius + radius, (config.far, 1))
+    # distance beyond the bounding sphere: far_radius * u², denser close to the object where the
+    # network's extrapolation has to be pinned down, sparser far out where the prior rules
+    far_r = radius + config.far_radius * rng.uniform(0.0, 1.0, (config.far, 1)) ** 2
     far_points = centre + _unit_vectors(rng, config.far) * far_r
 
     points = np.concatenate([on_faces[surface], near_points, mid_offset_points, mid_box_points, far_points])

@@ -15,8 +15,9 @@ AXES = {"x": 0, "y": 1, "z": 2}
 
 
 def plot_slice(field: torch.nn.Module, mesh: trimesh.Trimesh, path: str, normal_axis: str = "y",
-               resolution: int = 200, extent_factor: float = 1.6) -> None:
-    """Write a PNG of the plane through the mesh centre orthogonal to ``normal_axis``.
+               at: float | None = None, resolution: int = 200, extent_factor: float = 1.6) -> None:
+    """Write a PNG of the plane orthogonal to ``normal_axis`` at coordinate ``at`` (m; default:
+    through the mesh centre).
 
     Panels: the field's level sets, the exact signed distance's level sets (same levels, m),
     and the absolute error (mm, log colour scale). The zero level is drawn in black.
@@ -28,6 +29,9 @@ def plot_slice(field: torch.nn.Module, mesh: trimesh.Trimesh, path: str, normal_
 
     centre, radius = bounding_sphere(mesh)
     axis = AXES[normal_axis]
+    if at is not None:
+        centre = centre.copy()
+        centre[axis] = at
     u_axis, v_axis = [i for i in range(3) if i != axis]
     half = extent_factor * radius
     u = np.linspace(centre[u_axis] - half, centre[u_axis] + half, resolution)

@@ -78,7 +78,7 @@ class GridFeatures(nn.Module):
             frac = u - base
             idx = base.long().unsqueeze(1) + corners  # (B, 8, 3)
             flat_idx = (idx[..., 0] * shape[1] + idx[..., 1]) * shape[2] + idx[..., 2]
-            w = torch.where(corners.bool(), frac.unsqueeze(1), 1.0 - frac.unsqueeze(1)).prod(-1)  # (B, 8)
-            values = table.to(x.dtype)[flat_idx]  # (B, 8, F)
-            out.append((w.unsqueeze(-1) * values).sum(1))
+            w = torch.stack([1.0 - frac, frac], dim=-1)  # (B, 3, 2): weights of the lower / upper vertex
+            weights = torch.einsum("bi,bj,bk->bijk", w[:, 0], w[:, 1], w[:, 2]).reshape(-1, 8)
+            out.append(torch.einsum("bc,bcf->bf", weights, table.to(x.dtype)[flat_idx]))
         return torch.cat(out, dim=-1).reshape(*x.shape[:-1], -1)

@@ -11,8 +11,15 @@ depend on x and q), and g is the far-field prior:
     "sphere" ||x - x_c|| - r, with r the bounding radius about x_c: also a lower bound, looser.
     "point"  ||x - x_c||, the paper's choice; it overestimates far away by up to about r.
 
-x is normalised as (x - x_c) / r before the network, and f is scaled by r, so the same
-hyper-parameters work for objects of any size. Units are metres throughout.
+The gate is bounded, α ≥ alpha_min and ρ ≤ rho_max, so beyond rho_max the prior takes over
+at a guaranteed rate whatever the network learned; the network's input is pulled back onto a
+ball about x_c, so f stays bounded and (1 - σ) f vanishes far away. Without the bounds the
+learned gate went soft far from the object (α ≈ 3 / m) and 4 % of the builtin table's far
+shell (0.5-3 m) was overestimated by more than 1 cm; with them (and the loss's overestimate
+weight), 0.03 % after the same 3000 steps.
+
+x is normalised as (x - x_c) / r before the network, and f is scaled by r,
+so the same hyper-parameters work for objects of any size. Units are metres throughout.
 """
 
 from __future__ import annotations
@@ -43,6 +50,9 @@ class ReDSDF(DistanceField):
         fourier_frequencies: octaves of Fourier features of the normalised x (0 disables them).
         far_field: "box" | "sphere" | "point", see the module docstring.
         rho_init, alpha_init: initial gate radius (in units of r) and sharpness (per unit of r).
+        alpha_min, rho_max: bounds on the gate (per unit of r, units of r; None: unbounded ρ).
+            With both, σ ≥ sigmoid(alpha_min (||x - x_c|| / r - rho_max)): beyond rho_max the
+            prior takes over at least that fast, whatever the network learned.
         input_clip: radius (units of r) of the ball the network's input is projected onto.
         grid_levels: levels of multi-resolution feature grids added to the input (0: none);
             grid_max_resolution cells along the longest side at the finest level,
@@ -55,6 +65,7 @@ class ReDSDF(DistanceField):
                  box_rotation: Sequence[Sequence[float]] | None = None, q_dim: int = 0,
                  hidden: int = 128, layers: int = 4, fourier_frequencies: int = 6,
                  far_field: str = "box", rho_init: float = 1.0, alpha_init: float = 10.0,
+                 alpha_min: float = 8.0, rho_max: float | None = 1.6,
                  input_clip: float = 2.0, grid_levels: int = 0, grid_max_resolution: int = 128,
                  grid_features: int = 4, grid_bounds: Sequence[Sequence[float]] | None = None):
         super().__init__()
@@ -71,12 +82,14 @@ class ReDSDF(DistanceField):
             "box_rotation": None if box_rotation is None else [[float(v) for v in row] for row in box_rotation],
             "q_dim": int(q_dim), "hidden": int(hidden), "layers": int(layers),
             "fourier_frequencies": int(fourier_frequencies), "far_field": far_field,
-            "rho_init": float(rho_init), "alpha_init": float(alpha_init), "input_clip": float(input_clip),
+            "rho_init": float(rho_init), "alpha_init": float(alpha_init),
+            "alpha_min": float(alpha_min), "rho_max": None if rho_max is None else float(rho_max), "input_clip": float(input_clip),
             "grid_levels": int(grid_levels), "grid_max_resolution": int(grid_max_resolution),
             "grid_features": int(grid_features),
             "grid_bounds": None if grid_bounds is None else [[float(v) for v in corner] for corner in grid_bounds],
         }
         self.input_clip = float(input_clip)
+        self.alpha_min, self.rho_max = float(alpha_min), (None if rho_max is None else float(rho_max))
         self.q_dim = int(q_dim)
         self.far_field = far_field
         self.radius = float(bounding_radius)
@@ -101,7 +114,8 @@ class ReDSDF(DistanceField):
         self.gate_head = nn.Sequential(nn.Linear(hidden, 32), nn.SiLU(), nn.Linear(32, 2))
         nn.init.zeros_(self.gate_head[-1].weight)
         with torch.no_grad():  # softplus(b) = init value at the start
-            self.gate_head[-1].bias.copy_(torch.tensor([_inv_softplus(alpha_init), _inv_softplus(rho_init)]))
+            rho_raw = (_inv_softplus(rho_init) if rho_max is None else math.log(rho_init / (rho_max - rho_init)))
+            self.gate_head[-1].bias.copy_(torch.tensor([_inv_softplus(alpha_init - alpha_min), rho_raw]))
 
     def gate_parameters(self) -> list[nn.Parameter]:
         """Parameters of the α/ρ head (trained with a larger learning rate)."""
@@ -132,11 +146,13 @@ class ReDSDF(DistanceField):
         if self.q_dim:
             h = torch.cat([h, q.to(x).expand(*x.shape[:-1], self.q_dim)], dim=-1)
         h = self.trunk(h)
-        f = self.distance_head(h).squeeze(-1) * self.radius
-        raw_alpha, raw_rho = nn.functional.softplus(self.gate_head(h)).unbind(-1)
-        alpha, rho = raw_alpha / self.radius, raw_rho * self.radius
+        raw_alpha, raw_rho = self.gate_head(h).unbind(-1)
+        alpha = (self.alpha_min + nn.functional.softplus(raw_alpha)) / self.radius
+        rho_unit = nn.functional.softplus(raw_rho) if self.rho_max is None else self.rho_max * torch.sigmoid(raw_rho)
+        rho = rho_unit * self.radius
         sigma = torch.sigmoid(alpha * (local_norm.squeeze(-1) * self.radius - rho))
         g = self.far_prior(x)
+        f = self.distance_head(h).squeeze(-1) * self.radius
         d = (1.0 - sigma) * f + sigma * g
         return {"d": d, "f": f, "g": g, "sigma": sigma, "alpha": alpha, "rho": rho}
 

@@ -30,6 +30,8 @@ class TrainConfig:
     grid_padding: float = 0.3
     grid_lr_factor: float = 10.0
     far_field: str = "box"
+    alpha_min: float = 8.0
+    rho_max: float | None = 1.6
     loss: LossWeights = field(default_factory=LossWeights)
     accelerator: str = "auto"
     devices: str | int = "auto"

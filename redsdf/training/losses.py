@@ -18,6 +18,10 @@ Weights (defaults chosen on the builtin table, see the README):
                      so the loss scale does not depend on the object's size;
     normal_weight    on each alignment term (points with no defined normal are skipped);
     rho_weight       γ on (ρ / r)²; it pulls the gate inwards, so it stays small.
+    overestimate_weight  multiplies the squared error of points predicted farther than they
+                     are, where the true |d| exceeds overestimate_band (m): away from the
+                     surface an overestimate is the unsafe error (a constraint would let the
+                     robot closer than it is), so it is made costlier than an underestimate.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ class LossWeights:
     distance_weight: float = 1.0
     normal_weight: float = 0.01
     rho_weight: float = 1e-4
+    overestimate_weight: float = 10.0
+    overestimate_band: float = 0.05
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -66,7 +72,10 @@ def redsdf_loss(pred: torch.Tensor, grad: torch.Tensor, rho: torch.Tensor, targe
         dict with "loss" (the weighted total) and each unweighted term's batch mean.
     """
     weight_sum = weight.sum().clamp(min=1e-12)
-    distance_term = (weight * ((pred - target) / radius).square()).sum() / weight_sum
+    error = pred - target
+    unsafe = (error > 0) & (target.abs() > weights.overestimate_band)
+    safety = torch.where(unsafe, weights.overestimate_weight, 1.0)
+    distance_term = (weight * safety * (error / radius).square()).sum() / weight_sum
     has_normal = ((normal * normal).sum(-1) > 0.5).to(pred.dtype) * weight
     normal_count = has_normal.sum().clamp(min=1e-12)
     term_a, term_b = normal_alignment_terms(grad, normal)
