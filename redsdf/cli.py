@@ -18,21 +18,49 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     return f"redsdf: warning: {message}\n"
 
 
+def _robot_from_args(args):
+    from redsdf.kinematics import Robot, load_robot
+    if args.robot and args.urdf:
+        raise RedsdfError("give either --robot NAME or --urdf PATH, not both")
+    return load_robot(args.robot) if args.robot else Robot.from_urdf(args.urdf)
+
+
 def cmd_generate(args) -> int:
     from redsdf._atomic import check_output_path
     from redsdf.data.dataset import write_dataset
-    from redsdf.data.generate import generate_mesh_dataset
-    from redsdf.data.meshes import load_mesh
     from redsdf.data.sampling import SamplingConfig
 
     check_output_path(args.output)
-    config = SamplingConfig(surface=args.surface, near=args.near, mid=args.mid, far=args.far,
-                            near_sigma=args.near_sigma, mid_max=args.mid_max, far_radius=args.far_radius,
-                            seed=args.seed)
-    mesh = load_mesh(args.mesh)
-    data = generate_mesh_dataset(mesh, config, source=args.mesh, progress=not args.quiet)
+    counts = {k: getattr(args, k) for k in ("surface", "near", "mid", "far") if getattr(args, k) is not None}
+    ranges = dict(near_sigma=args.near_sigma, mid_max=args.mid_max, far_radius=args.far_radius, seed=args.seed)
+    if args.robot or args.urdf:
+        import torch
+        from redsdf.data.articulated import generate_robot_dataset, sample_free_configurations
+        from redsdf.data.sampling import ROBOT_SAMPLING
+        if args.mesh:
+            raise RedsdfError("give a mesh or --robot/--urdf, not both")
+        robot = _robot_from_args(args)
+        if args.motion:
+            from redsdf.kinematics import human_motion
+            configs = human_motion(args.motion, args.configs, seed=args.seed, robot=robot).to(torch.float64)
+        else:
+            configs = sample_free_configurations(robot, args.configs, seed=args.seed, progress=not args.quiet)
+        sampling = SamplingConfig(**{**ROBOT_SAMPLING.as_dict(), **counts, **ranges})
+        data = generate_robot_dataset(robot, configs, sampling, source=args.robot or args.urdf, progress=not args.quiet)
+        what = f"{len(configs)} configurations of {robot.name}"
+    else:
+        from redsdf.data.generate import generate_mesh_dataset
+        from redsdf.data.meshes import load_mesh
+        if not args.mesh:
+            raise RedsdfError("nothing to generate from: give a mesh (or builtin:table), or --robot NAME / --urdf PATH")
+        if args.motion:
+            raise RedsdfError("--motion needs --robot human (or another --robot/--urdf)")
+        mesh = load_mesh(args.mesh)
+        data = generate_mesh_dataset(mesh, SamplingConfig(**{**SamplingConfig().as_dict(), **counts, **ranges}),
+                                     source=args.mesh, progress=not args.quiet)
+        what = args.mesh
     write_dataset(args.output, data)
-    print(f"wrote {len(data)} labelled points of {args.mesh} to {args.output}")
+    print(f"wrote {len(data)} labelled points of {what} to {args.output}")
     return 0
 
 
@@ -62,13 +90,29 @@ def cmd_train(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from redsdf.data.meshes import load_mesh
-    from redsdf.evaluation.shells import evaluate_field
     from redsdf.fields.io import load_field
 
     field = load_field(args.field)
-    mesh = load_mesh(args.mesh)
-    metrics = evaluate_field(field, mesh, n_per_shell=args.points, seed=args.seed)
+    if args.robot or args.urdf:
+        from redsdf.data.articulated import sample_free_configurations
+        from redsdf.evaluation.shells import evaluate_articulated
+        if args.plot:
+            raise RedsdfError("--plot is for rigid meshes: drop it when evaluating a robot field")
+        robot = _robot_from_args(args)
+        if field.q_dim != robot.num_joints:
+            raise RedsdfError(f"the field takes {field.q_dim} joints but '{robot.name}' has {robot.num_joints}: "
+                              "evaluate it on the robot it was trained on")
+        configs = sample_free_configurations(robot, args.configs, seed=args.seed)
+        metrics = evaluate_articulated(field, robot, configs, n_per_shell=args.points, seed=args.seed)
+    else:
+        from redsdf.data.meshes import load_mesh
+        from redsdf.evaluation.shells import evaluate_field
+        if not args.mesh:
+            raise RedsdfError("evaluate against what? give --mesh MESH, or --robot NAME / --urdf PATH")
+        if field.q_dim:
+            raise RedsdfError(f"this field is articulated ({field.q_dim} joints): evaluate it with --robot or --urdf")
+        mesh = load_mesh(args.mesh)
+        metrics = evaluate_field(field, mesh, n_per_shell=args.points, seed=args.seed)
     if args.plot:
         from redsdf.evaluation.plot import plot_slice
         plot_slice(field, mesh, args.plot, normal_axis=args.slice_axis, at=args.slice_at)
@@ -96,6 +140,7 @@ def cmd_show(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from redsdf.data.sampling import ROBOT_SAMPLING as R
     from redsdf.data.sampling import SamplingConfig as S
     from redsdf.training.config import TrainConfig
     from redsdf.training.losses import LossWeights
@@ -104,14 +149,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     g = sub.add_parser("generate", help="sample and exactly label points around a mesh, write HDF5")
-    g.add_argument("mesh", help="mesh file (anything trimesh reads) or builtin:table / builtin:shelf")
+    g.add_argument("mesh", nargs="?", help="mesh file (anything trimesh reads) or builtin:table / builtin:shelf")
+    g.add_argument("--robot", help="a named robot model instead of a mesh: panda, panda_arm, tiago, iiwa, human")
+    g.add_argument("--urdf", help="any robot URDF instead of a mesh")
+    g.add_argument("--configs", type=int, default=1000, help="configurations of the robot (default 1000)")
+    g.add_argument("--motion", help="take the configurations from a generated human motion (walk, reach, handover, bend, random)")
     g.add_argument("-o", "--output", required=True, help="dataset file to write (.h5)")
-    g.add_argument("--surface", type=int, default=S.surface, help=f"points on the surface (default {S.surface})")
-    g.add_argument("--near", type=int, default=S.near,
-                   help=f"points offset along the normal by N(0, near-sigma) (default {S.near})")
-    g.add_argument("--mid", type=int, default=S.mid,
-                   help=f"points near-sigma .. mid-max off the surface, and in the grown box (default {S.mid})")
-    g.add_argument("--far", type=int, default=S.far, help=f"points in the far shell (default {S.far})")
+    g.add_argument("--surface", type=int, default=None, help=f"points on the surface (default {S.surface}; per configuration for robots: {R.surface})")
+    g.add_argument("--near", type=int, default=None,
+                   help=f"points offset along the normal by N(0, near-sigma) (default {S.near}; robots {R.near})")
+    g.add_argument("--mid", type=int, default=None,
+                   help=f"points near-sigma .. mid-max off the surface, and in the grown box (default {S.mid}; robots {R.mid})")
+    g.add_argument("--far", type=int, default=None, help=f"points in the far shell (default {S.far}; robots {R.far})")
     g.add_argument("--near-sigma", type=float, default=S.near_sigma, help=f"std of near offsets, m (default {S.near_sigma})")
     g.add_argument("--mid-max", type=float, default=S.mid_max, help=f"largest mid offset, m (default {S.mid_max})")
     g.add_argument("--far-radius", type=float, default=S.far_radius,
@@ -162,7 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("eval", help="accuracy of a field against exact distances in four shells")
     e.add_argument("field", help="field file written by `redsdf train`")
-    e.add_argument("--mesh", required=True, help="the object's mesh file or builtin:NAME")
+    e.add_argument("--mesh", help="the object's mesh file or builtin:NAME")
+    e.add_argument("--robot", help="evaluate a robot field on held-out random configurations of this named model")
+    e.add_argument("--urdf", help="... or of this URDF")
+    e.add_argument("--configs", type=int, default=200, help="held-out configurations (default 200)")
     e.add_argument("--json", action="store_true", help="print one JSON object {near, mid, far, beyond}")
     e.add_argument("--plot", default=None, help="write a slice plot (PNG) here")
     e.add_argument("--slice-axis", choices=["x", "y", "z"], default="y", help="normal of the slice plane (default y)")

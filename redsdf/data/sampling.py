@@ -53,6 +53,10 @@ class SamplingConfig:
         return asdict(self)
 
 
+#: points drawn per configuration of an articulated object by default
+ROBOT_SAMPLING = SamplingConfig(surface=100, near=300, mid=100, far=20)
+
+
 def bounding_sphere(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float]:
     """Centre (3,) of the mesh's axis-aligned bounds and the radius (m) that encloses all vertices."""
     centre = mesh.bounds.mean(axis=0)

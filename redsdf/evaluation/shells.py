@@ -7,6 +7,8 @@ drawn fresh (a seed unlike the generator's) and labelled exactly.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import torch
 import trimesh
@@ -18,9 +20,15 @@ SHELLS = {"near": (0.0, 0.05), "mid": (0.05, 0.5), "far": (0.5, 3.0), "beyond": 
 UNSAFE_OVERESTIMATE_M = 0.01
 
 
-def sample_shell_points(mesh: trimesh.Trimesh, n_per_shell: int = 20_000, seed: int = 12345
+def sample_shell_points(mesh: trimesh.Trimesh, n_per_shell: int = 20_000, seed: int = 12345,
+                        label: Callable[[np.ndarray], np.ndarray] | None = None
                         ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Fresh test points per shell: ``{shell: (points (n, 3), exact distance (n,))}`` in metres."""
+    """Fresh test points per shell: ``{shell: (points (n, 3), exact distance (n,))}`` in metres.
+
+    Points are drawn about ``mesh``; ``label(points) -> distance`` gives the exact signed
+    distance (default: to ``mesh``; an articulated object passes the union of its links).
+    """
+    label = label or (lambda p: exact_signed_distance(mesh, p)[0])
     rng = np.random.default_rng(seed)
     centre, radius = bounding_sphere(mesh)
     out = {}
@@ -37,7 +45,7 @@ def sample_shell_points(mesh: trimesh.Trimesh, n_per_shell: int = 20_000, seed: 
                 direction = rng.normal(size=(m, 3))
                 direction /= np.linalg.norm(direction, axis=1, keepdims=True)
                 points = centre + direction * rng.uniform(lo, hi + radius, (m, 1))
-            dist, _ = exact_signed_distance(mesh, points)
+            dist = label(points)
             keep = (np.abs(dist) >= lo) & (np.abs(dist) < hi)
             kept_points.append(points[keep])
             kept_dist.append(dist[keep])
@@ -71,3 +79,27 @@ def evaluate_field(field: torch.nn.Module, mesh: trimesh.Trimesh, n_per_shell: i
     """Per-shell metrics of ``field`` against ``mesh``'s exact signed distance."""
     shells = sample_shell_points(mesh, n_per_shell, seed)
     return {name: shell_metrics(predict(field, points), dist) for name, (points, dist) in shells.items()}
+
+
+def evaluate_articulated(field: torch.nn.Module, robot, configs: torch.Tensor, n_per_shell: int = 20_000,
+                         seed: int = 12345) -> dict[str, dict[str, float]]:
+    """Per-shell metrics of a q-conditioned ``field`` over held-out ``configs`` (C, Q) of ``robot``.
+
+    Each configuration contributes ``n_per_shell / C`` points per shell (at least 10),
+    labelled with the exact signed distance to the union of its posed links.
+    """
+    from redsdf.data.articulated import PosedRobot, union_signed_distance
+
+    posed = PosedRobot.of(robot)
+    per_config = max(10, n_per_shell // len(configs))
+    pred = {name: [] for name in SHELLS}
+    true = {name: [] for name in SHELLS}
+    for c, q in enumerate(configs):
+        poses = posed.poses(robot, q)
+        shells = sample_shell_points(posed.union_mesh(robot, poses), per_config, seed + c,
+                                     label=lambda p: union_signed_distance(posed.links, poses, p)[0])
+        q_row = torch.as_tensor(q, dtype=torch.float32)[None]
+        for name, (points, dist) in shells.items():
+            pred[name].append(predict(field, points, q_row))
+            true[name].append(dist)
+    return {name: shell_metrics(np.concatenate(pred[name]), np.concatenate(true[name])) for name in SHELLS}

@@ -156,6 +156,11 @@ class Robot:
         shapes = read_link_shapes(model, path, mesh_resolver(path, package_dirs))
         return cls(model, path, shapes, fixed_joints or {}, base_pose, home or {}, allowed_pairs)
 
+    @property
+    def urdf_path(self) -> Path:
+        """The URDF file the robot was loaded from."""
+        return self._urdf_path
+
     # ---------------------------------------------------------------- joint space
     @property
     def num_joints(self) -> int:

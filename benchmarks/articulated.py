@@ -1,0 +1,123 @@
+"""Articulated fields: exact-label generation speed, accuracy on held-out configurations, kinematics.
+
+For each robot (default: Panda arm with 10,000 configurations, the human with 2,000 walking /
+reaching frames and random poses): sample collision-free configurations, label the default
+points per configuration exactly (union of link SDFs), train a q-conditioned ReDSDF for the
+given budget with `redsdf train`'s code path, and evaluate it on held-out random collision-free
+configurations in the four shells of `redsdf eval`. The kinematics throughput (FK, collision
+points and their Jacobian at batch 1, 1k and 100k) comes from benchmarks/kinematics.py, run in
+the same process.
+
+    python benchmarks/articulated.py [--minutes 10] [--panda-configs 10000] [--human-configs 2000] [--eval-configs 200]
+
+torch.set_num_threads(2). Prints one JSON document; writes benchmarks/results/articulated.json
+and articulated.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from redsdf.data.articulated import generate_robot_dataset, sample_free_configurations
+from redsdf.data.dataset import write_dataset
+from redsdf.evaluation.shells import evaluate_articulated
+from redsdf.fields.io import load_field
+from redsdf.kinematics import human_motion, load_robot
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def human_configurations(robot, n: int, seed: int) -> torch.Tensor:
+    """Half generated motions (walk, reach, handover, bend), half random collision-free poses."""
+    kinds = ("walk", "reach", "handover", "bend")
+    per_kind = n // (2 * len(kinds))
+    motions = [human_motion(k, per_kind, seed=seed + i, robot=robot).to(torch.float64) for i, k in enumerate(kinds)]
+    random = sample_free_configurations(robot, n - per_kind * len(kinds), seed=seed)
+    return torch.cat([*motions, random])
+
+
+def bench_robot(name: str, n_configs: int, minutes: float, eval_configs: int, workdir: Path) -> dict:
+    from redsdf.training.config import TrainConfig
+    from redsdf.training.fit import train_field
+
+    robot = load_robot(name)
+    t = time.perf_counter()
+    configs = (human_configurations(robot, n_configs, seed=0) if name == "human"
+               else sample_free_configurations(robot, n_configs, seed=0))
+    sample_seconds = time.perf_counter() - t
+    t = time.perf_counter()
+    data = generate_robot_dataset(robot, configs, source=name, progress=False)
+    label_seconds = time.perf_counter() - t
+    path = workdir / f"{name}.h5"
+    write_dataset(path, data)
+    t = time.perf_counter()
+    meta = train_field(path, workdir / f"{name}.pt", TrainConfig(max_minutes=minutes), progress=False)
+    train_seconds = time.perf_counter() - t
+    field = load_field(workdir / f"{name}.pt")
+    held_out = sample_free_configurations(robot, eval_configs, seed=98765)
+    return {
+        "configs": n_configs, "points": len(data), "joints": robot.num_joints,
+        "generation": {"sampling_seconds": sample_seconds, "labelling_seconds": label_seconds,
+                       "configs_per_s": n_configs / (sample_seconds + label_seconds),
+                       "labelled_points_per_s": len(data) / label_seconds},
+        "train_seconds": train_seconds, "steps": meta["train"]["steps"],
+        "held_out": evaluate_articulated(field, robot, held_out, n_per_shell=20_000),
+    }
+
+
+def plot(results: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    shells = ["near", "mid", "far", "beyond"]
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    xs = np.arange(len(shells))
+    names = list(results["robots"])
+    for k, name in enumerate(names):
+        r = results["robots"][name]["held_out"]
+        ax.bar(xs + (k - (len(names) - 1) / 2) * 0.35, [r[s]["mae_mm"] for s in shells], 0.35, label=name)
+    ax.set_yscale("log")
+    ax.set_xticks(xs, shells)
+    ax.set_ylabel("MAE on held-out configurations (mm)")
+    ax.set_title(f"q-conditioned ReDSDF, {results['minutes']} min training, {results['threads']} threads")
+    ax.legend()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--panda-configs", type=int, default=10_000)
+    parser.add_argument("--human-configs", type=int, default=2_000)
+    parser.add_argument("--eval-configs", type=int, default=200)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    results = {"threads": args.threads, "minutes": args.minutes, "robots": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, n in (("panda_arm", args.panda_configs), ("human", args.human_configs)):
+            results["robots"][name] = bench_robot(name, n, args.minutes, args.eval_configs, Path(tmp))
+    sys.path.insert(0, str(Path(__file__).parent))
+    import kinematics as kinematics_benchmark  # benchmarks/kinematics.py
+
+    with contextlib.redirect_stdout(io.StringIO()):  # it prints its own report; one document here
+        results["kinematics"] = kinematics_benchmark.main()
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "articulated.json").write_text(json.dumps(results, indent=2))
+    plot(results, RESULTS / "articulated.png")
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()
