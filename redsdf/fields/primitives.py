@@ -1,7 +1,8 @@
 """Analytic signed distance fields of primitives: sphere, box, capsule, plane.
 
 All are exact signed distances (positive outside), differentiable almost everywhere, and
-keep the dtype and device of the query points. Parameters are buffers, so ``.to()`` moves
+keep the dtype and device of the query points. Their gradients are closed-form (no autograd
+graph), which is what a constraint evaluated every control step wants. Parameters are buffers, so ``.to()`` moves
 them and they are saved in the state dict.
 """
 
@@ -12,7 +13,7 @@ from typing import Sequence
 import torch
 
 from redsdf.errors import RedsdfError
-from redsdf.fields.base import DistanceField
+from redsdf.fields.base import DistanceField, check_points
 
 Vector = Sequence[float] | torch.Tensor
 
@@ -24,7 +25,26 @@ def _vec(value: Vector, n: int, name: str) -> torch.Tensor:
     return t
 
 
-class Sphere(DistanceField):
+def _unit(v: torch.Tensor) -> torch.Tensor:
+    return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True).clamp(min=torch.finfo(v.dtype).tiny)
+
+
+class AnalyticField(DistanceField):
+    """A field whose gradient has a closed form: subclasses implement :meth:`closed_form`."""
+
+    def closed_form(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(d (...), ∇x d (..., 3))`` at ``x`` (..., 3), without input checks."""
+        raise NotImplementedError
+
+    def distance_and_gradient(self, x, q=None, create_graph=False):
+        if create_graph:  # a loss on the gradient needs its graph: autograd
+            return super().distance_and_gradient(x, q, create_graph=True)
+        check_points(x, q, self.q_dim)
+        with torch.no_grad():
+            return self.closed_form(x)
+
+
+class Sphere(AnalyticField):
     """Sphere of ``radius`` (m) about ``center`` (3,): d = ||x - c|| - r."""
 
     def __init__(self, center: Vector = (0.0, 0.0, 0.0), radius: float = 1.0):
@@ -38,8 +58,12 @@ class Sphere(DistanceField):
         c = self.center.to(x)
         return torch.linalg.vector_norm(x - c, dim=-1) - self.radius
 
+    def closed_form(self, x):
+        offset = x - self.center.to(x)
+        return torch.linalg.vector_norm(offset, dim=-1) - self.radius, _unit(offset)
 
-class Box(DistanceField):
+
+class Box(AnalyticField):
     """Box with ``half_extents`` (3,) in metres, centred at ``center``, rotated by ``rotation``.
 
     ``rotation`` (3, 3) maps box axes to world axes (columns are the box axes); identity
@@ -63,11 +87,25 @@ class Box(DistanceField):
         local = (x - self.center.to(x)) @ self.rotation.to(x)
         excess = local.abs() - self.half_extents.to(x)
         outside = torch.linalg.vector_norm(excess.clamp(min=0.0), dim=-1)
-        inside = excess.max(dim=-1).values.clamp(max=0.0)
+        inside = excess.amax(dim=-1).clamp(max=0.0)
         return outside + inside
 
+    def closed_form(self, x):
+        rot = self.rotation.to(x)
+        local = (x - self.center.to(x)) @ rot
+        excess = local.abs() - self.half_extents.to(x)
+        sign = torch.where(local >= 0, 1.0, -1.0).to(x)
+        positive = excess.clamp(min=0.0)
+        outside = torch.linalg.vector_norm(positive, dim=-1)
+        largest = excess.amax(dim=-1, keepdim=True)
+        is_outside = (largest > 0).squeeze(-1)
+        # outside: towards the nearest box point; inside: along the face of least depth
+        nearest_face = torch.zeros_like(excess).scatter_(-1, excess.argmax(dim=-1, keepdim=True), 1.0)
+        grad_local = torch.where(is_outside[..., None], _unit(positive), nearest_face) * sign
+        return outside + largest.squeeze(-1).clamp(max=0.0), grad_local @ rot.T
 
-class Capsule(DistanceField):
+
+class Capsule(AnalyticField):
     """Capsule: all points within ``radius`` of the segment from ``a`` to ``b`` (metres)."""
 
     def __init__(self, a: Vector, b: Vector, radius: float):
@@ -85,8 +123,16 @@ class Capsule(DistanceField):
         t = (((x - a) * ab).sum(-1, keepdim=True) / length_sq).clamp(0.0, 1.0)
         return torch.linalg.vector_norm(x - (a + t * ab), dim=-1) - self.radius
 
+    def closed_form(self, x):
+        a, b = self.a.to(x), self.b.to(x)
+        ab = b - a
+        length_sq = (ab * ab).sum().clamp(min=torch.finfo(x.dtype).tiny)
+        t = (((x - a) * ab).sum(-1, keepdim=True) / length_sq).clamp(0.0, 1.0)
+        offset = x - (a + t * ab)
+        return torch.linalg.vector_norm(offset, dim=-1) - self.radius, _unit(offset)
 
-class Plane(DistanceField):
+
+class Plane(AnalyticField):
     """Half-space below a plane: d = n·x - offset, positive on the side ``normal`` points to."""
 
     def __init__(self, normal: Vector = (0.0, 0.0, 1.0), offset: float = 0.0):
@@ -100,3 +146,7 @@ class Plane(DistanceField):
 
     def distance(self, x, q=None):
         return x @ self.normal.to(x) - self.offset
+
+    def closed_form(self, x):
+        n = self.normal.to(x)
+        return x @ n - self.offset, n.expand_as(x)

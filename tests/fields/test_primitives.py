@@ -65,3 +65,16 @@ def test_bad_parameters_raise_clear_errors(make):
 def test_bad_points_raise_clear_errors(bad):
     with pytest.raises(RedsdfError):
         Sphere()(bad)
+
+
+@pytest.mark.parametrize("field", [Sphere((0.1, 0.2, 0.3), 0.4), Capsule((0, 0, 0), (0.5, 0.2, 0), 0.1),
+                                   Plane((1, 1, 0), 0.2),
+                                   Box((0.1, 0, 0), (0.3, 0.2, 0.1), torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]))])
+def test_closed_form_gradient_equals_autograd_inside_and_outside(field):
+    field = field.double()
+    x = torch.randn(500, 3, dtype=torch.float64) * 0.4
+    d, grad = field.distance_and_gradient(x)
+    d_auto, grad_auto = field.distance_and_gradient(x, create_graph=True)
+    torch.testing.assert_close(d, d_auto.detach())
+    torch.testing.assert_close(grad, grad_auto.detach(), atol=1e-9, rtol=1e-9)
+    assert not grad.requires_grad
