@@ -38,20 +38,19 @@ RESULTS = Path(__file__).parent / "results"
 BATCHES = (1, 1024, 100_000)
 
 
-def time_queries(field: torch.nn.Module, centre, radius: float, q_dim: int) -> dict:
+def time_queries(field: torch.nn.Module, centre, radius: float) -> dict:
     """Median seconds per call and points/s, for value and value + gradient, at each batch size."""
     out = {}
     for batch in BATCHES:
         x = torch.tensor(centre, dtype=torch.float32) + radius * torch.randn(batch, 3)
-        q = torch.zeros(batch, q_dim) if q_dim else None
         row = {}
         for mode in ("value", "value_and_gradient"):
             def call():
                 if mode == "value":
                     with torch.no_grad():
-                        field(x, q)
+                        field(x)
                 else:
-                    field.distance_and_gradient(x, q)
+                    field.distance_and_gradient(x)
             call()
             times, spent = [], 0.0
             while len(times) < 5 or (spent < 2.0 and len(times) < 200):
@@ -84,13 +83,13 @@ def bench_object(name: str, minutes: float, reference_minutes: float, workdir: P
     ours, ours_train = train(data_path, workdir / f"{name}_ours.pt", minutes)
     result = {"dataset": {"points": len(data), "generate_seconds": generate_seconds},
               "ours": {"model": ours.config, **ours_train, "shells": evaluate_field(ours, mesh),
-                       "throughput": time_queries(ours, centre, radius, 0)}}
+                       "throughput": time_queries(ours, centre, radius)}}
     reference, ref_train = train(data_path, workdir / f"{name}_ref.pt", reference_minutes, hidden=512, layers=4,
                                  fourier_frequencies=0, far_field="point", alpha_min=0.0, rho_max=None,
                                  loss=LossWeights(overestimate_weight=1.0))
     result["reference_size"] = {"model": reference.config, **ref_train,
                                 "shells": evaluate_field(reference, mesh),
-                                "throughput": time_queries(reference, centre, radius, 0)}
+                                "throughput": time_queries(reference, centre, radius)}
     ours_vg = result["ours"]["throughput"]["100000"]["value_and_gradient"]["points_per_s"]
     ref_vg = result["reference_size"]["throughput"]["100000"]["value_and_gradient"]["points_per_s"]
     result["value_and_gradient_speedup_at_100k"] = ours_vg / ref_vg

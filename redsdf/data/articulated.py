@@ -20,6 +20,7 @@ import trimesh
 from tqdm.auto import tqdm
 
 from redsdf.data.dataset import PointDataset
+from redsdf.data.labels import signed_distance_gradient
 from redsdf.data.sampling import ROBOT_SAMPLING, SURFACE, SamplingConfig, sample_points
 from redsdf.errors import RedsdfError
 
@@ -40,13 +41,8 @@ class LinkDistance:
         """``(distance (N,), unit gradient (N, 3))`` at link-frame points ``local`` (N, 3)."""
         sq, face, closest = self.tree.squared_distance(self.vertices, self.faces, local)
         inside = igl.fast_winding_number(self.vertices, self.faces, local) > 0.5
-        sign = np.where(inside, -1.0, 1.0)
-        dist = np.sqrt(sq)
-        offset = local - closest
-        on_surface = dist < 1e-9
-        direction = np.where(on_surface[:, None], self.face_normals[face],
-                             offset / np.maximum(dist, 1e-300)[:, None] * sign[:, None])
-        return sign * dist, direction
+        signed = np.where(inside, -1.0, 1.0) * np.sqrt(sq)
+        return signed, signed_distance_gradient(local, closest, signed, self.face_normals[face])
 
 
 def union_signed_distance(links: list[LinkDistance], poses: np.ndarray, points: np.ndarray

@@ -17,6 +17,17 @@ from tqdm.auto import tqdm
 _CHUNK = 65536
 
 
+def signed_distance_gradient(points: np.ndarray, closest: np.ndarray, signed: np.ndarray,
+                             closest_face_normal: np.ndarray) -> np.ndarray:
+    """Unit gradient (N, 3) of a signed distance ``signed`` (N,) whose closest points are
+    ``closest`` (N, 3): away from the closest point outside, towards it inside, and the
+    closest face's normal (N, 3) for points on the surface (distance below 1e-9 m)."""
+    offset = points - closest
+    length = np.linalg.norm(offset, axis=1)
+    return np.where((length < 1e-9)[:, None], closest_face_normal,
+                    offset / np.maximum(length, 1e-300)[:, None] * np.sign(signed)[:, None])
+
+
 def exact_signed_distance(mesh: trimesh.Trimesh, points: np.ndarray, progress: bool = False,
                           desc: str = "labelling") -> tuple[np.ndarray, np.ndarray]:
     """Exact signed distance and its gradient direction at ``points``.
@@ -42,11 +53,6 @@ def exact_signed_distance(mesh: trimesh.Trimesh, points: np.ndarray, progress: b
         chunk = points[start:start + _CHUNK]
         s, face, closest, _ = igl.signed_distance(
             chunk, vertices, faces, sign_type=igl.SIGNED_DISTANCE_TYPE_WINDING_NUMBER)
-        offset = chunk - closest
-        length = np.linalg.norm(offset, axis=1)
-        on_surface = length < 1e-9
-        direction = np.where(on_surface[:, None], face_normals[face],
-                             offset / np.maximum(length, 1e-300)[:, None] * np.sign(s)[:, None])
         distance[start:start + _CHUNK] = s
-        normal[start:start + _CHUNK] = direction
+        normal[start:start + _CHUNK] = signed_distance_gradient(chunk, closest, s, face_normals[face])
     return distance, normal

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import torch
 
 from redsdf import RedsdfError
 from redsdf.cli import main
