@@ -8,7 +8,9 @@ forward kinematics, the constraint values and every Jacobian.
 
 Measured: the latency of one step at batch 1 and the time of one step for 1024 and 4096
 environments, side by side in the same run, with torch.set_num_threads(2); the torch steps are
-also timed on one thread (``torch_step_1_thread``), which is robust to a busy second core. The
+also timed on one thread (``torch_step_1_thread``), which is robust to a busy second core, and
+the same controller built with ``compile=True`` (torch.compile of the whole step) is timed beside
+the eager one (``torch_compiled_step``; its first call per batch size compiles, recorded apart). The
 1-minute load average before and after is recorded: other work on the machine inflates the
 2-thread numbers most. The NumPy baseline loops over the environments
 with an SVD per step, as the reference code does. Prints one JSON document, writes
@@ -42,7 +44,7 @@ AXES = np.array([[0, 0, 1], [0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, 1], [0, 1, 
 OFFSETS = np.array([[0, 0, 0.333], [0, 0, 0.0], [0, 0, 0.316], [0.0825, 0, 0.0],
                     [-0.0825, 0, 0.384], [0, 0, 0.0], [0.088, 0, 0.107]], dtype=float)
 # collision points: (link index, point in that link's frame)
-POINT_LINKS = np.array([2, 3, 4, 5, 6, 6])
+POINT_LINKS = [2, 3, 4, 5, 6, 6]
 POINT_LOCAL = np.array([[0, 0, 0.15], [0, 0, 0.0], [0, 0, 0.2], [0, 0, 0.0], [0, 0, 0.05], [0, 0, 0.15]], dtype=float)
 LOWER = np.array([-2.9, -1.76, -2.9, -3.07, -2.9, -0.02, -2.9])
 UPPER = np.array([2.9, 1.76, 2.9, -0.07, 2.9, 3.75, 2.9])
@@ -105,13 +107,13 @@ class ArmPoints:
         return pts[:, :, None], jac.transpose(-1, -2)[:, :, None]  # (B, 6, 1, 3), (B, 6, 1, 3, 7)
 
 
-def build_torch(dtype: torch.dtype) -> ATACOM:
+def build_torch(dtype: torch.dtype, compile: bool = False) -> ATACOM:
     arm = ArmPoints(dtype)
     fields = [Sphere(**SPHERE), Box(**BOX), Capsule(**CAPSULE), Plane(**PLANE)]
     distance = FieldConstraint(fields, lambda q: arm(q)[0], MARGIN, groups=6, state_dim=7, points_jacobian=arm)
     constraints = [JointLimits(LOWER, UPPER), distance]
     return ATACOM(constraints, ControlAffine.single_integrator(7), contraction=CONTRACTION, damping=DAMPING,
-                  slack="exp").to(dtype)
+                  slack="exp", compile=compile).to(dtype)
 
 
 # -- NumPy per-environment implementation (the reference code's structure) ---------------------
@@ -228,6 +230,8 @@ def main() -> None:
     load_before = os.getloadavg()
     dtype = torch.float32
     atacom = build_torch(dtype)
+    compiled = build_torch(dtype, compile=True)
+    compile_seconds = {}
     ref = NumpyATACOM()
     reps1 = 200 if args.quick else 2000
     batches = [1024, 4096]
@@ -257,12 +261,17 @@ def main() -> None:
     q1, an1 = s1[0].double().numpy(), a1[0].double().numpy()
     with torch.no_grad():
         ours1 = timed(lambda: atacom(s1, a1), reps1, 200)
+        t0 = time.perf_counter()
+        compiled(s1, a1)
+        compile_seconds["batch_1"] = time.perf_counter() - t0
+        compiled1 = timed(lambda: compiled(s1, a1), reps1, 200)
         eval1 = timed(lambda: atacom.constraints.evaluate(s1), reps1, 200)
     numpy1 = timed(lambda: ref.step(q1, an1), reps1, 50)
     numpy_eval1 = timed(lambda: ref.constraints(q1), reps1, 50)
     results = {
         "batch_1": {
             "torch_step": summary(ours1),
+            "torch_compiled_step": summary(compiled1),
             "torch_constraint_eval_only": summary(eval1),
             "numpy_step": summary(numpy1),
             "numpy_constraint_eval_only": summary(numpy_eval1),
@@ -275,12 +284,18 @@ def main() -> None:
         inputs[batch] = (sb, ab)
         with torch.no_grad():
             ours = timed(lambda: atacom(sb, ab), 5 if args.quick else 30, 3)
+            t0 = time.perf_counter()
+            compiled(sb, ab)
+            compile_seconds[f"batch_{batch}"] = time.perf_counter() - t0
+            ours_compiled = timed(lambda: compiled(sb, ab), 5 if args.quick else 30, 3)
         qn, an = sb.double().numpy(), ab.double().numpy()
         nump = timed(lambda: ref.batch_step(qn, an), 1 if args.quick else 2, 0)
         results[f"batch_{batch}"] = {
             "torch_step": summary(ours),
+            "torch_compiled_step": summary(ours_compiled),
             "numpy_step": summary(nump),
             "torch_env_steps_per_s": batch / statistics.median(ours),
+            "torch_compiled_env_steps_per_s": batch / statistics.median(ours_compiled),
             "numpy_env_steps_per_s": batch / statistics.median(nump),
         }
     # supplementary: the same torch steps on one thread (robust to a busy second core)
@@ -289,6 +304,8 @@ def main() -> None:
         reps = reps1 if batch == 1 else (5 if args.quick else 30)
         with torch.no_grad():
             results[f"batch_{batch}"]["torch_step_1_thread"] = summary(timed(lambda: atacom(sb, ab), reps, 3))
+            results[f"batch_{batch}"]["torch_compiled_step_1_thread"] = summary(
+                timed(lambda: compiled(sb, ab), reps, 3))
     torch.set_num_threads(THREADS)
 
     report = {
@@ -309,6 +326,8 @@ def main() -> None:
             "numpy": "per-environment loop, float64, SVD pseudo-inverse and null space, QR smooth basis",
             "contraction": CONTRACTION, "damping": DAMPING, "slack": "exp", "slack_beta": SLACK_BETA,
             "quick": args.quick,
+            "compiled": "ATACOM(..., compile=True): torch.compile (inductor, static shapes) of the whole step",
+            "compile_seconds_first_call": compile_seconds,
         },
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
                     "torch": torch.__version__, "numpy": np.__version__,
@@ -317,6 +336,9 @@ def main() -> None:
         "results": results,
         "speedup_vs_numpy": {
             key: val["numpy_step"]["median_ms"] / val["torch_step"]["median_ms"] for key, val in results.items()
+        },
+        "speedup_compiled_vs_numpy": {
+            key: val["numpy_step"]["median_ms"] / val["torch_compiled_step"]["median_ms"] for key, val in results.items()
         },
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -337,16 +359,17 @@ def plot(report: dict, path: Path) -> None:
     keys = list(res)
     batches = [int(k.split("_")[1]) for k in keys]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for impl, color in (("torch", "tab:blue"), ("numpy", "tab:orange")):
+    for impl, color in (("torch", "tab:blue"), ("torch_compiled", "tab:green"), ("numpy", "tab:orange")):
         ms = [res[k][f"{impl}_step"]["median_ms"] for k in keys]
         ax1.plot(batches, ms, "o-", color=color, label=f"{impl} (median)")
         ax2.plot(batches, [b / (m / 1e3) for b, m in zip(batches, ms)], "o-", color=color, label=impl)
         for b, m in zip(batches, ms):
             ax1.annotate(f"{m:.3g}", (b, m), textcoords="offset points", xytext=(4, 4), fontsize=8)
-    one = [res[k]["torch_step_1_thread"]["median_ms"] for k in keys]
-    ax1.plot(batches, one, "s--", color="tab:blue", alpha=0.5, label="torch, 1 thread")
-    ax2.plot(batches, [b / (m / 1e3) for b, m in zip(batches, one)], "s--", color="tab:blue", alpha=0.5,
-             label="torch, 1 thread")
+    for impl, color in (("torch", "tab:blue"), ("torch_compiled", "tab:green")):
+        one = [res[k][f"{impl}_step_1_thread"]["median_ms"] for k in keys]
+        ax1.plot(batches, one, "s--", color=color, alpha=0.5, label=f"{impl}, 1 thread")
+        ax2.plot(batches, [b / (m / 1e3) for b, m in zip(batches, one)], "s--", color=color, alpha=0.5,
+                 label=f"{impl}, 1 thread")
     for ax, label in ((ax1, "time per step (ms)"), (ax2, "environment steps / s")):
         ax.set_xscale("log")
         ax.set_yscale("log")

@@ -25,6 +25,7 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from redsdf._checks import inputs_checked
 from redsdf.constraints.base import Constraint, ConstraintSet, check_state
 from redsdf.constraints.dynamics import ControlAffine
 from redsdf.constraints.slack import Slack
@@ -77,13 +78,18 @@ class ATACOM(nn.Module):
         zeta_gain: ``γ`` (1/s) of ``ζ(k) = γ k`` for second-order systems.
         solve_dtype: dtype of the linear algebra (the output keeps the input dtype); float64
             by default because ``A(μ)`` spans many decades near the boundary. ``None``: input dtype.
+        compile: run the step through ``torch.compile`` (inductor, static shapes). The first call
+            for each batch size, dtype and device compiles (5-15 s on 2 CPU cores); later calls
+            run the whole step, constraints included, as a few fused kernels: about 4x faster
+            at batch 1 on a CPU (see ``benchmarks/atacom.py``). Needs a C++ compiler on CPU.
+            Constraints must then be written in traceable torch (the built-in ones are).
     """
 
     def __init__(self, constraints: Constraint | Sequence[Constraint], dynamics: ControlAffine, *,
                  equality: Constraint | Sequence[Constraint] | None = None, contraction: float = 1.0,
                  slack: Slack | str = "exp", damping: float = 1e-3, equality_eps: float = 1e-6,
                  control_limits: float | Sequence[float] | torch.Tensor | None = None,
-                 zeta_gain: float = 1.0, solve_dtype: torch.dtype | None = torch.float64):
+                 zeta_gain: float = 1.0, solve_dtype: torch.dtype | None = torch.float64, compile: bool = False):
         super().__init__()
         if not isinstance(dynamics, ControlAffine):
             raise RedsdfError("dynamics must be a ControlAffine: build it with ControlAffine(f, G, ...) or a helper")
@@ -115,6 +121,7 @@ class ATACOM(nn.Module):
         self.equality_eps = float(equality_eps)
         self.zeta_gain = float(zeta_gain)
         self.solve_dtype = solve_dtype
+        self._core = torch.compile(self._core_eager, dynamic=False) if compile else self._core_eager
         if control_limits is None:
             self.control_limits = None
         else:
@@ -202,7 +209,19 @@ class ATACOM(nn.Module):
 
     # -- public API -------------------------------------------------------------------------
     def _solve(self, s, a, z, z_dot, with_info: bool) -> tuple[torch.Tensor, ATACOMInfo | None]:
+        """Check the inputs, run the (possibly compiled) core with the inner value checks off,
+        then check the control it returns."""
         self._check(s, a, z, z_dot)
+        with inputs_checked():
+            out = self._core(s, a, z, z_dot, with_info)
+        if not torch.isfinite(out[0]).all():
+            raise RedsdfError("ATACOM computed a non-finite control from a finite state: a constraint, its points_fn "
+                              "or the dynamics returned NaN or inf; evaluate them at this state to find which")
+        return out[0], (ATACOMInfo(*out[1:]) if with_info else None)
+
+    def _core_eager(self, s, a, z, z_dot, with_info: bool) -> tuple[torch.Tensor, ...]:
+        """The control ``u`` and, if ``with_info``, the :class:`ATACOMInfo` fields, as a tuple of
+        tensors (no Python-side data checks, so ``torch.compile`` traces it as one graph)."""
         system, rhs, k, _, violation = self._system(s, z, z_dot)
         u_safe = system.particular(rhs)
         tangent = system.tangent(a.to(u_safe.dtype))
@@ -212,13 +231,12 @@ class ATACOM(nn.Module):
             tangent = tangent * scale.unsqueeze(-1)
         u = (u_safe + tangent).to(s.dtype)
         if not with_info:
-            return u, None
+            return (u,)
         if scale is None:
             scale = torch.ones_like(u_safe[:, 0])
             flag = torch.zeros_like(scale, dtype=torch.bool)
-        info = ATACOMInfo(k.to(s.dtype), violation.to(s.dtype), u_safe.to(s.dtype), tangent.to(s.dtype),
-                          scale.to(s.dtype), flag)
-        return u, info
+        return (u, k.to(s.dtype), violation.to(s.dtype), u_safe.to(s.dtype), tangent.to(s.dtype),
+                scale.to(s.dtype), flag)
 
     def control(self, s: torch.Tensor, a: torch.Tensor, z: torch.Tensor | None = None,
                 z_dot: torch.Tensor | None = None) -> tuple[torch.Tensor, ATACOMInfo]:

@@ -15,6 +15,7 @@ from typing import Callable, Sequence
 import torch
 from torch import nn
 
+from redsdf._checks import value_checks_enabled
 from redsdf.errors import RedsdfError
 
 
@@ -32,7 +33,8 @@ class ConstraintValue:
 
 
 def check_state(s: torch.Tensor, state_dim: int, name: str = "state s") -> None:
-    """Raise :class:`RedsdfError` unless ``s`` is a finite float tensor of shape ``(B, state_dim)``."""
+    """Raise :class:`RedsdfError` unless ``s`` is a finite float tensor of shape ``(B, state_dim)``
+    (the finiteness check is skipped inside :func:`redsdf._checks.inputs_checked`)."""
     if not isinstance(s, torch.Tensor):
         raise RedsdfError(f"{name} must be a torch.Tensor of shape (B, {state_dim}), got {type(s).__name__}")
     if s.ndim != 2 or s.shape[1] != state_dim:
@@ -43,7 +45,7 @@ def check_state(s: torch.Tensor, state_dim: int, name: str = "state s") -> None:
         )
     if not s.is_floating_point():
         raise RedsdfError(f"{name} must be a floating-point tensor, got {s.dtype}: convert it with .float()")
-    if not torch.isfinite(s).all():
+    if value_checks_enabled() and not torch.isfinite(s).all():
         raise RedsdfError(f"{name} contains NaN or inf: reset the environments whose state diverged")
 
 

@@ -10,16 +10,18 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from redsdf._checks import value_checks_enabled
 from redsdf.errors import RedsdfError
 
 
 def check_points(x: torch.Tensor, q: torch.Tensor | None = None, q_dim: int = 0) -> None:
-    """Raise :class:`RedsdfError` if ``x`` (or ``q``) has the wrong shape or is not finite."""
+    """Raise :class:`RedsdfError` if ``x`` (or ``q``) has the wrong shape or is not finite
+    (the finiteness check is skipped inside :func:`redsdf._checks.inputs_checked`)."""
     if not isinstance(x, torch.Tensor):
         raise RedsdfError(f"points must be a torch.Tensor of shape (..., 3), got {type(x).__name__}")
     if x.ndim == 0 or x.shape[-1] != 3:
         raise RedsdfError(f"points must have shape (..., 3), got {tuple(x.shape)}: put x, y, z in the last dimension")
-    if not torch.isfinite(x).all():
+    if value_checks_enabled() and not torch.isfinite(x).all():
         raise RedsdfError("points contain NaN or inf: filter them out before querying the field")
     if q_dim == 0:
         if q is not None and q.numel() > 0:
@@ -29,7 +31,7 @@ def check_points(x: torch.Tensor, q: torch.Tensor | None = None, q_dim: int = 0)
         raise RedsdfError(f"this field is articulated with {q_dim} joints: pass q of shape (..., {q_dim})")
     if q.ndim == 0 or q.shape[-1] != q_dim:
         raise RedsdfError(f"q must have shape (..., {q_dim}), got {tuple(q.shape)}")
-    if not torch.isfinite(q).all():
+    if value_checks_enabled() and not torch.isfinite(q).all():
         raise RedsdfError("configuration q contains NaN or inf: check the joint values")
 
 

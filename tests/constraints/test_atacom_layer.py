@@ -291,3 +291,30 @@ def test_bad_input_raises_clear_errors():
     moving = ATACOM(FunctionConstraint(lambda s, z: s - z, 2, 2, external_dim=2), ControlAffine.single_integrator(2))
     with pytest.raises(RedsdfError, match="pass z"):
         moving(s, a)
+
+
+def test_non_finite_constraint_output_is_reported():
+    """A constraint that returns NaN at a finite state: a clear error, not a NaN control."""
+    nan_constraint = FunctionConstraint(lambda s: (s.sum(-1, keepdim=True) - 10.0).sqrt(), 1, 2)
+    atacom = ATACOM(nan_constraint, ControlAffine.single_integrator(2))
+    with pytest.raises(RedsdfError, match="non-finite control"):
+        atacom(torch.zeros(1, 2, dtype=D), torch.zeros(1, 2, dtype=D))
+
+
+def test_compiled_step_matches_the_eager_step():
+    """``compile=True`` traces the whole step (constraints, slack, solve) and changes nothing."""
+    obstacle = FieldConstraint(Sphere((0.5, 0.0, 0.0), 0.2), lambda s: s[:, None, None, :], margin=0.05,
+                               groups=1, state_dim=3)
+    constraints = [obstacle, JointLimits([-1.0] * 3, [1.0] * 3)]
+    kwargs = dict(contraction=5.0, control_limits=2.0)
+    eager = ATACOM(constraints, ControlAffine.single_integrator(3), **kwargs)
+    compiled = ATACOM(constraints, ControlAffine.single_integrator(3), compile=True, **kwargs)
+    gen = torch.Generator().manual_seed(3)
+    s = torch.rand(8, 3, generator=gen) * 0.4 - 0.2
+    a = torch.randn(8, 3, generator=gen)
+    u_eager, info_eager = eager.control(s, a)
+    u_compiled, info_compiled = compiled.control(s, a)
+    assert torch.allclose(u_eager, u_compiled, atol=1e-6)
+    assert torch.allclose(info_eager.violation, info_compiled.violation, atol=1e-6)
+    with pytest.raises(RedsdfError, match="NaN"):
+        compiled(torch.full((8, 3), float("nan")), a)
