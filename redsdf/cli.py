@@ -1,4 +1,4 @@
-"""The `redsdf` command line: generate | train | eval | show.
+"""The `redsdf` command line: generate | train | eval | bench | show.
 
 Heavy imports happen inside each command, so `redsdf --help` is instant and only `train`
 imports Lightning. Problems the user can fix print one line and exit with status 2.
@@ -71,7 +71,7 @@ def cmd_train(args) -> int:
     from redsdf.training.losses import LossWeights
 
     devices = int(args.devices) if str(args.devices).isdigit() else args.devices
-    config = TrainConfig(max_minutes=args.max_minutes, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+    config = TrainConfig(model=args.model, max_minutes=args.max_minutes, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                          seed=args.seed, hidden=args.hidden, layers=args.layers,
                          fourier_frequencies=args.fourier_frequencies, far_field=args.far_field,
                          grid_levels=args.grid_levels, grid_max_resolution=args.grid_max_resolution,
@@ -128,6 +128,23 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_bench_extrapolation(args) -> int:
+    from redsdf.evaluation.extrapolation import BenchSettings, markdown_table, parse_objects, run_extrapolation
+
+    objects = parse_objects(args.objects)
+    if args.quick:
+        settings = BenchSettings.quick_run(objects, args.minutes, args.threads)
+    else:
+        minutes = BenchSettings.minutes if args.minutes is None else args.minutes
+        settings = BenchSettings(objects=objects, minutes=minutes, threads=args.threads)
+    results = run_extrapolation(settings, args.output_dir)
+    if args.json:
+        print(json.dumps(results))
+    else:
+        print(markdown_table(results, settings), end="")
+    return 0
+
+
 def cmd_show(args) -> int:
     if args.path.endswith((".h5", ".hdf5")):
         from redsdf.data.dataset import read_dataset
@@ -145,6 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     from redsdf.data.sampling import SamplingConfig as S
     from redsdf.training.config import TrainConfig
     from redsdf.training.losses import LossWeights
+    from redsdf.training.models import MODELS
 
     parser = argparse.ArgumentParser(prog="redsdf", description="Regularized deep signed distance fields for safe robot learning.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -170,8 +188,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate)
 
-    t = sub.add_parser("train", help="train a ReDSDF field on a dataset (Lightning)")
+    t = sub.add_parser("train", help="train a field (ReDSDF or a baseline) on a dataset (Lightning)")
     t.add_argument("data", help="dataset written by `redsdf generate`")
+    t.add_argument("--model", choices=list(MODELS), default=TrainConfig.model,
+                   help="redsdf (default), or a baseline: deepsdf, ecomann")
     t.add_argument("-o", "--output", required=True, help="field file to write (.pt)")
     t.add_argument("--max-minutes", type=float, default=TrainConfig.max_minutes, help=f"training time budget (default {TrainConfig.max_minutes})")
     t.add_argument("--epochs", type=int, default=None, help="epoch budget (an epoch = one pass worth of batches)")
@@ -179,9 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--run-dir", default=None, help="checkpoints and logs (default: OUTPUT_STEM_run next to the output)")
     t.add_argument("--seed", type=int, default=TrainConfig.seed)
     t.add_argument("--batch-size", type=int, default=TrainConfig.batch_size)
-    t.add_argument("--lr", type=float, default=TrainConfig.lr)
-    t.add_argument("--hidden", type=int, default=TrainConfig.hidden, help=f"trunk width (default {TrainConfig.hidden})")
-    t.add_argument("--layers", type=int, default=TrainConfig.layers, help=f"trunk depth (default {TrainConfig.layers})")
+    t.add_argument("--lr", type=float, default=None, help=f"learning rate (default per model: {_model_defaults('lr')})")
+    t.add_argument("--hidden", type=int, default=None, help=f"trunk width (default per model: {_model_defaults('hidden')})")
+    t.add_argument("--layers", type=int, default=None, help=f"trunk depth (default per model: {_model_defaults('layers')})")
     t.add_argument("--fourier-frequencies", type=int, default=TrainConfig.fourier_frequencies,
                    help=f"octaves of Fourier features (default {TrainConfig.fourier_frequencies})")
     t.add_argument("--grid-levels", type=int, default=TrainConfig.grid_levels,
@@ -189,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--grid-max-resolution", type=int, default=TrainConfig.grid_max_resolution,
                    help=f"cells along the longest side at the finest grid level (default {TrainConfig.grid_max_resolution})")
     t.add_argument("--grid-features", type=int, default=TrainConfig.grid_features, help="values per grid vertex")
-    t.add_argument("--far-field", choices=["box", "sphere", "point"], default=TrainConfig.far_field,
+    t.add_argument("--far-field", choices=["auto", "box", "sphere", "point", "links"], default=TrainConfig.far_field,
                    help="far prior: box (default, conservative), sphere (||x-c||-r), point (the paper's ||x-c||)")
     t.add_argument("--alpha-min", type=float, default=TrainConfig.alpha_min,
                    help=f"lower bound of the gate sharpness α, per bounding radius (default {TrainConfig.alpha_min})")
@@ -224,10 +244,35 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=12345)
     e.set_defaults(func=cmd_eval)
 
+    b = sub.add_parser("bench", help="benchmarks: each prints its results and writes them to --output-dir")
+    benchmarks = b.add_subparsers(dest="benchmark", required=True, metavar="BENCHMARK")
+    _add_bench_extrapolation(benchmarks)  # one _add_bench_NAME(benchmarks) per benchmark
+
     s = sub.add_parser("show", help="print the metadata of a dataset (.h5) or field file")
     s.add_argument("path")
     s.set_defaults(func=cmd_show)
     return parser
+
+
+def _model_defaults(key: str) -> str:
+    from redsdf.training.models import MODELS
+    return ", ".join(f"{name} {spec.defaults[key]}" for name, spec in MODELS.items())
+
+
+def _add_bench_extrapolation(benchmarks) -> None:
+    """`redsdf bench extrapolation`: ReDSDF against the baselines, same data, same budget."""
+    from redsdf.evaluation.extrapolation import OBJECTS, BenchSettings
+
+    x = benchmarks.add_parser("extrapolation", help="ReDSDF vs DeepSDF and ECoMaNN: accuracy per shell, far from the data")
+    x.add_argument("--objects", default=",".join(OBJECTS), help=f"comma-separated builtin objects (default {','.join(OBJECTS)})")
+    x.add_argument("--minutes", type=float, default=None,
+                   help=f"training budget per model and object (default {BenchSettings.minutes:g}; --quick: 1/3)")
+    x.add_argument("--quick", action="store_true", help="smoke run: tiny datasets, 20 s per model, 2000 test points per shell")
+    x.add_argument("--threads", type=int, default=BenchSettings.threads, help="torch CPU threads (default %(default)s)")
+    x.add_argument("--json", action="store_true", help="print the JSON document instead of the Markdown table")
+    x.add_argument("--output-dir", default="benchmarks/results",
+                   help="folder for extrapolation.json, .md and .png (must exist; default %(default)s)")
+    x.set_defaults(func=cmd_bench_extrapolation)
 
 
 def main(argv: list[str] | None = None) -> int:

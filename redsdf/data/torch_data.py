@@ -12,29 +12,40 @@ from redsdf.data.dataset import PointDataset
 
 @dataclass
 class PointTensors:
-    """Columns of a :class:`PointDataset` as float32 tensors; ``q`` (N, Q) is each point's configuration."""
+    """Columns of a :class:`PointDataset` as float32 tensors; ``q`` (N, Q) is each point's configuration.
+
+    For kinematic fields, ``pose_table`` (C, L, 3, 4) holds the link poses of each of the
+    dataset's configurations (computed once) and ``config`` (N,) each point's row in it;
+    batches then carry ``poses`` (B, L, 3, 4), so training runs no FK per step.
+    """
 
     points: torch.Tensor
     distance: torch.Tensor
     normal: torch.Tensor
     weight: torch.Tensor
     q: torch.Tensor
+    config: torch.Tensor | None = None
+    pose_table: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return len(self.points)
 
     def batch(self, index: torch.Tensor) -> dict[str, torch.Tensor]:
-        return {"points": self.points[index], "distance": self.distance[index], "normal": self.normal[index],
-                "weight": self.weight[index], "q": self.q[index]}
+        out = {"points": self.points[index], "distance": self.distance[index], "normal": self.normal[index],
+               "weight": self.weight[index], "q": self.q[index]}
+        if self.pose_table is not None:
+            out["poses"] = self.pose_table[self.config[index]]
+        return out
 
 
-def to_tensors(data: PointDataset, rows: np.ndarray) -> PointTensors:
-    """The ``rows`` of ``data`` as :class:`PointTensors`."""
+def to_tensors(data: PointDataset, rows: np.ndarray, pose_table: torch.Tensor | None = None) -> PointTensors:
+    """The ``rows`` of ``data`` as :class:`PointTensors` (with the link ``pose_table`` (C, L, 3, 4) if given)."""
     def f32(a):
         return torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)
     return PointTensors(points=f32(data.points[rows]), distance=f32(data.distance[rows]),
                         normal=f32(data.normal[rows]), weight=f32(data.weight[rows]),
-                        q=f32(data.configs[data.config_index[rows]]))
+                        q=f32(data.configs[data.config_index[rows]]),
+                        config=torch.as_tensor(data.config_index[rows], dtype=torch.long), pose_table=pose_table)
 
 
 def split_rows(data: PointDataset, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:

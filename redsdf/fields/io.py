@@ -16,12 +16,29 @@ from redsdf._atomic import atomic_path
 from redsdf._version import __version__
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
+from redsdf.fields.baselines import DeepSDF, ECoMaNN
 from redsdf.fields.redsdf import ReDSDF
 
 FORMAT = "redsdf-field"
 FORMAT_VERSION = 1
 #: field classes that can be saved; each has a ``config`` dict that its constructor accepts
-FIELD_CLASSES: dict[str, type[DistanceField]] = {"ReDSDF": ReDSDF}
+FIELD_CLASSES: dict[str, type[DistanceField]] = {"ReDSDF": ReDSDF, "DeepSDF": DeepSDF, "ECoMaNN": ECoMaNN}
+#: pretrained fields shipped as package data, loaded as ``load_field("builtin:NAME")``
+BUILTIN_FIELDS = ("table", "shelf", "panda", "human")
+BUILTIN_PREFIX = "builtin:"
+BUILTIN_DIR = Path(__file__).resolve().parent.parent / "assets" / "fields"
+
+
+def builtin_field_path(name: str) -> Path:
+    """The file of the pretrained field ``builtin:NAME``; raises if it is unknown or not made yet."""
+    if name not in BUILTIN_FIELDS:
+        raise RedsdfError(f"unknown pretrained field '{BUILTIN_PREFIX}{name}': choose one of "
+                          f"{', '.join(BUILTIN_PREFIX + n for n in BUILTIN_FIELDS)}")
+    path = BUILTIN_DIR / f"{name}.pt"
+    if not path.is_file():
+        raise RedsdfError(f"pretrained field '{BUILTIN_PREFIX}{name}' is missing ({path} not found): make it with "
+                          f"`python benchmarks/pretrained.py --only {name}` (commands in {BUILTIN_DIR / 'README.md'})")
+    return path
 
 
 def save_field(field: DistanceField, path: str | Path, metadata: dict | None = None) -> None:
@@ -56,7 +73,13 @@ def read_field_file(path: str | Path, map_location=None) -> dict:
 
 
 def load_field(path: str | Path, map_location=None) -> DistanceField:
-    """Load a field saved by :func:`save_field`, in eval mode, its metadata on ``.metadata``."""
+    """Load a field saved by :func:`save_field`, in eval mode, its metadata on ``.metadata``.
+
+    ``"builtin:NAME"`` (table, shelf, panda, human) loads the pretrained field shipped in
+    ``redsdf/assets/fields/NAME.pt``.
+    """
+    if isinstance(path, str) and path.startswith(BUILTIN_PREFIX):
+        path = builtin_field_path(path[len(BUILTIN_PREFIX):])
     payload = read_field_file(path, map_location)
     field = FIELD_CLASSES[payload["class"]](**payload["config"])
     try:

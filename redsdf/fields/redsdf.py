@@ -10,6 +10,13 @@ depend on x and q), and g is the far-field prior:
              object d tends to a lower bound, the safe direction for a constraint.
     "sphere" ||x - x_c|| - r, with r the bounding radius about x_c: also a lower bound, looser.
     "point"  ||x - x_c||, the paper's choice; it overestimates far away by up to about r.
+    "links"  (articulated objects) the minimum over links of the signed distance to each posed
+             link's oriented bounding box: a lower bound for each configuration q
+             (:mod:`redsdf.fields.kinematic`).
+
+An articulated field built with ``kinematics`` sees each point in the frame of every link
+(from forward kinematics at q) instead of the raw joint values: the distance depends on q only
+through the link poses, and this encoding says so.
 
 The gate is bounded, α ≥ alpha_min and ρ ≤ rho_max, so beyond rho_max the prior takes over
 at a guaranteed rate whatever the network learned; the network's input is pulled back onto a
@@ -33,9 +40,10 @@ from torch import nn
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.fields.encoding import FourierFeatures, GridFeatures
+from redsdf.fields.kinematic import LinkFrames
 from redsdf.fields.primitives import Box
 
-FAR_FIELDS = ("box", "sphere", "point")
+FAR_FIELDS = ("box", "sphere", "point", "links")
 
 
 class ReDSDF(DistanceField):
@@ -48,7 +56,7 @@ class ReDSDF(DistanceField):
         q_dim: number of configuration variables (0 for a rigid object).
         hidden, layers: width and number of hidden layers of the trunk.
         fourier_frequencies: octaves of Fourier features of the normalised x (0 disables them).
-        far_field: "box" | "sphere" | "point", see the module docstring.
+        far_field: "box" | "sphere" | "point" | "links", see the module docstring.
         rho_init, alpha_init: initial gate radius (in units of r) and sharpness (per unit of r).
         alpha_min, rho_max: bounds on the gate (per unit of r, units of r; None: unbounded ρ).
             With both, σ ≥ sigmoid(alpha_min (||x - x_c|| / r - rho_max)): beyond rho_max the
@@ -58,6 +66,9 @@ class ReDSDF(DistanceField):
             grid_max_resolution cells along the longest side at the finest level,
             grid_features values per vertex, grid_bounds ((3,), (3,)) the world box (m) the
             grids cover (default: the cube of half-side r about x_c).
+        kinematics: for articulated objects, the :class:`LinkFrames` arguments (robot, links and
+            per-link boxes, see :func:`redsdf.fields.kinematic.link_boxes`): the network's input
+            is then the Fourier features of x in every link's frame, without the raw q.
     """
 
     def __init__(self, centre: Sequence[float], bounding_radius: float,
@@ -67,7 +78,8 @@ class ReDSDF(DistanceField):
                  far_field: str = "box", rho_init: float = 1.0, alpha_init: float = 10.0,
                  alpha_min: float = 8.0, rho_max: float | None = 1.6,
                  input_clip: float = 2.0, grid_levels: int = 0, grid_max_resolution: int = 128,
-                 grid_features: int = 4, grid_bounds: Sequence[Sequence[float]] | None = None):
+                 grid_features: int = 4, grid_bounds: Sequence[Sequence[float]] | None = None,
+                 kinematics: dict | None = None):
         super().__init__()
         if far_field not in FAR_FIELDS:
             raise RedsdfError(f"unknown far_field '{far_field}': choose one of {', '.join(FAR_FIELDS)}")
@@ -75,6 +87,10 @@ class ReDSDF(DistanceField):
             raise RedsdfError(f"bounding_radius must be positive, got {bounding_radius}")
         if far_field == "box" and (box_center is None or box_half_extents is None):
             raise RedsdfError("far_field='box' needs box_center and box_half_extents (the oriented bounding box)")
+        if kinematics is not None and grid_levels:
+            raise RedsdfError("feature grids cover a fixed box of space: use them without kinematics (grid_levels=0)")
+        if far_field == "links" and kinematics is None:
+            raise RedsdfError("far_field='links' needs the kinematics of an articulated object: train on a robot dataset")
         self.config = {
             "centre": [float(c) for c in centre], "bounding_radius": float(bounding_radius),
             "box_center": None if box_center is None else [float(c) for c in box_center],
@@ -87,6 +103,7 @@ class ReDSDF(DistanceField):
             "grid_levels": int(grid_levels), "grid_max_resolution": int(grid_max_resolution),
             "grid_features": int(grid_features),
             "grid_bounds": None if grid_bounds is None else [[float(v) for v in corner] for corner in grid_bounds],
+            "kinematics": None if kinematics is None else dict(kinematics),
         }
         self.input_clip = float(input_clip)
         self.alpha_min, self.rho_max = float(alpha_min), (None if rho_max is None else float(rho_max))
@@ -98,7 +115,9 @@ class ReDSDF(DistanceField):
                         None if box_rotation is None else torch.tensor(box_rotation, dtype=torch.float32))
                     if far_field == "box" else None)
         self.features = FourierFeatures(fourier_frequencies)
-        width_in = self.features.out_dim(3) + self.q_dim
+        self.links = None if kinematics is None else LinkFrames(**kinematics)
+        width_in = (self.features.out_dim(3) + self.q_dim if self.links is None
+                    else self.features.out_dim(3 * len(self.links.links)))
         self.grid = None
         if grid_levels:
             lower, upper = ((torch.tensor(grid_bounds, dtype=torch.float32) - self.centre) / self.radius
@@ -125,33 +144,54 @@ class ReDSDF(DistanceField):
         """The feature-grid tables (trained with a larger learning rate), empty without grids."""
         return [] if self.grid is None else list(self.grid.parameters())
 
-    def far_prior(self, x: torch.Tensor) -> torch.Tensor:
-        """The far-field prior g(x) (...) in metres."""
+    def link_poses(self, q: torch.Tensor) -> torch.Tensor:
+        """World-to-link transforms ``(..., L, 3, 4)`` at configurations ``q`` ``(..., Q)`` (kinematic fields)."""
+        if self.links is None:
+            raise RedsdfError("this field has no kinematics: only fields trained on robot datasets have link poses")
+        return self.links.poses(q)
+
+    def far_prior(self, x: torch.Tensor, local: torch.Tensor | None = None) -> torch.Tensor:
+        """The far-field prior g(x) (...) in metres (``local``: x in the link frames, for "links")."""
+        if self.far_field == "links":
+            return self.links.box_prior(local)
         if self.far_field == "box":
             return self.box.distance(x)
         r = torch.linalg.vector_norm(x - self.centre.to(x), dim=-1)
         return r - self.radius if self.far_field == "sphere" else r
 
-    def components(self, x: torch.Tensor, q: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def _clip(self, v: torch.Tensor) -> torch.Tensor:
+        """Pull vectors ``v`` (..., 3) (units of r) back onto the ball of radius input_clip."""
+        return v * (self.input_clip / torch.linalg.vector_norm(v, dim=-1, keepdim=True).clamp(min=self.input_clip))
+
+    def components(self, x: torch.Tensor, q: torch.Tensor | None = None,
+                   poses: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """All parts of the model at ``x`` (..., 3), each (...): the distance d, the network's f,
-        the prior g (m), the gate σ, its sharpness α (1/m) and radius ρ (m)."""
+        the prior g (m), the gate σ, its sharpness α (1/m) and radius ρ (m).
+
+        Kinematic fields accept precomputed ``poses`` (``link_poses(q)``, broadcastable to x's
+        leading dimensions) in place of q; training passes them to skip the FK per step."""
         local = (x - self.centre.to(x)) / self.radius
         local_norm = torch.linalg.vector_norm(local, dim=-1, keepdim=True)
         # the network sees x pulled back onto a ball of radius input_clip (units of r): f stays
         # bounded far away, so (1 - σ) f vanishes there and d tends to the prior g
-        clipped = local * (self.input_clip / local_norm.clamp(min=self.input_clip))
-        h = self.features(clipped)
-        if self.grid is not None:
-            h = torch.cat([h, self.grid(clipped)], dim=-1)
-        if self.q_dim:
-            h = torch.cat([h, q.to(x).expand(*x.shape[:-1], self.q_dim)], dim=-1)
+        link_local = None
+        if self.links is not None:
+            link_local = LinkFrames.local(x, self.link_poses(q) if poses is None else poses)
+            h = self.features(self._clip(link_local / self.radius).flatten(-2))
+        else:
+            clipped = self._clip(local)
+            h = self.features(clipped)
+            if self.grid is not None:
+                h = torch.cat([h, self.grid(clipped)], dim=-1)
+            if self.q_dim:
+                h = torch.cat([h, q.to(x).expand(*x.shape[:-1], self.q_dim)], dim=-1)
         h = self.trunk(h)
         raw_alpha, raw_rho = self.gate_head(h).unbind(-1)
         alpha = (self.alpha_min + nn.functional.softplus(raw_alpha)) / self.radius
         rho_unit = nn.functional.softplus(raw_rho) if self.rho_max is None else self.rho_max * torch.sigmoid(raw_rho)
         rho = rho_unit * self.radius
         sigma = torch.sigmoid(alpha * (local_norm.squeeze(-1) * self.radius - rho))
-        g = self.far_prior(x)
+        g = self.far_prior(x, link_local)
         f = self.distance_head(h).squeeze(-1) * self.radius
         d = (1.0 - sigma) * f + sigma * g
         return {"d": d, "f": f, "g": g, "sigma": sigma, "alpha": alpha, "rho": rho}

@@ -1,4 +1,4 @@
-"""`redsdf train`: fit a ReDSDF field to a dataset with Lightning, then save the field file.
+"""`redsdf train`: fit a field of any registered model to a dataset with Lightning, save the field file.
 
 A run keeps its checkpoints and logs in a run folder (default: next to the output, named
 ``<output stem>_run``): ``checkpoints/last.ckpt`` is what ``resume=True`` continues from,
@@ -18,7 +18,6 @@ from dataclasses import asdict
 from pathlib import Path
 
 import lightning as L
-import numpy as np
 import torch
 from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
@@ -27,9 +26,10 @@ from redsdf._atomic import check_output_path
 from redsdf.data.dataset import PointDataset, read_dataset
 from redsdf.data.torch_data import RandomBatches, SequentialBatches, split_rows, to_tensors
 from redsdf.errors import RedsdfError
+from redsdf.fields.base import DistanceField
 from redsdf.fields.io import save_field
-from redsdf.fields.redsdf import ReDSDF
 from redsdf.training.config import TrainConfig
+from redsdf.training.models import make_loss, model_spec
 from redsdf.training.module import FieldModule
 
 
@@ -42,22 +42,18 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def build_field(data: PointDataset, config: TrainConfig) -> ReDSDF:
-    """A fresh ReDSDF sized to the dataset's object (centre, radius, oriented box).
+def build_field(data: PointDataset, config: TrainConfig) -> DistanceField:
+    """A fresh field of ``config.model`` sized to the dataset's object (see :mod:`redsdf.training.models`)."""
+    return model_spec(config.model).build(data, config)
 
-    Feature grids, if any, cover the axis-aligned bounds of the oriented box grown by
-    ``config.grid_padding`` metres.
-    """
-    a = data.attrs
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(a["box_half_extents"])
-    world = corners @ np.asarray(a["box_rotation"]).T + np.asarray(a["box_center"])
-    grid_bounds = [(world.min(0) - config.grid_padding).tolist(), (world.max(0) + config.grid_padding).tolist()]
-    return ReDSDF(a["centre"], a["bounding_radius"], a["box_center"], a["box_half_extents"], a["box_rotation"],
-                  q_dim=data.q_dim, hidden=config.hidden, layers=config.layers,
-                  fourier_frequencies=config.fourier_frequencies, far_field=config.far_field,
-                  alpha_min=config.alpha_min, rho_max=config.rho_max,
-                  grid_levels=config.grid_levels, grid_max_resolution=config.grid_max_resolution,
-                  grid_features=config.grid_features, grid_bounds=grid_bounds)
+
+def _pose_table(field: DistanceField, data: PointDataset) -> torch.Tensor | None:
+    """Link poses (C, L, 3, 4) of each dataset configuration for a kinematic field (FK once, not
+    in every training step); None for other fields."""
+    if getattr(field, "links", None) is None:
+        return None
+    with torch.no_grad():
+        return field.link_poses(torch.as_tensor(data.configs, dtype=torch.float32))
 
 
 def default_run_dir(output: Path) -> Path:
@@ -80,13 +76,14 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
         raise RedsdfError(f"dataset '{dataset_path}' is too small to split off validation points: generate more points")
     L.seed_everything(config.seed, verbose=False)
     field_model = build_field(data, config)
-    train_set = RandomBatches(to_tensors(data, train_rows), config.batch_size, config.seed)
+    train_set = RandomBatches(to_tensors(data, train_rows, _pose_table(field_model, data)), config.batch_size,
+                              config.seed)
     val_set = SequentialBatches(to_tensors(data, val_rows), 65536)
     steps_per_epoch = len(train_set)
     max_steps = config.epochs * steps_per_epoch if config.epochs else None
     max_seconds = config.max_minutes * 60 if config.max_minutes else None
-    module = FieldModule(field_model, lr=config.lr, gate_lr_factor=config.gate_lr_factor,
-                         grid_lr_factor=config.grid_lr_factor, weights=config.loss,
+    module = FieldModule(field_model, make_loss(config), lr=config.lr, gate_lr_factor=config.gate_lr_factor,
+                         grid_lr_factor=config.grid_lr_factor,
                          max_steps=max_steps, max_seconds=max_seconds)
     best = ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best", monitor="val/mae_mm", mode="min",
                            save_top_k=1, save_last=True, enable_version_counter=False)
@@ -120,7 +117,7 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
         "object": str(data.attrs["source"]), "source_hash": str(data.attrs["source_hash"]),
         "centre": list(data.attrs["centre"]), "bounding_radius": float(data.attrs["bounding_radius"]),
         "training_data": str(Path(dataset_path).name), "training_data_sha256": file_sha256(Path(dataset_path)),
-        "train": {**{k: v for k, v in asdict(config).items() if k != "loss"}, "loss": config.loss.as_dict(),
+        "train": {**{k: v for k, v in asdict(config).items() if k != "loss"}, "loss": model_spec(config.model).loss_settings(config).as_dict(),
                   "steps": int(trainer.global_step), "wall_seconds_this_run": wall_seconds,
                   "best_val_mae_mm": float(best.best_model_score) if best.best_model_score is not None else None},
     }

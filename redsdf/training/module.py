@@ -1,37 +1,44 @@
-"""The LightningModule that fits a ReDSDF field to labelled points."""
+"""The LightningModule that fits a learned field (any model of the registry) to labelled points."""
 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import lightning as L
 import torch
 
-from redsdf.fields.redsdf import ReDSDF
-from redsdf.training.losses import LossWeights, redsdf_loss
+from redsdf.fields.base import DistanceField
 
 
 class FieldModule(L.LightningModule):
-    """Trains ``field`` with the ReDSDF loss, Adam and a cosine learning-rate decay.
+    """Trains ``field`` with its model's ``loss``, Adam and a cosine learning-rate decay.
 
-    The decay follows whichever budget runs out first: ``max_steps`` or ``max_seconds`` of
-    training time (kept across resumes by Lightning's Timer). The α/ρ head learns
+    ``loss(batch, field) -> dict`` returns "loss" and its terms (see
+    :mod:`redsdf.training.models`). The decay follows whichever budget runs out first:
+    ``max_steps`` or ``max_seconds`` of training time (kept across resumes by Lightning's
+    Timer). A field's α/ρ head (``gate_parameters()``, if it has one) learns
     ``gate_lr_factor`` times faster than the trunk (at the trunk's rate the gate barely moves),
-    the feature grids ``grid_lr_factor`` times faster (each table entry sees few points).
+    its feature grids (``grid_parameters()``) ``grid_lr_factor`` times faster (each table entry
+    sees few points).
     """
 
-    def __init__(self, field: ReDSDF, lr: float = 2e-3, gate_lr_factor: float = 10.0, grid_lr_factor: float = 10.0,
-                 weights: LossWeights = LossWeights(), max_steps: int | None = None,
-                 max_seconds: float | None = None, final_lr_fraction: float = 0.01):
+    def __init__(self, field: DistanceField, loss: Callable[[dict, DistanceField], dict[str, torch.Tensor]],
+                 lr: float = 2e-3, gate_lr_factor: float = 10.0, grid_lr_factor: float = 10.0,
+                 max_steps: int | None = None, max_seconds: float | None = None, final_lr_fraction: float = 0.01):
         super().__init__()
         self.field = field
+        self.loss_fn = loss
         self.lr = lr
         self.lr_factors = (1.0, gate_lr_factor, grid_lr_factor)
-        self.weights = weights
         self.max_steps, self.max_seconds, self.final_lr_fraction = max_steps, max_seconds, final_lr_fraction
 
+    def _parameters_of(self, method: str) -> list[torch.nn.Parameter]:
+        """``field.<method>()``, or no parameters for a field without that method."""
+        return list(getattr(self.field, method)()) if hasattr(self.field, method) else []
+
     def configure_optimizers(self):
-        gate, grid = self.field.gate_parameters(), self.field.grid_parameters()
+        gate, grid = self._parameters_of("gate_parameters"), self._parameters_of("grid_parameters")
         special = {id(p) for p in gate + grid}
         trunk = [p for p in self.field.parameters() if id(p) not in special]
         groups = [(trunk, 1.0), (gate, self.lr_factors[1]), (grid, self.lr_factors[2])]
@@ -55,19 +62,14 @@ class FieldModule(L.LightningModule):
             group["lr"] = self.lr * factor * scale
 
     def training_step(self, batch, batch_idx):
-        x = batch["points"].requires_grad_(True)
-        q = batch["q"] if self.field.q_dim else None
-        parts = self.field.components(x, q)
-        (grad,) = torch.autograd.grad(parts["d"].sum(), x, create_graph=True)
-        terms = redsdf_loss(parts["d"], grad, parts["rho"], batch["distance"], batch["normal"], batch["weight"],
-                            self.field.radius, self.weights)
+        terms = self.loss_fn(batch, self.field)
         self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()}, prog_bar=False, on_step=True, on_epoch=False)
         self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], on_step=True, on_epoch=False)
         return terms["loss"]
 
     def validation_step(self, batch, batch_idx):
         q = batch["q"] if self.field.q_dim else None
-        pred = self.field.components(batch["points"], q)["d"]
+        pred = self.field.distance(batch["points"], q)
         err = (pred - batch["distance"]).abs()
         near = batch["distance"].abs() < 0.05
         self.log("val/mae_mm", err.mean() * 1000, prog_bar=True, batch_size=len(err), sync_dist=True)

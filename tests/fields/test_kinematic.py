@@ -1,0 +1,80 @@
+"""Kinematic (link-frame) ReDSDF fields of a robot: the link-box prior, poses, gradients, files."""
+
+import numpy as np
+import pytest
+import torch
+
+from redsdf import RedsdfError, load_field, save_field
+from redsdf.data.articulated import PosedRobot, union_signed_distance
+from redsdf.fields.kinematic import LinkFrames, link_boxes
+from redsdf.fields.redsdf import ReDSDF
+
+
+
+@pytest.fixture(scope="module")
+def panda():
+    from redsdf.kinematics import load_robot
+    return load_robot("panda_arm")
+
+
+@pytest.fixture(scope="module")
+def field(panda):
+    torch.manual_seed(0)
+    return ReDSDF([0.0, 0.0, 0.5], 1.0, q_dim=panda.num_joints, hidden=32, layers=2, far_field="links",
+                  kinematics={"robot": "panda_arm", **link_boxes(panda)})
+
+
+def test_link_box_prior_is_a_lower_bound_of_the_exact_distance(panda, field):
+    posed = PosedRobot.of(panda)
+    rng = np.random.default_rng(0)
+    for q in panda.sample_configurations(3, generator=torch.Generator().manual_seed(1), dtype=torch.float64):
+        x = rng.uniform(-1.2, 1.2, (3000, 3)) + [0.0, 0.0, 0.5]
+        exact, _ = union_signed_distance(posed.links, posed.poses(panda, q), x)
+        prior = field.components(torch.tensor(x, dtype=torch.float32), q.float())["g"].detach().numpy()
+        outside = prior > 0
+        assert outside.mean() > 0.9
+        assert (prior[outside] <= exact[outside] + 1e-4).all()
+        far = exact > 0.3  # far from the arm the boxes are tight: within 10 cm
+        assert np.median(exact[far] - prior[far]) < 0.1
+
+
+def test_precomputed_poses_give_the_same_field(panda, field):
+    q = panda.sample_configurations(4, generator=torch.Generator().manual_seed(2))
+    x = torch.rand(4, 50, 3) - 0.5
+    by_q = field(x, q[:, None, :])
+    by_poses = field.components(x, poses=field.link_poses(q)[:, None])["d"]
+    assert by_q.shape == (4, 50)
+    assert torch.allclose(by_q, by_poses, atol=1e-6)
+
+
+def test_gradient_matches_finite_differences(panda, field):
+    q = panda.sample_configurations(1, generator=torch.Generator().manual_seed(3))[0]
+    field64 = ReDSDF(**field.config).double()
+    field64.load_state_dict(field.state_dict())
+    x = torch.tensor([[0.3, 0.1, 0.6], [-0.2, 0.4, 0.2], [2.0, -1.0, 1.5]], dtype=torch.float64)
+    _, grad = field64.distance_and_gradient(x, q.double())
+    eps = 1e-6
+    fd = torch.stack([(field64(x + eps * e, q.double()) - field64(x - eps * e, q.double())) / (2 * eps)
+                      for e in torch.eye(3, dtype=torch.float64)], dim=-1)
+    assert torch.allclose(grad, fd, atol=1e-6)
+
+
+def test_kinematic_field_round_trips_through_a_file(tmp_path, panda, field):
+    path = tmp_path / "panda.pt"
+    save_field(field, path, {"object": "panda_arm"})
+    loaded = load_field(path)
+    q = panda.sample_configurations(2, generator=torch.Generator().manual_seed(4))
+    x = torch.rand(2, 10, 3)
+    assert torch.equal(field(x, q[:, None]), loaded(x, q[:, None]))
+
+
+def test_unknown_links_or_robot_are_clear_errors(panda):
+    boxes = link_boxes(panda)
+    wrong = LinkFrames("panda_arm", ["no_such_link"] + boxes["links"][1:], boxes["box_centers"],
+                       boxes["box_half_extents"], boxes["box_rotations"])
+    with pytest.raises(RedsdfError, match="no links"):
+        wrong.poses(torch.zeros(1, 7))
+    with pytest.raises(RedsdfError, match="neither a named model"):
+        LinkFrames("not_a_robot", **boxes).poses(torch.zeros(1, 7))
+    with pytest.raises(RedsdfError, match="needs the kinematics"):
+        ReDSDF([0.0, 0.0, 0.0], 1.0, far_field="links")

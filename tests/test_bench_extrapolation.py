@@ -1,0 +1,48 @@
+"""`redsdf bench extrapolation`: end to end with --quick on one object, and its bad input."""
+
+import json
+
+import pytest
+
+from redsdf.cli import main
+from redsdf.evaluation.shells import SHELLS
+from redsdf.training.models import MODELS
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+
+def test_quick_benchmark_writes_json_markdown_and_plot(tmp_path, capsys):
+    code = main(["bench", "extrapolation", "--quick", "--objects", "table", "--minutes", "0.02", "--threads", "1",
+                 "--json", "--output-dir", str(tmp_path)])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    results = json.loads(out.out)  # exactly one JSON document on stdout, progress on stderr
+    assert "[extrapolation] table: training deepsdf" in out.err
+    assert json.loads((tmp_path / "extrapolation.json").read_text()) == results
+    assert set(results) == {"table"} and set(results["table"]) == set(MODELS)
+    for model, r in results["table"].items():
+        assert set(r) == {*SHELLS, "train_seconds", "steps", "throughput_pps"}, model
+        for shell in SHELLS:
+            assert set(r[shell]) == {"n", "mae_mm", "p95_mm", "max_mm", "over_1cm_frac"} and r[shell]["n"] == 2000
+        assert r["steps"] > 0 and 0 < r["train_seconds"] < 60 and r["throughput_pps"] > 0
+    assert results["table"]["redsdf"]["beyond"]["over_1cm_frac"] == 0.0  # the box prior never overestimates
+    table = (tmp_path / "extrapolation.md").read_text()
+    assert all(f"| table | {model} |" in table for model in MODELS)
+    assert (tmp_path / "extrapolation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--objects", "panda"], "object 'panda' is not supported by the extrapolation benchmark yet"),
+    (["--objects", "table,sofa"], "unknown object 'sofa': choose from table, shelf"),
+    (["--minutes", "0"], "--minutes must be positive"),
+])
+def test_bad_input_fails_with_one_line_before_any_work(tmp_path, capsys, argv, message):
+    code = main(["bench", "extrapolation", "--output-dir", str(tmp_path), *argv])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and message in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_missing_output_folder_is_refused(tmp_path, capsys):
+    assert main(["bench", "extrapolation", "--quick", "--output-dir", str(tmp_path / "nope")]) == 2
+    assert "does not exist" in capsys.readouterr().err
