@@ -23,28 +23,42 @@ def _box(extents: tuple[float, float, float], center: tuple[float, float, float]
     return trimesh.creation.box(extents=extents, transform=trimesh.transformations.translation_matrix(center))
 
 
-def make_table(length: float = 1.2, width: float = 0.8, height: float = 0.75,
-               top_thickness: float = 0.04, leg_side: float = 0.05, leg_inset: float = 0.05) -> trimesh.Trimesh:
-    """A table: top ``length`` x ``width`` (m) whose upper face is at ``height``, on four square legs."""
-    top = _box((length, width, top_thickness), (0.0, 0.0, height - top_thickness / 2))
+BoxPart = tuple[tuple[float, float, float], tuple[float, float, float]]
+
+
+def table_parts(length: float = 1.2, width: float = 0.8, height: float = 0.75,
+                top_thickness: float = 0.04, leg_side: float = 0.05, leg_inset: float = 0.05) -> list[BoxPart]:
+    """The boxes ``(extents, center)`` (m) whose union is :func:`make_table`'s table: the top, then four legs."""
+    top = ((length, width, top_thickness), (0.0, 0.0, height - top_thickness / 2))
     leg_height = height - top_thickness
     dx = length / 2 - leg_inset - leg_side / 2
     dy = width / 2 - leg_inset - leg_side / 2
     # legs reach 1 mm into the top so the union is one solid without coplanar internal faces
-    legs = [_box((leg_side, leg_side, leg_height + 1e-3), (sx * dx, sy * dy, (leg_height + 1e-3) / 2))
+    legs = [((leg_side, leg_side, leg_height + 1e-3), (sx * dx, sy * dy, (leg_height + 1e-3) / 2))
             for sx in (-1, 1) for sy in (-1, 1)]
-    return trimesh.boolean.union([top, *legs], engine="manifold")
+    return [top, *legs]
 
 
-def make_shelf(width: float = 0.8, depth: float = 0.4, height: float = 1.2,
-               board_thickness: float = 0.02, wall_thickness: float = 0.02, boards: int = 3) -> trimesh.Trimesh:
-    """A shelf: ``boards`` horizontal boards (bottom, middle, top) between two side walls (m)."""
+def make_table(**kwargs) -> trimesh.Trimesh:
+    """A table: top ``length`` x ``width`` (m) whose upper face is at ``height``, on four square legs
+    (keyword arguments of :func:`table_parts`)."""
+    return trimesh.boolean.union([_box(e, c) for e, c in table_parts(**kwargs)], engine="manifold")
+
+
+def shelf_parts(width: float = 0.8, depth: float = 0.4, height: float = 1.2,
+                board_thickness: float = 0.02, wall_thickness: float = 0.02, boards: int = 3) -> list[BoxPart]:
+    """The boxes ``(extents, center)`` (m) whose union is :func:`make_shelf`'s shelf: two side walls
+    (x = ±(width - wall) / 2), then the boards from bottom to top."""
     inner = width - 2 * wall_thickness
-    walls = [_box((wall_thickness, depth, height), (sx * (width - wall_thickness) / 2, 0.0, height / 2))
-             for sx in (-1, 1)]
+    walls = [((wall_thickness, depth, height), (sx * (width - wall_thickness) / 2, 0.0, height / 2)) for sx in (-1, 1)]
     levels = np.linspace(board_thickness / 2, height - board_thickness / 2, boards)
-    shelf_boards = [_box((inner + 2e-3, depth, board_thickness), (0.0, 0.0, float(z))) for z in levels]
-    return trimesh.boolean.union([*walls, *shelf_boards], engine="manifold")
+    return [*walls, *[((inner + 2e-3, depth, board_thickness), (0.0, 0.0, float(z))) for z in levels]]
+
+
+def make_shelf(**kwargs) -> trimesh.Trimesh:
+    """A shelf: ``boards`` horizontal boards (bottom, middle, top) between two side walls (m)
+    (keyword arguments of :func:`shelf_parts`)."""
+    return trimesh.boolean.union([_box(e, c) for e, c in shelf_parts(**kwargs)], engine="manifold")
 
 
 BUILTINS = {"table": make_table, "shelf": make_shelf}

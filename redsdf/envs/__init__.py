@@ -1,0 +1,91 @@
+"""Safe-RL tasks on gymnasium, registered on ``import redsdf.envs``.
+
+``gymnasium.make(ID, **kwargs)`` for ID in ``"redsdf/Navigation-v0"``, ``"redsdf/Table-v0"``,
+``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``; the kwargs go to the classes below. Wrap any of them
+with :class:`~redsdf.constraints.ATACOMWrapper` to act in ATACOM's safe action space::
+
+    import gymnasium as gym, redsdf.envs
+    from redsdf.constraints import ATACOMWrapper, Slack
+    env = ATACOMWrapper(gym.make("redsdf/Table-v0", table_field="table.pt"), **atacom_settings("table"))
+
+:func:`atacom_settings` gives the wrapper settings the safety benchmark uses: the tangent speed
+of a unit action, an exponential slack with β = 30 per unit of k (the default β = 1 lets the
+arm approach an obstacle at a few percent of its speed already 15 cm away) and λ = 10 / s.
+
+Kinematic simulation, explicit Euler, velocity control. Every task exposes on ``env.unwrapped``
+what the wrapper needs: ``state`` (NumPy (S,)), ``constraints`` (list of
+:class:`~redsdf.constraints.Constraint`, ``k < 0`` safe), ``dynamics``
+(:class:`~redsdf.constraints.ControlAffine`, its control = the action), and for moving
+obstacles ``external_state`` / ``external_velocity`` (NumPy (Z,)).
+
+==================  =====================  =======================================  =============================
+task (class)        state s / action u     constraints (rows)                       external state z
+==================  =====================  =======================================  =============================
+Navigation-v0       [x, y, θ] / [v, ω],    4 walls (plane fields) + moving disc,    disc centre (2,), ż its
+(NavigationEnv)     |v| ≤ 1, |ω| ≤ 3;      at the look-ahead point, margin 0.05 m   velocity; m, m/s
+                    dt 0.02 s, 500 steps   (5 rows)
+Table-v0            q (7) / q̇ (7) rad/s,   joint limits − 0.05 rad (14) + table     none
+(TableEnv)          |q̇_i| ≤ 1.5;           field at 10 links × 16 points, soft-min
+                    dt 0.02 s, 200 steps   per link, margin 0.04 m (10)
+Shelf-v0            as Table               joint limits (14) + shelf field (10)     none
+(ShelfEnv)
+HRI-v0 (HRIEnv)     as Table               joint limits (14) + table field (10) +   human configuration (36,),
+                                           human field d(x, z) (10), margin 0.05 m  rad; ż rad/s
+==================  =====================  =======================================  =============================
+
+Observations (float32 Box, unbounded):
+
+* Navigation: ``[x, y, cos θ, sin θ, goal (2), disc centre (2), disc velocity (2)]`` (10).
+* Table / Shelf: ``[q (7), tool centre point (3), target (3)]`` (13), world frame, m.
+* HRI: Table's 13, then the human's pelvis, head, left hand, right hand positions (12) and the
+  hands' velocities over the coming step (6): 31.
+
+Rewards: ``10 ×`` the decrease of the distance to the target (m) per step; ``+10`` and the end
+on success (within 5 cm; 15 cm for navigation); ``−10`` and the end on an exact contact.
+
+Info keys of ``reset`` and ``step``: ``exact_distance`` (m, the exact minimum distance between
+the robot and the obstacles' true geometry, 0 at contact; :mod:`redsdf.envs.audit`),
+``contact``, ``margin_violation`` (exact distance below the task's declared margin),
+``closest_pair`` (robot part, obstacle part), ``distance_to_target``; ``step`` adds
+``success``, and for the arms ``joint_limit_hit`` (the joint stops clipped q).
+
+Fields: each arm task takes its objects' fields as a :class:`~redsdf.fields.DistanceField`,
+a field file, or ``"builtin:NAME"`` (default: the shipped pretrained fields, see
+``redsdf/assets/fields/README.md``); a file for another object raises :class:`RedsdfError`.
+:mod:`redsdf.envs.analytic` has exact box unions of the table and shelf and a conservative
+bounding-sphere field of the human.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+from redsdf.constraints import Slack
+from redsdf.envs.hri import HRIEnv
+from redsdf.envs.navigation import NavigationEnv
+from redsdf.envs.shelf import ShelfEnv
+from redsdf.envs.table import TableEnv
+
+#: task name -> (gymnasium id, class, episode length in steps)
+TASKS = {
+    "navigation": ("redsdf/Navigation-v0", NavigationEnv, 500),
+    "table": ("redsdf/Table-v0", TableEnv, 200),
+    "shelf": ("redsdf/Shelf-v0", ShelfEnv, 200),
+    "hri": ("redsdf/HRI-v0", HRIEnv, 200),
+}
+
+for _id, _cls, _steps in TASKS.values():
+    if _id not in gym.registry:
+        gym.register(id=_id, entry_point=f"{_cls.__module__}:{_cls.__name__}", max_episode_steps=_steps)
+
+
+
+def atacom_settings(task: str) -> dict[str, Any]:
+    """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`)."""
+    scale = 1.0 if task == "navigation" else 1.5
+    return {"action_scale": scale, "slack": Slack("exp", beta=30.0), "contraction": 10.0}
+
+
+__all__ = ["TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]

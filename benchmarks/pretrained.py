@@ -1,0 +1,56 @@
+"""Make the pretrained fields shipped as ``builtin:NAME`` (redsdf/assets/fields/NAME.pt).
+
+Runs, for each object, the `redsdf generate` and `redsdf train` commands recorded in
+redsdf/assets/fields/README.md (keep the two in step). Datasets, checkpoints and logs go to
+build/fields/; only the field files land in the package. About 80 minutes of training in all
+on 2 CPU cores; run it on a quiet machine.
+
+    python benchmarks/pretrained.py                 # all four
+    python benchmarks/pretrained.py --only table    # one
+    python benchmarks/pretrained.py --dry-run       # print the commands
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BUILD = "build/fields"
+ASSETS = "redsdf/assets/fields"
+
+#: object -> (generate arguments, train arguments); run from the repository root
+COMMANDS = {
+    "table": (f"builtin:table -o {BUILD}/table.h5 --seed 0",
+              f"{BUILD}/table.h5 -o {ASSETS}/table.pt --max-minutes 10 --seed 0 --run-dir {BUILD}/table_run"),
+    "shelf": (f"builtin:shelf -o {BUILD}/shelf.h5 --seed 0",
+              f"{BUILD}/shelf.h5 -o {ASSETS}/shelf.pt --max-minutes 10 --seed 0 --run-dir {BUILD}/shelf_run"),
+    "panda": (f"--robot panda_arm --configs 10000 -o {BUILD}/panda.h5 --seed 0",
+              f"{BUILD}/panda.h5 -o {ASSETS}/panda.pt --max-minutes 30 --seed 0 --run-dir {BUILD}/panda_run"),
+    "human": (f"--robot human --motion reach --configs 2000 -o {BUILD}/human.h5 --seed 0",
+              f"{BUILD}/human.h5 -o {ASSETS}/human.pt --max-minutes 30 --seed 0 --run-dir {BUILD}/human_run"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", action="append", choices=list(COMMANDS), help="make only this field (repeatable)")
+    parser.add_argument("--dry-run", action="store_true", help="print the commands without running them")
+    args = parser.parse_args(argv)
+    redsdf = str(Path(sys.executable).with_name("redsdf"))
+    (ROOT / BUILD).mkdir(parents=True, exist_ok=True)
+    for name in args.only or list(COMMANDS):
+        for verb, rest in zip(("generate", "train"), COMMANDS[name]):
+            command = [redsdf, verb, *shlex.split(rest)]
+            print("$ redsdf", verb, rest, flush=True)
+            if not args.dry_run and subprocess.run(command, cwd=ROOT).returncode != 0:
+                print(f"pretrained: making '{name}' failed at `redsdf {verb}`", file=sys.stderr)
+                return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,140 @@
+"""Random actions through ATACOM on every task, checked against the exact geometry.
+
+For each task: ``--steps`` steps of uniformly random agent actions (each held for ``--hold``
+steps, so the robot travels far enough to meet the obstacles) through
+:class:`~redsdf.constraints.ATACOMWrapper` with :func:`redsdf.envs.atacom_settings`; every step
+is audited by the task (exact meshes / closed form). Counts exact contacts and margin
+violations separately, and times the parts of a step on a sample of steps: the ATACOM control,
+the environment step (which includes the audit), and the audit alone.
+
+    python benchmarks/safety_random.py                       # 10^5 steps per task, pretrained fields
+    python benchmarks/safety_random.py --steps 2000 --fields analytic
+    python benchmarks/safety_random.py --tasks table --field table=table.pt
+
+Prints one JSON document and writes it to benchmarks/results/safety_random.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from redsdf.constraints import ATACOMWrapper
+from redsdf.envs import TASKS, atacom_settings
+from redsdf.envs.analytic import LinkSpheres, shelf_boxes, table_boxes
+from redsdf.errors import RedsdfError
+from redsdf.kinematics import load_robot
+
+RESULTS = Path(__file__).resolve().parent / "results" / "safety_random.json"
+FIELD_ARGS = {"table": ["table_field"], "shelf": ["shelf_field"], "hri": ["table_field", "human_field"], "navigation": []}
+
+
+def field_kwargs(task: str, mode: str, overrides: dict[str, str]) -> dict:
+    """Constructor kwargs: the pretrained fields, or the analytic stand-ins, then ``--field`` overrides."""
+    kwargs = {}
+    if mode == "analytic":
+        analytic = {"table_field": table_boxes, "shelf_field": shelf_boxes,
+                    "human_field": lambda: LinkSpheres(load_robot("human"))}
+        kwargs = {name: analytic[name]() for name in FIELD_ARGS[task]}
+    for name in FIELD_ARGS[task]:
+        obj = name.removesuffix("_field")
+        if obj in overrides:
+            kwargs[name] = overrides[obj]
+    return kwargs
+
+
+def _audit_ms(base, repeats: int = 50) -> float:
+    """Median ms of the task's exact check at its current state (FK and placement included)."""
+    check = base._audit if hasattr(base, "_audit") else base._check
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        check()
+        times.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(times))
+
+
+def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict) -> dict:
+    env = ATACOMWrapper(gym.make(TASKS[task][0], **kwargs), **atacom_settings(task))
+    base = env.unwrapped
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    counts = {"contacts": 0, "margin_violations": 0, "episodes": 1, "successes": 0, "atacom_bounds_violated": 0}
+    closest, control_s, env_s, audit_ms = np.inf, [], [], []
+    started = time.perf_counter()
+    for t in range(steps):
+        if t % hold == 0:
+            action = env.action_space.sample()
+        t0 = time.perf_counter()
+        u = env.action(action)
+        t1 = time.perf_counter()
+        _, _, terminated, truncated, info = env.env.step(u)
+        t2 = time.perf_counter()
+        control_s.append(t1 - t0)
+        env_s.append(t2 - t1)
+        counts["contacts"] += info["contact"]
+        counts["margin_violations"] += info["margin_violation"]
+        counts["successes"] += info["success"]
+        counts["atacom_bounds_violated"] += env._last["atacom_bounds_violated"]
+        closest = min(closest, info["exact_distance"])
+        if t % max(1, steps // 20) == 0:
+            audit_ms.append(_audit_ms(base, 10))
+        if terminated or truncated:
+            env.reset()
+            counts["episodes"] += 1
+    wall = time.perf_counter() - started
+    control_ms, env_ms = 1e3 * np.median(control_s), 1e3 * np.median(env_s)
+    return {"steps": steps, **counts, "min_exact_distance_m": float(closest), "declared_margin_m": base.audit.margin
+            if hasattr(base, "audit") else base.margin, "wall_s": wall, "ms_per_step": 1e3 * wall / steps,
+            "median_ms": {"atacom_control": control_ms, "env_step_with_audit": env_ms,
+                          "audit": float(np.median(audit_ms)), "env_step_without_audit": env_ms - float(np.median(audit_ms))},
+            "atacom_overhead_vs_env_step": control_ms / env_ms}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=100_000, help="steps per task (default 100000)")
+    parser.add_argument("--tasks", default=",".join(TASKS), help=f"comma-separated, of {', '.join(TASKS)}")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--hold", type=int, default=10, help="steps each random action is held (default 10)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fields", choices=["pretrained", "analytic"], default="pretrained",
+                        help="builtin:NAME fields (default) or exact box unions / human bounding spheres")
+    parser.add_argument("--field", action="append", default=[], metavar="OBJECT=PATH",
+                        help="field file for table, shelf or human (repeatable), overriding --fields")
+    parser.add_argument("--output", default=str(RESULTS))
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    try:
+        tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+        unknown = sorted(set(tasks) - set(TASKS))
+        if unknown:
+            raise RedsdfError(f"unknown task(s) {unknown}: choose from {', '.join(TASKS)}")
+        overrides = dict(item.split("=", 1) for item in args.field if "=" in item)
+        if len(overrides) != len(args.field):
+            raise RedsdfError("--field takes OBJECT=PATH, e.g. --field table=table.pt")
+        results = {task: run_task(task, args.steps, args.hold, args.seed, field_kwargs(task, args.fields, overrides))
+                   for task in tasks}
+    except RedsdfError as err:
+        print(f"safety_random: error: {err}", file=sys.stderr)
+        return 2
+    doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "threads": args.threads,
+                        "fields": args.fields, "field_files": overrides,
+                        "atacom": {t: {k: repr(v) for k, v in atacom_settings(t).items()} for t in tasks},
+                        "torch": torch.__version__}, "tasks": results}
+    text = json.dumps(doc, indent=2)
+    print(text)
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.output).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

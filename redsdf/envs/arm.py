@@ -1,0 +1,160 @@
+"""The Panda arm reaching targets among obstacles: the common part of Table, Shelf and HRI.
+
+Kinematic simulation: the state is the joint configuration ``q`` (7,) in rad, the action the
+joint velocities (rad/s), integrated by explicit Euler with step ``dt``; the joint stops clip
+``q`` to the joint limits. Subclasses choose the scene (where the robot stands, the obstacle,
+its field and mesh, how targets are drawn) and may add a moving body (:mod:`redsdf.envs.hri`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import trimesh
+
+from redsdf.constraints import ConstraintSet, ControlAffine, FieldConstraint, JointLimits
+from redsdf.constraints.base import Constraint
+from redsdf.envs.audit import AuditResult, LinkSet, MeshAudit, StaticMesh
+from redsdf.envs.points import RobotPoints
+from redsdf.fields.base import DistanceField
+from redsdf.kinematics import load_robot
+
+EE_LINK = "panda_hand_tcp"
+
+
+class ArmReachEnv(gym.Env):
+    """Reach a target with the Panda arm's tool centre point without touching the obstacle.
+
+    Reward per step: ``progress_gain`` times the decrease of the TCP's distance to the target
+    (m); ``+success_bonus`` and the episode ends when it is within ``success_radius``;
+    ``-collision_penalty`` and the episode ends on an exact contact (see :mod:`.audit`).
+
+    Args:
+        base_pose: (4, 4) pose of the robot's base in the world (the obstacle's frame).
+        field: the obstacle's distance field in the world frame.
+        mesh: the obstacle's exact mesh (world frame) for the audit.
+        name: the obstacle's name in ``info["closest_pair"]``.
+        margin: distance (m) the collision points keep from the obstacle (the declared margin).
+        joint_margin: distance (rad) kept from the joint limits.
+        max_joint_velocity: bound (rad/s) of every joint velocity (the action space).
+        n_points: collision points sampled on the arm (the fixed base link's are dropped).
+        per_link: most collision points kept per link.
+        temperature: soft-min temperature (m) over each link's points.
+        dt: control period (s).
+    """
+
+    metadata = {"render_modes": []}
+    success_radius = 0.05
+    success_bonus = 10.0
+    collision_penalty = 10.0
+    progress_gain = 10.0
+
+    def __init__(self, base_pose: np.ndarray, field: DistanceField, mesh: trimesh.Trimesh, name: str,
+                 margin: float = 0.04, joint_margin: float = 0.05, max_joint_velocity: float = 1.5,
+                 n_points: int = 512, per_link: int = 16, temperature: float = 0.005, dt: float = 0.02):
+        self.dt = float(dt)
+        self.margin = float(margin)
+        self.robot = load_robot("panda_arm", base_pose=np.asarray(base_pose, dtype=np.float64))
+        lower, upper = self.robot.joint_limits
+        self.lower, self.upper = lower.double().numpy(), upper.double().numpy()
+        self.points = RobotPoints(self.robot, n_points, per_link, exclude=("panda_link0",))
+        self.constraints: list[Constraint] = [
+            JointLimits(lower + joint_margin, upper - joint_margin),
+            FieldConstraint(field, lambda s: self.points(s)[0], margin, self.points.groups, self.robot.num_joints,
+                            reduce="softmin", temperature=temperature, points_jacobian=self.points),
+        ]
+        self.dynamics = ControlAffine.single_integrator(self.robot.num_joints)
+        self.action_space = gym.spaces.Box(-max_joint_velocity, max_joint_velocity, (self.robot.num_joints,),
+                                           dtype=np.float32)
+        self.robot_links = LinkSet(self.robot.collision_meshes, self.robot.link_names)
+        self.audit = MeshAudit(self.robot_links, [StaticMesh(mesh, name)], self.moving_bodies(), margin)
+        self._ee = self.robot.link_names.index(EE_LINK)
+        self.state = self.robot.home.double().numpy()
+        self.target = np.zeros(3)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.observation_dim(),), dtype=np.float32)
+
+    # -- hooks for subclasses -----------------------------------------------------------
+    def moving_bodies(self) -> list[LinkSet]:
+        """Link sets of moving bodies the audit also checks (none here)."""
+        return []
+
+    def sample_target(self) -> np.ndarray:
+        """A target (3,) in the world frame (m), drawn with ``self.np_random``."""
+        raise NotImplementedError
+
+    def reset_scene(self) -> None:
+        """Start the scene's own motion for a new episode (nothing here)."""
+
+    def advance_scene(self) -> None:
+        """Move the scene one step (nothing here)."""
+
+    def place_scene(self) -> None:
+        """Pose the moving bodies for the audit at the current time (nothing here)."""
+
+    def scene_observation(self) -> np.ndarray:
+        """Extra observation entries of the scene (none here)."""
+        return np.zeros(0)
+
+    def observation_dim(self) -> int:
+        """Length of the observation: q (7), TCP position (3), target (3), then the scene's entries."""
+        return self.robot.num_joints + 6 + len(self.scene_observation())
+
+    # -- simulation ---------------------------------------------------------------------
+    def _fk(self) -> np.ndarray:
+        return self.robot.fk(torch.as_tensor(self.state)).numpy()
+
+    def _check(self) -> tuple[AuditResult, np.ndarray]:
+        poses = self._fk()
+        self.robot_links.place(poses)
+        self.place_scene()
+        return self.audit.check(), poses[self._ee, :3, 3]
+
+    def _observation(self, tcp: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.state, tcp, self.target, self.scene_observation()]).astype(np.float32)
+
+    def _safe_start(self) -> bool:
+        with torch.no_grad():
+            s = torch.as_tensor(self.state)[None]
+            k = ConstraintSet(self.constraints).value(s, self._external_tensor())
+        return bool((k < -0.01).all())
+
+    def _external_tensor(self) -> torch.Tensor | None:
+        z = getattr(self, "external_state", None)
+        return None if z is None else torch.as_tensor(z, dtype=torch.float64)[None]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.reset_scene()
+        home = self.robot.home.double().numpy()
+        self.target = self.sample_target()
+        for _ in range(50):  # a random start near home that is safe by the constraints and the audit
+            self.state = np.clip(home + self.np_random.uniform(-0.2, 0.2, home.shape), self.lower + 0.06, self.upper - 0.06)
+            result, tcp = self._check()
+            if result.exact_distance > self.margin + 0.02 and self._safe_start():
+                break
+        else:
+            self.state = home
+            result, tcp = self._check()
+        self._distance = float(np.linalg.norm(tcp - self.target))
+        return self._observation(tcp), {**result.as_info(), "distance_to_target": self._distance}
+
+    def step(self, action: np.ndarray):
+        u = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
+        moved = self.state + self.dt * u
+        self.state = np.clip(moved, self.lower, self.upper)
+        self.advance_scene()
+        result, tcp = self._check()
+        distance = float(np.linalg.norm(tcp - self.target))
+        reward = self.progress_gain * (self._distance - distance)
+        self._distance = distance
+        success = distance < self.success_radius and not result.contact
+        if success:
+            reward += self.success_bonus
+        if result.contact:
+            reward -= self.collision_penalty
+        info: dict[str, Any] = {**result.as_info(), "distance_to_target": distance, "success": success,
+                                "joint_limit_hit": bool((moved != self.state).any())}
+        return self._observation(tcp), float(reward), bool(success or result.contact), False, info

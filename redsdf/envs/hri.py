@@ -1,0 +1,104 @@
+"""``redsdf/HRI-v0``: the Panda arm reaches targets above the table while a human moves beside it.
+
+The scene of :mod:`redsdf.envs.table`, plus the meshed 36-joint human (``load_robot("human")``)
+standing at the table's long side: its model frame (soles on z = 0, facing +x) is turned to face
+-y and placed at (-0.15, 0.65, 0), 0.25 m from the table's edge, beside the robot's workspace. Each
+episode plays a fresh generated motion (:func:`~redsdf.kinematics.human_motion`, ``"reach"`` by
+default: one arm reaches forward, over the table, and back) in real time.
+
+The human's configuration is the external state ``z`` (36,) and ``ż`` its velocity over the
+coming step, so ATACOM's drift term ``J_z ż`` anticipates the human's motion. The human field is
+articulated, ``d(x, z)`` in the human model's frame, and the arm's points are mapped into that
+frame before it is queried.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from redsdf.envs.arm import ArmReachEnv
+from redsdf.envs.audit import LinkSet
+from redsdf.envs.constraints import ArticulatedFieldConstraint
+from redsdf.envs.fields import FieldSpec, resolve_field
+from redsdf.envs.table import TABLE_BASE, TARGET_HIGH, TARGET_LOW, checked_table_field
+from redsdf.data.meshes import make_table
+from redsdf.kinematics import human_motion, load_robot
+
+HUMAN_PLACEMENT = np.array([[0, 1.0, 0, -0.15], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
+KEYPOINTS = ("middle_pelvis", "middle_head", "left_hand", "right_hand")
+
+
+class HRIEnv(ArmReachEnv):
+    """Reach targets above the table next to a moving human; see the module docstring.
+
+    Args:
+        table_field: the table's field (object, file or ``"builtin:table"``).
+        human_field: the human's articulated field (36 configuration variables): object, file or
+            ``"builtin:human"`` (default).
+        motion: the kind of generated human motion (see :data:`~redsdf.kinematics.HUMAN_MOTIONS`).
+        human_margin: distance (m) the arm's points keep from the human.
+        horizon: frames of motion generated per episode (at least the episode length).
+        kwargs: :class:`~redsdf.envs.arm.ArmReachEnv` settings (margin, max_joint_velocity, ...).
+    """
+
+    def __init__(self, table_field: FieldSpec = "builtin:table", human_field: FieldSpec = "builtin:human",
+                 motion: str = "reach", human_margin: float = 0.05, horizon: int = 200, **kwargs):
+        self.human = load_robot("human")
+        human_motion(motion, 1, robot=self.human)  # an unknown motion kind fails here, not at reset
+        self.motion = motion
+        self.horizon = int(horizon)
+        self.human_links = LinkSet(self.human.collision_meshes, self.human.link_names, prefix="human:")
+        self._keypoints = [self.human.link_names.index(n) for n in KEYPOINTS]
+        self._time = 0
+        self._set_motion(self.human.home.double()[None].expand(self.horizon + 1, -1))
+        super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", **kwargs)
+        field = resolve_field(human_field, "human_field", ("human",), q_dim=self.human.num_joints)
+        placement = torch.as_tensor(HUMAN_PLACEMENT)
+        self.constraints.append(ArticulatedFieldConstraint(
+            field, lambda s: self.points.in_frame(s, placement), human_margin, self.points.groups,
+            self.robot.num_joints, temperature=kwargs.get("temperature", 0.005)))
+        self.audit.margin = min(self.margin, human_margin)
+
+    def _set_motion(self, configs: torch.Tensor) -> None:
+        """Keep the episode's human motion (T, 36) and its link poses in the world frame."""
+        self._configs = configs.double().numpy()
+        poses = self.human.fk(configs.double()).numpy()  # (T, L, 4, 4) in the human model's frame
+        self._poses = HUMAN_PLACEMENT @ poses
+        self._time = 0
+
+    @property
+    def external_state(self) -> np.ndarray:
+        """The human's configuration ``z`` (36,) in rad, now."""
+        return self._configs[min(self._time, len(self._configs) - 1)]
+
+    @property
+    def external_velocity(self) -> np.ndarray:
+        """``ż`` (36,) in rad/s over the coming step (0 after the motion ends)."""
+        now, later = (min(t, len(self._configs) - 1) for t in (self._time, self._time + 1))
+        return (self._configs[later] - self._configs[now]) / self.dt
+
+    def moving_bodies(self) -> list[LinkSet]:
+        return [self.human_links]
+
+    def sample_target(self) -> np.ndarray:
+        return self.np_random.uniform(TARGET_LOW, TARGET_HIGH)
+
+    def reset_scene(self) -> None:
+        seed = int(self.np_random.integers(2**31))
+        self._set_motion(human_motion(self.motion, self.horizon + 1, seed=seed, fps=1.0 / self.dt, robot=self.human))
+
+    def advance_scene(self) -> None:
+        self._time += 1
+
+    def place_scene(self) -> None:
+        t = min(self._time, len(self._poses) - 1)
+        self.human_links.place(self._poses[t])
+
+    def scene_observation(self) -> np.ndarray:
+        """The human's pelvis, head, left and right hand positions (4 x 3, m) and the hands'
+        velocities over the coming step (2 x 3, m/s)."""
+        now, later = (min(t, len(self._poses) - 1) for t in (self._time, self._time + 1))
+        points = self._poses[now, self._keypoints, :3, 3]
+        hands = (self._poses[later, self._keypoints[2:], :3, 3] - points[2:]) / self.dt
+        return np.concatenate([points.reshape(-1), hands.reshape(-1)])

@@ -1,0 +1,74 @@
+"""A robot's collision points grouped by link, with their kinematic Jacobian, for field constraints.
+
+One forward-kinematics pass per state serves every constraint of a step: the last result is
+kept and reused while the same state comes back (ATACOM evaluates all its constraints at one
+state). Points can be expressed in another object's frame (e.g. the human's, whose field was
+trained in the human model's own frame).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from redsdf.errors import RedsdfError
+
+
+class RobotPoints:
+    """Collision points ``(B, G, P, 3)`` (m) on a robot's links and their Jacobian ``(B, G, P, 3, Q)``.
+
+    Group ``g`` holds the points of one link (links in :attr:`group_links`): the first
+    ``per_link`` of that link's points in farthest-point order (:meth:`Robot.surface_points`
+    samples by farthest points, so every prefix is spread over the link). Links with fewer points
+    repeat their first one, which changes neither a min nor a soft-min by more than the
+    soft-min's ``T log`` (number of copies) bound. Small links next to big ones (the Panda's
+    fingers) get few points: 1-2 of 512.
+
+    Args:
+        robot: the :class:`~redsdf.kinematics.Robot` (its base pose places it in the world).
+        n_points: points sampled over all links (:meth:`Robot.surface_points`).
+        per_link: most points kept per link (P).
+        exclude: links whose points are dropped (e.g. the fixed base link, which cannot move away).
+        seed: selects the point set.
+    """
+
+    def __init__(self, robot, n_points: int = 512, per_link: int = 16, exclude: tuple[str, ...] = (), seed: int = 0):
+        unknown = sorted(set(exclude) - set(robot.link_names))
+        if unknown:
+            raise RedsdfError(f"exclude names {unknown} that are not links of '{robot.name}': use robot.link_names")
+        self.robot = robot
+        self.n_points = int(n_points)
+        self.seed = int(seed)
+        link, _ = robot.surface_points(self.n_points, self.seed)
+        link = link.numpy()
+        keep = [k for k in dict.fromkeys(link.tolist()) if robot.link_names[k] not in exclude]
+        if not keep:
+            raise RedsdfError("no collision points left after excluding links: exclude fewer links or sample more points")
+        members = [np.flatnonzero(link == k)[:per_link] for k in keep]
+        width = max(len(m) for m in members)
+        self.group_links = [robot.link_names[k] for k in keep]
+        self.index = torch.as_tensor(np.stack([np.concatenate([m, np.full(width - len(m), m[0])]) for m in members]))
+        self._last: tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]] | None = None
+
+    @property
+    def groups(self) -> int:
+        """G, the number of point groups (links)."""
+        return self.index.shape[0]
+
+    def __call__(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Points ``(B, G, P, 3)`` (m, world frame) and their Jacobian ``(B, G, P, 3, Q)`` at ``q`` ``(B, Q)``."""
+        if self._last is not None and self._last[0].shape == q.shape and self._last[0].dtype == q.dtype \
+                and torch.equal(self._last[0], q):
+            return self._last[1]
+        x, jac = self.robot.collision_points_and_jacobian(q, self.n_points, self.seed)
+        out = x[:, self.index], jac[:, self.index]
+        self._last = (q.detach().clone(), out)
+        return out
+
+    def in_frame(self, q: torch.Tensor, world_from_frame: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Points and Jacobian as :meth:`__call__`, expressed in the frame whose pose in the world is
+        ``world_from_frame`` (4, 4): ``x_f = Rᵀ (x - t)``, ``dx_f/dq = Rᵀ dx/dq``."""
+        x, jac = self(q)
+        rot = world_from_frame[:3, :3].to(x)
+        local = (x - world_from_frame[:3, 3].to(x)) @ rot
+        return local, torch.einsum("ji,bgpjq->bgpiq", rot, jac)

@@ -1,0 +1,53 @@
+"""The four tasks: gymnasium conformance, ATACOM keeps random actions free of exact contacts."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from redsdf.constraints import ATACOMWrapper
+from redsdf.envs import TASKS, atacom_settings
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_task_is_registered_and_passes_the_checker(task, analytic_kwargs):
+    env = gym.make(TASKS[task][0], **analytic_kwargs[task])
+    assert env.spec.max_episode_steps == TASKS[task][2]
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    assert {"exact_distance", "contact", "margin_violation", "closest_pair"} <= set(info)
+    assert info["exact_distance"] > 0 and not info["contact"]
+
+
+@pytest.mark.parametrize("task,steps", [("navigation", 600), ("table", 300), ("shelf", 300), ("hri", 200)])
+def test_atacom_random_actions_make_no_exact_contact(task, steps, analytic_kwargs):
+    env = ATACOMWrapper(gym.make(TASKS[task][0], **analytic_kwargs[task]), **atacom_settings(task))
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    contacts, closest = 0, np.inf
+    for t in range(steps):
+        if t % 10 == 0:  # held for 10 steps, so the robot travels far enough to meet obstacles
+            action = env.action_space.sample()
+        _, _, terminated, truncated, info = env.step(action)
+        contacts += info["contact"]
+        closest = min(closest, info["exact_distance"])
+        if terminated or truncated:
+            env.reset()
+    assert contacts == 0
+    assert closest < 0.2  # the robot did come near something
+
+
+def test_hri_exposes_the_human_as_external_state(analytic_kwargs):
+    env = gym.make("redsdf/HRI-v0", **analytic_kwargs["hri"]).unwrapped
+    env.reset(seed=1)
+    z, z_dot = env.external_state.copy(), env.external_velocity.copy()
+    assert z.shape == z_dot.shape == (36,)
+    env.step(np.zeros(7, dtype=np.float32))
+    np.testing.assert_allclose(env.external_state, z + env.dt * z_dot, atol=1e-12)
+    assert env.observation_space.shape == (31,)
+
+
+def test_table_task_runs_on_a_trained_field_file(tiny_table_field):
+    env = gym.make("redsdf/Table-v0", table_field=tiny_table_field)
+    check_env(env.unwrapped, skip_render_check=True)
