@@ -85,7 +85,7 @@ def bench_object(name: str, minutes: float, reference_minutes: float, workdir: P
               "ours": {"model": ours.config, **ours_train, "shells": evaluate_field(ours, mesh),
                        "throughput": time_queries(ours, centre, radius)}}
     reference, ref_train = train(data_path, workdir / f"{name}_ref.pt", reference_minutes, hidden=512, layers=4,
-                                 fourier_frequencies=0, far_field="point", alpha_min=0.0, rho_max=None,
+                                 fourier_frequencies=0, far_field="point", alpha_min=0.0, rho_min=0.0, rho_max=None,
                                  loss=LossWeights(overestimate_weight=1.0))
     result["reference_size"] = {"model": reference.config, **ref_train,
                                 "shells": evaluate_field(reference, mesh),

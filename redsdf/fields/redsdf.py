@@ -18,7 +18,7 @@ An articulated field built with ``kinematics`` sees each point in the frame of e
 (from forward kinematics at q) instead of the raw joint values: the distance depends on q only
 through the link poses, and this encoding says so.
 
-The gate is bounded, α ≥ alpha_min and ρ ≤ rho_max, so beyond rho_max the prior takes over
+The gate is bounded, α ≥ alpha_min and rho_min ≤ ρ ≤ rho_max, so beyond rho_max the prior takes over
 at a guaranteed rate whatever the network learned; the network's input is pulled back onto a
 ball about x_c, so f stays bounded and (1 - σ) f vanishes far away. Without the bounds the
 learned gate went soft far from the object (α ≈ 3 / m) and 4 % of the builtin table's far
@@ -58,9 +58,11 @@ class ReDSDF(DistanceField):
         fourier_frequencies: octaves of Fourier features of the normalised x (0 disables them).
         far_field: "box" | "sphere" | "point" | "links", see the module docstring.
         rho_init, alpha_init: initial gate radius (in units of r) and sharpness (per unit of r).
-        alpha_min, rho_max: bounds on the gate (per unit of r, units of r; None: unbounded ρ).
-            With both, σ ≥ sigmoid(alpha_min (||x - x_c|| / r - rho_max)): beyond rho_max the
-            prior takes over at least that fast, whatever the network learned.
+        alpha_min, rho_min, rho_max: bounds on the gate (per unit of r, units of r; rho_max None:
+            unbounded ρ). With alpha_min and rho_max, σ ≥ sigmoid(alpha_min (||x - x_c|| / r - rho_max)):
+            beyond rho_max the prior takes over at least that fast, whatever the network learned.
+            rho_min > 0 keeps the network in charge out to rho_min radii whatever the gate learns
+            (0 by default: on the builtin table, ρ ≥ r cost 1.3 mm near-surface MAE at 1,270 steps).
         input_clip: radius (units of r) of the ball the network's input is projected onto.
         grid_levels: levels of multi-resolution feature grids added to the input (0: none);
             grid_max_resolution cells along the longest side at the finest level,
@@ -75,8 +77,8 @@ class ReDSDF(DistanceField):
                  box_center: Sequence[float] | None = None, box_half_extents: Sequence[float] | None = None,
                  box_rotation: Sequence[Sequence[float]] | None = None, q_dim: int = 0,
                  hidden: int = 128, layers: int = 4, fourier_frequencies: int = 6,
-                 far_field: str = "box", rho_init: float = 1.0, alpha_init: float = 10.0,
-                 alpha_min: float = 8.0, rho_max: float | None = 1.6,
+                 far_field: str = "box", rho_init: float = 1.3, alpha_init: float = 10.0,
+                 alpha_min: float = 8.0, rho_min: float = 0.0, rho_max: float | None = 1.6,
                  input_clip: float = 2.0, grid_levels: int = 0, grid_max_resolution: int = 128,
                  grid_features: int = 4, grid_bounds: Sequence[Sequence[float]] | None = None,
                  kinematics: dict | None = None):
@@ -99,7 +101,7 @@ class ReDSDF(DistanceField):
             "q_dim": int(q_dim), "hidden": int(hidden), "layers": int(layers),
             "fourier_frequencies": int(fourier_frequencies), "far_field": far_field,
             "rho_init": float(rho_init), "alpha_init": float(alpha_init),
-            "alpha_min": float(alpha_min), "rho_max": None if rho_max is None else float(rho_max), "input_clip": float(input_clip),
+            "alpha_min": float(alpha_min), "rho_min": float(rho_min), "rho_max": None if rho_max is None else float(rho_max), "input_clip": float(input_clip),
             "grid_levels": int(grid_levels), "grid_max_resolution": int(grid_max_resolution),
             "grid_features": int(grid_features),
             "grid_bounds": None if grid_bounds is None else [[float(v) for v in corner] for corner in grid_bounds],
@@ -107,6 +109,9 @@ class ReDSDF(DistanceField):
         }
         self.input_clip = float(input_clip)
         self.alpha_min, self.rho_max = float(alpha_min), (None if rho_max is None else float(rho_max))
+        self.rho_min = float(rho_min)
+        if not 0 <= self.rho_min < rho_init < (math.inf if rho_max is None else rho_max):
+            raise RedsdfError(f"the gate radius needs 0 <= rho_min < rho_init < rho_max, got {rho_min}, {rho_init}, {rho_max}")
         self.q_dim = int(q_dim)
         self.far_field = far_field
         self.radius = float(bounding_radius)
@@ -133,7 +138,8 @@ class ReDSDF(DistanceField):
         self.gate_head = nn.Sequential(nn.Linear(hidden, 32), nn.SiLU(), nn.Linear(32, 2))
         nn.init.zeros_(self.gate_head[-1].weight)
         with torch.no_grad():  # softplus(b) = init value at the start
-            rho_raw = (_inv_softplus(rho_init) if rho_max is None else math.log(rho_init / (rho_max - rho_init)))
+            rho_raw = (_inv_softplus(rho_init - rho_min) if rho_max is None
+                       else math.log((rho_init - rho_min) / (rho_max - rho_init)))
             self.gate_head[-1].bias.copy_(torch.tensor([_inv_softplus(alpha_init - alpha_min), rho_raw]))
 
     def gate_parameters(self) -> list[nn.Parameter]:
@@ -188,7 +194,8 @@ class ReDSDF(DistanceField):
         h = self.trunk(h)
         raw_alpha, raw_rho = self.gate_head(h).unbind(-1)
         alpha = (self.alpha_min + nn.functional.softplus(raw_alpha)) / self.radius
-        rho_unit = nn.functional.softplus(raw_rho) if self.rho_max is None else self.rho_max * torch.sigmoid(raw_rho)
+        rho_unit = self.rho_min + (nn.functional.softplus(raw_rho) if self.rho_max is None
+                                   else (self.rho_max - self.rho_min) * torch.sigmoid(raw_rho))
         rho = rho_unit * self.radius
         sigma = torch.sigmoid(alpha * (local_norm.squeeze(-1) * self.radius - rho))
         g = self.far_prior(x, link_local)

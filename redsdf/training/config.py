@@ -27,6 +27,7 @@ class TrainConfig:
     batch_size: int = 4096
     lr: float | None = None
     gate_lr_factor: float = 10.0
+    gate_warmup: float = 0.1
     val_fraction: float = 0.05
     val_every_epochs: int = 5
     patience: int = 20
@@ -42,6 +43,7 @@ class TrainConfig:
     far_field: str = "auto"
     kinematics: bool = True
     alpha_min: float = 8.0
+    rho_min: float = 0.0
     rho_max: float | None = 1.6
     loss: LossWeights = field(default_factory=LossWeights)
     accelerator: str = "auto"

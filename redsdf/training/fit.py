@@ -82,7 +82,7 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     steps_per_epoch = len(train_set)
     max_steps = config.epochs * steps_per_epoch if config.epochs else None
     max_seconds = config.max_minutes * 60 if config.max_minutes else None
-    module = FieldModule(field_model, make_loss(config), lr=config.lr, gate_lr_factor=config.gate_lr_factor,
+    module = FieldModule(field_model, make_loss(config), lr=config.lr, gate_lr_factor=config.gate_lr_factor, gate_warmup=config.gate_warmup,
                          grid_lr_factor=config.grid_lr_factor,
                          max_steps=max_steps, max_seconds=max_seconds)
     best = ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best", monitor="val/mae_mm", mode="min",

@@ -99,7 +99,7 @@ def build_redsdf(data: PointDataset, config: TrainConfig) -> ReDSDF:
     return ReDSDF(a["centre"], a["bounding_radius"], a["box_center"], a["box_half_extents"], a["box_rotation"],
                   q_dim=data.q_dim, hidden=config.hidden, layers=config.layers,
                   fourier_frequencies=config.fourier_frequencies, far_field=far_field, kinematics=kinematics,
-                  alpha_min=config.alpha_min, rho_max=config.rho_max,
+                  alpha_min=config.alpha_min, rho_min=config.rho_min, rho_max=config.rho_max,
                   grid_levels=config.grid_levels, grid_max_resolution=config.grid_max_resolution,
                   grid_features=config.grid_features, grid_bounds=_box_grid_bounds(a, config.grid_padding))
 

@@ -20,17 +20,21 @@ class FieldModule(L.LightningModule):
     Timer). A field's α/ρ head (``gate_parameters()``, if it has one) learns
     ``gate_lr_factor`` times faster than the trunk (at the trunk's rate the gate barely moves),
     its feature grids (``grid_parameters()``) ``grid_lr_factor`` times faster (each table entry
-    sees few points).
+    sees few points). The gate stays frozen for the first ``gate_warmup`` of the budget, so f
+    learns first: on a 0.3 m sphere, a gate trained from the first step closed (ρ → 0, σ → 1
+    everywhere, so f got no gradient) and the near error stayed at 51 mm; with a 10 % warm-up
+    it fell to 5.5 mm in the same 720 steps (the builtin table: unchanged, 2.4 mm at 1,270 steps).
     """
 
     def __init__(self, field: DistanceField, loss: Callable[[dict, DistanceField], dict[str, torch.Tensor]],
-                 lr: float = 2e-3, gate_lr_factor: float = 10.0, grid_lr_factor: float = 10.0,
+                 lr: float = 2e-3, gate_lr_factor: float = 10.0, grid_lr_factor: float = 10.0, gate_warmup: float = 0.1,
                  max_steps: int | None = None, max_seconds: float | None = None, final_lr_fraction: float = 0.01):
         super().__init__()
         self.field = field
         self.loss_fn = loss
         self.lr = lr
         self.lr_factors = (1.0, gate_lr_factor, grid_lr_factor)
+        self.gate_warmup = gate_warmup
         self.max_steps, self.max_seconds, self.final_lr_fraction = max_steps, max_seconds, final_lr_fraction
 
     def _parameters_of(self, method: str) -> list[torch.nn.Parameter]:
@@ -56,10 +60,12 @@ class FieldModule(L.LightningModule):
         return min(1.0, max(fractions))
 
     def on_train_batch_start(self, batch, batch_idx):
-        scale = self.final_lr_fraction + (1 - self.final_lr_fraction) * 0.5 * (1 + math.cos(math.pi * self.progress()))
+        progress = self.progress()
+        scale = self.final_lr_fraction + (1 - self.final_lr_fraction) * 0.5 * (1 + math.cos(math.pi * progress))
         optimizer = self.optimizers().optimizer if hasattr(self.optimizers(), "optimizer") else self.optimizers()
-        for group, factor in zip(optimizer.param_groups, self.lr_factors):
-            group["lr"] = self.lr * factor * scale
+        gate_on = progress >= self.gate_warmup
+        for group, factor, name in zip(optimizer.param_groups, self.lr_factors, ("trunk", "gate", "grid")):
+            group["lr"] = self.lr * factor * scale * (0.0 if name == "gate" and not gate_on else 1.0)
 
     def training_step(self, batch, batch_idx):
         terms = self.loss_fn(batch, self.field)

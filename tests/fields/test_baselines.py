@@ -149,3 +149,17 @@ def test_baseline_trains_in_seconds_on_a_sphere_and_its_error_drops(model, spher
     assert type(field).__name__ == MODELS[model].field_class.__name__
     assert meta["train"]["model"] == model and meta["train"]["steps"] > 600
     assert after < 0.8 * before, (before, after)  # short runs: dropout / batch norm keep the baselines slow
+
+
+def test_redsdf_learns_a_compact_object_whose_surface_reaches_the_bounding_radius(sphere_dataset, tmp_path):
+    """The gate warm-up keeps ReDSDF's gate from closing before f learns (it did on this sphere)."""
+    from redsdf.data.dataset import read_dataset
+    from redsdf.training.fit import build_field, train_field
+    config = TrainConfig(max_minutes=None, epochs=80, hidden=64, layers=4, batch_size=512, threads=1)
+    torch.manual_seed(config.seed)
+    before = near_error(build_field(read_dataset(sphere_dataset), config))
+    train_field(sphere_dataset, tmp_path / "f.pt", config, progress=False)
+    field = load_field(tmp_path / "f.pt")
+    assert near_error(field) < 0.25 * before
+    surface = torch.nn.functional.normalize(torch.randn(200, 3), dim=-1) * 0.3
+    assert field.components(surface)["sigma"].mean() < 0.1  # the network, not the prior, owns the surface
