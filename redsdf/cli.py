@@ -77,7 +77,7 @@ def cmd_train(args) -> int:
                          grid_levels=args.grid_levels, grid_max_resolution=args.grid_max_resolution,
                          grid_features=args.grid_features,
                          val_fraction=args.val_fraction, patience=args.patience,
-                         alpha_min=args.alpha_min, rho_max=args.rho_max,
+                         alpha_min=args.alpha_min, rho_min=args.rho_min, rho_max=args.rho_max,
                          loss=LossWeights(args.distance_weight, args.normal_weight, args.rho_weight,
                                           args.overestimate_weight),
                          accelerator=args.accelerator, devices=devices, strategy=args.strategy,
@@ -142,6 +142,21 @@ def cmd_bench_extrapolation(args) -> int:
         print(json.dumps(results))
     else:
         print(markdown_table(results, settings), end="")
+    return 0
+
+
+def cmd_bench_safe_rl(args) -> int:
+    from redsdf.rl.bench import run_safe_rl, summary_table
+
+    doc = run_safe_rl(args.task, args.algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
+                      fields=args.fields)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(summary_table(doc), end="")
+    if doc["interrupted"]:
+        print(f"redsdf: interrupted: wrote what was logged to {doc['files']['json']}", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -213,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="far prior: box (default, conservative), sphere (||x-c||-r), point (the paper's ||x-c||)")
     t.add_argument("--alpha-min", type=float, default=TrainConfig.alpha_min,
                    help=f"lower bound of the gate sharpness α, per bounding radius (default {TrainConfig.alpha_min})")
+    t.add_argument("--rho-min", type=float, default=TrainConfig.rho_min,
+                   help=f"lower bound of the gate radius ρ, in bounding radii (default {TrainConfig.rho_min})")
     t.add_argument("--rho-max", type=float, default=TrainConfig.rho_max,
                    help=f"upper bound of the gate radius ρ, in bounding radii (default {TrainConfig.rho_max})")
     t.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction)
@@ -247,6 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks: each prints its results and writes them to --output-dir")
     benchmarks = b.add_subparsers(dest="benchmark", required=True, metavar="BENCHMARK")
     _add_bench_extrapolation(benchmarks)  # one _add_bench_NAME(benchmarks) per benchmark
+    _add_bench_safe_rl(benchmarks)
 
     s = sub.add_parser("show", help="print the metadata of a dataset (.h5) or field file")
     s.add_argument("path")
@@ -273,6 +291,29 @@ def _add_bench_extrapolation(benchmarks) -> None:
     x.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for extrapolation.json, .md and .png (must exist; default %(default)s)")
     x.set_defaults(func=cmd_bench_extrapolation)
+
+
+def _add_bench_safe_rl(benchmarks) -> None:
+    """`redsdf bench safe-rl`: SAC, ATACOM-SAC or SafeLayer on a task, every step audited exactly."""
+    from redsdf.rl.algorithms import ALGORITHMS
+    from redsdf.rl.bench import DEFAULT_STEPS, QUICK_STEPS
+    from redsdf.rl.tasks import FIELD_MODES, TASK_NAMES
+
+    r = benchmarks.add_parser("safe-rl", help="safe RL: learning curves, exact contacts and margin violations, "
+                                              "ATACOM overhead")
+    r.add_argument("--task", required=True, help=f"one of {', '.join(TASK_NAMES)}")
+    r.add_argument("--algo", required=True, help=f"one of {', '.join(ALGORITHMS)}")
+    r.add_argument("--steps", type=int, default=None,
+                   help=f"training env steps per seed (default {DEFAULT_STEPS}; --quick: {QUICK_STEPS})")
+    r.add_argument("--seeds", type=int, default=3, help="seeds 0 .. K-1 (default %(default)s)")
+    r.add_argument("--fields", default="builtin",
+                   help=f"arm tasks' fields: {' (pretrained, default) or '.join(FIELD_MODES)} (exact boxes, human spheres)")
+    r.add_argument("--quick", action="store_true", help="smoke run: 100-step episodes, tiny networks, early learning start")
+    r.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    r.add_argument("--json", action="store_true", help="print the JSON document instead of the summary table")
+    r.add_argument("--output-dir", default="benchmarks/results",
+                   help="folder for safe_rl_TASK_ALGO.json and .png (must exist; default %(default)s)")
+    r.set_defaults(func=cmd_bench_safe_rl)
 
 
 def main(argv: list[str] | None = None) -> int:

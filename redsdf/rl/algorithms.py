@@ -1,0 +1,114 @@
+"""The benchmark's algorithms, one SAC agent each, with shared hyper-parameters.
+
+* ``"sac"``: SB3 SAC on the raw task; the collision penalty (−10, episode end) is in its reward.
+* ``"atacom-sac"``: SB3 SAC on :class:`~redsdf.constraints.ATACOMWrapper` with
+  :func:`redsdf.envs.atacom_settings`.
+* ``"safelayer"``: SB3 SAC on :class:`~redsdf.rl.safelayer.SafeLayer`, after its pretraining
+  (:mod:`redsdf.rl.pretrain`: random-action steps on the same task, counted separately).
+
+Every agent gets the same :data:`SAC_HYPERPARAMETERS` (``--quick``: :data:`QUICK_SAC_HYPERPARAMETERS`).
+Stable-Baselines3 and the environment modules are imported when an agent is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import gymnasium as gym
+
+from redsdf.errors import RedsdfError
+
+#: SB3 SAC settings shared by all algorithms (``net_arch``: actor and both critics)
+SAC_HYPERPARAMETERS: dict[str, Any] = {
+    "net_arch": [256, 256], "learning_rate": 3e-4, "buffer_size": 100_000, "batch_size": 256,
+    "learning_starts": 1000, "gamma": 0.99, "tau": 0.005, "train_freq": 1, "gradient_steps": 1,
+    "ent_coef": "auto", "device": "cpu",
+}
+#: smoke runs only: tiny networks and an early start, not comparable with the full settings
+QUICK_SAC_HYPERPARAMETERS: dict[str, Any] = {
+    **SAC_HYPERPARAMETERS, "net_arch": [32, 32], "buffer_size": 10_000, "batch_size": 64, "learning_starts": 100,
+}
+#: SafeLayer's pretraining and projection (:mod:`redsdf.rl.pretrain`, :mod:`redsdf.rl.safelayer`)
+SAFELAYER_SETTINGS: dict[str, Any] = {
+    "pretrain_steps": 10_000, "pretrain_hold": 10, "hidden": [64, 64], "fit_steps": 2000, "fit_batch": 256,
+    "fit_lr": 1e-3, "projection": "qp", "bound": 0.0, "sweeps": 20,
+}
+QUICK_SAFELAYER_SETTINGS: dict[str, Any] = {
+    **SAFELAYER_SETTINGS, "pretrain_steps": 300, "hidden": [16], "fit_steps": 100, "fit_batch": 64,
+}
+
+
+def hyperparameters(quick: bool) -> dict[str, dict[str, Any]]:
+    """``{"sac": ..., "safelayer": ...}``: the settings of a run (copies)."""
+    return {"sac": dict(QUICK_SAC_HYPERPARAMETERS if quick else SAC_HYPERPARAMETERS),
+            "safelayer": dict(QUICK_SAFELAYER_SETTINGS if quick else SAFELAYER_SETTINGS)}
+
+
+#: (env, task, hyper-parameters, seed, progress) -> (the env the agent acts in, details for the output)
+Wrap = Callable[[gym.Env, str, dict, int, bool], tuple[gym.Env, dict]]
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """An entry of :data:`ALGORITHMS`: how the task is wrapped before SAC acts in it."""
+
+    name: str
+    description: str
+    wrap: Wrap
+
+
+def _raw(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[gym.Env, dict]:
+    return env, {}
+
+
+def _atacom(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[gym.Env, dict]:
+    from redsdf.constraints import ATACOMWrapper
+    from redsdf.envs import atacom_settings
+
+    settings = atacom_settings(task)
+    return ATACOMWrapper(env, **settings), {"atacom_settings": {k: repr(v) for k, v in settings.items()}}
+
+
+def _safelayer(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[gym.Env, dict]:
+    from redsdf.rl.pretrain import collect_transitions, fit_cost_model
+    from redsdf.rl.safelayer import SafeLayer
+
+    s = hp["safelayer"]
+    data = collect_transitions(env, s["pretrain_steps"], s["pretrain_hold"], seed, progress)
+    model, fit = fit_cost_model(data, tuple(s["hidden"]), s["fit_steps"], s["fit_batch"], s["fit_lr"], seed)
+    return SafeLayer(env, model, s["projection"], s["bound"], s["sweeps"]), {"pretraining": {**data["counts"], **fit}}
+
+
+ALGORITHMS: dict[str, Algorithm] = {
+    "sac": Algorithm("sac", "SB3 SAC on the raw task (collision penalty in the reward)", _raw),
+    "atacom-sac": Algorithm("atacom-sac", "SB3 SAC on ATACOMWrapper(env, **atacom_settings(task))", _atacom),
+    "safelayer": Algorithm("safelayer", "SB3 SAC on SafeLayer (multi-constraint, learned linear cost models) "
+                                        "after its random-action pretraining", _safelayer),
+}
+
+
+def check_algorithm(name: str) -> Algorithm:
+    """The registry entry of ``name``, else a one-line :class:`RedsdfError`."""
+    if name not in ALGORITHMS:
+        raise RedsdfError(f"unknown algorithm '{name}': choose from {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[name]
+
+
+def require_sb3() -> str:
+    """The installed Stable-Baselines3 version, or a one-line :class:`RedsdfError` naming the extra."""
+    try:
+        import stable_baselines3
+    except ImportError:
+        raise RedsdfError("the safe-RL benchmark needs Stable-Baselines3: pip install 'redsdf[rl]'") from None
+    return stable_baselines3.__version__
+
+
+def make_sac(env: gym.Env, sac_hyperparameters: dict[str, Any], seed: int):
+    """An SB3 ``SAC("MlpPolicy", env)`` with these settings and seed (SB3 seeds torch, NumPy and the env)."""
+    require_sb3()
+    from stable_baselines3 import SAC
+
+    kwargs = dict(sac_hyperparameters)
+    net_arch = kwargs.pop("net_arch")
+    return SAC("MlpPolicy", env, policy_kwargs={"net_arch": list(net_arch)}, seed=seed, verbose=0, **kwargs)

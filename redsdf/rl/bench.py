@@ -1,0 +1,195 @@
+"""The safe-RL benchmark: SAC, ATACOM-SAC and SafeLayer on a task, every step audited exactly.
+
+:func:`run_safe_rl` trains one algorithm on one task for each seed and writes one JSON document
+to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png`` beside it::
+
+    {"task", "algo", "description", "quick", "interrupted",
+     "settings": {"steps_per_seed", "seeds", "threads", "max_episode_steps", "fields", "field_args",
+                  "hyperparameters": {"sac": ..., ["safelayer": ...]}, "final_success", "torch",
+                  "stable_baselines3"},
+     "runs": [{"seed", "interrupted", "env_steps", "episodes",
+               "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
+               "final_success_rate", "final_return", "total_contacts", "total_margin_violations",
+               "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"},
+               "safety_overhead_frac", ["atacom_settings" | "pretraining"]}],
+     "summary": {METRIC: {"mean", "std", "n"}},
+     "files": {"json", "plot"}}
+
+``curves`` hold one entry per finished training episode (``env_steps``: training steps done
+when it ended). ``final_success_rate`` / ``final_return`` are the means over the last 10 % of
+the training episodes (at least one; the stochastic training policy, no separate evaluation).
+``total_contacts`` / ``total_margin_violations`` count every training step whose exact audit
+(``info["contact"]`` / ``info["margin_violation"]``) is set, the unfinished last episode
+included; SafeLayer's pretraining steps are counted apart, under ``pretraining``.
+``ms_per_step``: ``env`` is the raw task's step (simulation + exact audit), ``safety_layer``
+the wrapper's own cost per step (its action computation: ATACOM or SafeLayer; for plain SAC
+only the timing wrappers), both timed with ``perf_counter`` around ``step`` inside the agent's
+environment; ``training`` is the training wall time per step (SAC updates included);
+``safety_overhead_frac = safety_layer / env``. ``summary`` aggregates the runs over seeds (std
+with ddof 0). Ctrl-C stops training, writes what was logged and marks ``"interrupted": true``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from redsdf._atomic import atomic_path, check_output_path
+from redsdf.errors import RedsdfError
+from redsdf.rl.algorithms import check_algorithm, hyperparameters, make_sac, require_sb3
+from redsdf.rl.tasks import FIELD_ARGS, check_task, field_kwargs, make_task
+
+DEFAULT_STEPS = 50_000
+#: ``--quick``: steps per seed and episode length of every task
+QUICK_STEPS, QUICK_EPISODE_STEPS = 300, 100
+QUICK_NOTE = (f"smoke run: {QUICK_EPISODE_STEPS}-step episodes, tiny networks and short SafeLayer pretraining "
+              "(see hyperparameters); not comparable with full runs")
+FINAL_SUCCESS = "mean success over the last 10 % of training episodes (at least one), stochastic policy"
+SUMMARY_KEYS = ("final_success_rate", "final_return", "total_contacts", "total_margin_violations", "episodes",
+                "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac")
+
+
+def result_paths(output_dir: str | Path, task: str, algo: str) -> tuple[Path, Path]:
+    """``(json, png)`` paths of a run in ``output_dir`` (which must exist)."""
+    stem = f"safe_rl_{task}_{algo}"
+    return (check_output_path(Path(output_dir) / f"{stem}.json"), check_output_path(Path(output_dir) / f"{stem}.png"))
+
+
+def _final(values: list, fraction: float = 0.1) -> float | None:
+    if not values:
+        return None
+    return float(np.mean(values[-max(1, int(round(fraction * len(values)))):]))
+
+
+def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwargs: dict, max_episode_steps,
+                progress: bool, callbacks: Sequence) -> dict:
+    """One seed: build the env stack, train, and return the run's record (``interrupted`` on Ctrl-C)."""
+    from redsdf.rl.callbacks import EpisodeLogger
+    from redsdf.rl.timing import StepTimer
+
+    logger = EpisodeLogger(steps, f"{task}/{algo} seed {seed}", progress)
+    inner = outer = None
+    details: dict[str, Any] = {}
+    interrupted, learn_started = False, None
+    started = time.perf_counter()
+    try:
+        inner = StepTimer(make_task(task, env_kwargs, max_episode_steps))
+        env, details = check_algorithm(algo).wrap(inner, task, hp, seed, progress)
+        inner.clear()  # SafeLayer's pretraining stepped it
+        outer = StepTimer(env)
+        model = make_sac(outer, hp["sac"], seed)
+        learn_started = time.perf_counter()
+        model.learn(total_timesteps=steps, callback=[logger, *callbacks])
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        ended = time.perf_counter()
+        logger.close()
+        if inner is not None:
+            inner.close()
+    setup_s = (learn_started or ended) - started
+    wall_s = ended - learn_started if learn_started else 0.0
+    curves = logger.curves
+    env_ms = inner.mean_ms() if inner is not None else None
+    layer_ms = None if outer is None or outer.steps == 0 else outer.mean_ms() - env_ms
+    env_steps = logger.num_timesteps
+    return {"seed": seed, "interrupted": interrupted, "env_steps": env_steps, "episodes": len(curves["return"]),
+            "curves": curves, "final_success_rate": _final(curves["success"]), "final_return": _final(curves["return"]),
+            "total_contacts": logger.contacts, "total_margin_violations": logger.margin_violations,
+            "wall_s": wall_s, "setup_s": setup_s,
+            "ms_per_step": {"env": env_ms, "safety_layer": layer_ms,
+                            "training": 1e3 * wall_s / env_steps if env_steps else None},
+            "safety_overhead_frac": layer_ms / env_ms if layer_ms is not None and env_ms else None, **details}
+
+
+def _summary(runs: list[dict]) -> dict[str, dict]:
+    """Mean, std (ddof 0) and count over the runs of each of :data:`SUMMARY_KEYS` (missing values skipped)."""
+    pick = {"env_step_ms": lambda r: r["ms_per_step"]["env"],
+            "safety_layer_ms": lambda r: r["ms_per_step"]["safety_layer"]}
+    out = {}
+    for key in SUMMARY_KEYS:
+        values = [v for v in (pick.get(key, lambda r: r[key])(run) for run in runs) if v is not None]
+        out[key] = ({"mean": float(np.mean(values)), "std": float(np.std(values)), "n": len(values)} if values
+                    else {"mean": None, "std": None, "n": 0})
+    return out
+
+
+def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, quick: bool = False,
+                threads: int = 1, output_dir: str | Path = "benchmarks/results", fields: str = "builtin",
+                env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = ()) -> dict:
+    """Train ``algo`` on ``task`` for seeds ``0 .. seeds-1``; write and return the JSON document.
+
+    Args:
+        task: ``navigation``, ``table``, ``shelf`` or ``hri``.
+        algo: ``sac``, ``atacom-sac`` or ``safelayer``.
+        steps: training env steps per seed (default :data:`DEFAULT_STEPS`; ``quick``: :data:`QUICK_STEPS`).
+        seeds: number of seeds.
+        quick: smoke-run settings (:data:`QUICK_NOTE`).
+        threads: torch CPU threads.
+        output_dir: existing folder for ``safe_rl_<task>_<algo>.json`` and ``.png``.
+        fields: ``"builtin"`` (pretrained fields) or ``"analytic"`` (:mod:`redsdf.rl.tasks`).
+        env_kwargs: task constructor arguments on top of ``fields`` (e.g. ``{"table_field": "table.pt"}``).
+        progress: tqdm bars on stderr.
+        callbacks: extra SB3 callbacks for every seed's training.
+
+    Raises:
+        RedsdfError: unknown task, algorithm or fields, a bad count, a missing output folder or
+            pretrained field; before any training.
+    """
+    check_task(task)
+    algorithm = check_algorithm(algo)
+    steps = (QUICK_STEPS if quick else DEFAULT_STEPS) if steps is None else steps
+    for name, value in (("--steps", steps), ("--seeds", seeds), ("--threads", threads)):
+        if not isinstance(value, int) or value < 1:
+            raise RedsdfError(f"{name} must be a positive integer, got {value!r}")
+    json_path, png_path = result_paths(output_dir, task, algo)
+    sb3_version = require_sb3()
+    kwargs, field_args = field_kwargs(task, fields)
+    extra = dict(env_kwargs or {})
+    field_args.update({k: v if isinstance(v, (str, Path)) else type(v).__name__ for k, v in extra.items()})
+    kwargs = {**kwargs, **{k: str(v) if isinstance(v, Path) else v for k, v in extra.items()}}
+    torch.set_num_threads(threads)
+    hp = hyperparameters(quick)
+    recorded = {"sac": hp["sac"], **({"safelayer": hp["safelayer"]} if algo == "safelayer" else {})}
+    max_episode_steps = QUICK_EPISODE_STEPS if quick else None
+    runs = []
+    for seed in range(seeds):
+        runs.append(_train_seed(task, algo, seed, steps, hp, kwargs, max_episode_steps, progress, callbacks))
+        if runs[-1]["interrupted"]:
+            break
+    from redsdf.envs import TASKS
+    from redsdf.rl.plot import plot_learning_curves
+
+    doc = {"task": task, "algo": algo, "description": algorithm.description, "quick": quick,
+           **({"quick_note": QUICK_NOTE} if quick else {}), "interrupted": any(r["interrupted"] for r in runs),
+           "settings": {"steps_per_seed": steps, "seeds": list(range(seeds)), "threads": threads,
+                        "max_episode_steps": max_episode_steps or TASKS[task][2],
+                        "fields": fields if FIELD_ARGS[task] else "none (the task has no learned field)",
+                        "field_args": field_args,
+                        "hyperparameters": recorded,
+                        "final_success": FINAL_SUCCESS, "torch": torch.__version__,
+                        "stable_baselines3": sb3_version},
+           "runs": runs, "summary": _summary(runs), "files": {"json": str(json_path), "plot": str(png_path)}}
+    with atomic_path(json_path) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1))
+    plot_learning_curves(doc, png_path)
+    return doc
+
+
+def summary_table(doc: dict) -> str:
+    """A Markdown table of ``doc["summary"]`` (mean ± std over seeds), headed by the run's settings."""
+    s = doc["settings"]
+    head = (f"safe RL: {doc['task']} / {doc['algo']}, {s['steps_per_seed']} steps x {len(doc['runs'])} seed(s), "
+            f"fields {s['fields']}{' (--quick)' if doc['quick'] else ''}{' INTERRUPTED' if doc['interrupted'] else ''}")
+    lines = [head, "", "| metric | mean | std | seeds |", "|---|---|---|---|"]
+    for key, v in doc["summary"].items():
+        mean = "n/a" if v["mean"] is None else f"{v['mean']:.4g}"
+        std = "n/a" if v["std"] is None else f"{v['std']:.3g}"
+        lines.append(f"| {key} | {mean} | {std} | {v['n']} |")
+    lines.append(f"\nwrote {doc['files']['json']} and {doc['files']['plot']}")
+    return "\n".join(lines) + "\n"

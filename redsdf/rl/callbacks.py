@@ -1,0 +1,65 @@
+"""The Stable-Baselines3 callback that logs every training episode's return and safety record.
+
+Imports Stable-Baselines3 at module level: import it only where an agent is trained.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from stable_baselines3.common.callbacks import BaseCallback
+from tqdm import tqdm
+
+#: per-episode columns of :attr:`EpisodeLogger.curves`
+CURVE_KEYS = ("return", "length", "success", "contacts", "margin_violations", "env_steps")
+
+
+class EpisodeLogger(BaseCallback):
+    """Per episode (one environment): return, length, success, exact contacts and margin violations.
+
+    ``contacts`` and ``margin_violations`` count the steps whose info has ``contact`` /
+    ``margin_violation`` set (the task's exact-geometry audit; a contact ends the episode, so it
+    is 0 or 1); ``success`` is the last step's ``info["success"]``; ``env_steps`` the training
+    steps done when the episode ended. :attr:`contacts` / :attr:`margin_violations` count every
+    step, the unfinished last episode included. A tqdm bar over env steps goes to stderr.
+
+    Args:
+        total_steps: training steps of the run (the bar's length).
+        desc: the bar's label.
+        progress: show the bar.
+    """
+
+    def __init__(self, total_steps: int, desc: str, progress: bool = True):
+        super().__init__()
+        self.curves: dict[str, list] = {key: [] for key in CURVE_KEYS}
+        self.contacts = self.margin_violations = 0
+        self._return, self._length, self._contacts, self._violations = 0.0, 0, 0, 0
+        self._bar_args = {"total": total_steps, "desc": desc, "unit": "step", "file": sys.stderr,
+                          "disable": not progress, "dynamic_ncols": True}
+        self._bar: tqdm | None = None
+
+    def _on_training_start(self) -> None:
+        self._bar = tqdm(**self._bar_args)
+
+    def _on_step(self) -> bool:
+        for info, done, reward in zip(self.locals["infos"], self.locals["dones"], self.locals["rewards"]):
+            contact, violation = bool(info.get("contact", False)), bool(info.get("margin_violation", False))
+            self.contacts += contact
+            self.margin_violations += violation
+            self._return += float(reward)
+            self._length += 1
+            self._contacts += contact
+            self._violations += violation
+            if done:
+                for key, value in zip(CURVE_KEYS, (self._return, self._length, bool(info.get("success", False)),
+                                                   self._contacts, self._violations, self.num_timesteps)):
+                    self.curves[key].append(value)
+                self._return, self._length, self._contacts, self._violations = 0.0, 0, 0, 0
+                self._bar.set_postfix(episodes=len(self.curves["return"]), contacts=self.contacts, refresh=False)
+        self._bar.update(len(self.locals["dones"]))
+        return True
+
+    def close(self) -> None:
+        """Close the progress bar (if training started)."""
+        if self._bar is not None:
+            self._bar.close()

@@ -1,0 +1,118 @@
+"""`run_safe_rl` / `redsdf bench safe-rl`: quick runs on navigation, the JSON layout, bad names, Ctrl-C."""
+
+import json
+
+import pytest
+from stable_baselines3.common.callbacks import BaseCallback
+
+from redsdf.cli import main
+from redsdf.errors import RedsdfError
+from redsdf.rl.algorithms import ALGORITHMS, QUICK_SAC_HYPERPARAMETERS
+from redsdf.rl.bench import QUICK_STEPS, SUMMARY_KEYS, run_safe_rl
+from redsdf.rl.callbacks import CURVE_KEYS
+from redsdf.rl.tasks import TASK_NAMES, field_kwargs
+
+DOC_KEYS = {"task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs", "summary", "files"}
+RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_success_rate", "final_return",
+            "total_contacts", "total_margin_violations", "wall_s", "setup_s", "ms_per_step", "safety_overhead_frac"}
+EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"}}
+
+
+@pytest.mark.parametrize("algo", list(ALGORITHMS))
+def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, algo):
+    seeds = 2 if algo == "sac" else 1
+    doc = run_safe_rl("navigation", algo, seeds=seeds, quick=True, threads=1, output_dir=tmp_path, progress=False)
+    path = tmp_path / f"safe_rl_navigation_{algo}.json"
+    assert json.loads(path.read_text()) == json.loads(json.dumps(doc))
+    assert (tmp_path / f"safe_rl_navigation_{algo}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert set(doc) == DOC_KEYS and doc["quick"] and not doc["interrupted"]
+    s = doc["settings"]
+    assert s["steps_per_seed"] == QUICK_STEPS and s["seeds"] == list(range(seeds)) and s["max_episode_steps"] == 100
+    assert s["hyperparameters"]["sac"] == QUICK_SAC_HYPERPARAMETERS
+    assert ("safelayer" in s["hyperparameters"]) == (algo == "safelayer")
+    assert len(doc["runs"]) == seeds
+    for run in doc["runs"]:
+        assert set(run) == RUN_KEYS | EXTRA[algo] and not run["interrupted"]
+        assert run["env_steps"] == QUICK_STEPS and run["episodes"] >= 2  # 100-step episodes at most
+        assert set(run["curves"]) == set(CURVE_KEYS)
+        assert all(len(v) == run["episodes"] for v in run["curves"].values())
+        assert run["curves"]["env_steps"][-1] <= QUICK_STEPS and sum(run["curves"]["length"]) <= QUICK_STEPS
+        assert run["total_contacts"] >= sum(run["curves"]["contacts"])
+        assert 0.0 <= run["final_success_rate"] <= 1.0
+        assert run["ms_per_step"]["env"] > 0 and run["ms_per_step"]["safety_layer"] is not None
+    assert set(doc["summary"]) == set(SUMMARY_KEYS)
+    assert doc["summary"]["total_contacts"]["n"] == seeds
+    if algo == "atacom-sac":
+        assert doc["summary"]["total_contacts"]["mean"] == 0  # the safety claim, on a smoke run
+    if algo == "safelayer":
+        pre = doc["runs"][0]["pretraining"]
+        assert pre["steps"] == 300 and pre["heldout_mse"] < pre["heldout_mse_zero_model"]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"task": "kitchen"}, "unknown task 'kitchen': choose from navigation, table, shelf, hri"),
+    ({"algo": "ppo"}, "unknown algorithm 'ppo': choose from sac, atacom-sac, safelayer"),
+    ({"fields": "mesh"}, "unknown fields 'mesh'"),
+    ({"steps": 0}, "--steps must be a positive integer"),
+])
+def test_bad_names_raise_one_line_errors_before_any_work(tmp_path, kwargs, message):
+    args = {"task": "navigation", "algo": "sac", "quick": True, "output_dir": tmp_path, "progress": False, **kwargs}
+    with pytest.raises(RedsdfError, match=message) as err:
+        run_safe_rl(**args)
+    assert "\n" not in str(err.value) and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--task", "kitchen", "--algo", "sac"], "unknown task 'kitchen'"),
+    (["--task", "table", "--algo", "dqn"], "unknown algorithm 'dqn'"),
+])
+def test_cli_bad_names_exit_2_with_one_line(tmp_path, capsys, argv, message):
+    assert main(["bench", "safe-rl", *argv, "--quick", "--output-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err and err.startswith("redsdf: error:")
+
+
+def test_cli_quick_json(tmp_path, capsys):
+    code = main(["bench", "safe-rl", "--task", "navigation", "--algo", "atacom-sac", "--seeds", "1", "--steps", "150",
+                 "--quick", "--json", "--output-dir", str(tmp_path)])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    doc = json.loads(out.out)
+    assert doc["runs"][0]["env_steps"] == 150 and doc["settings"]["fields"].startswith("none")
+    assert (tmp_path / "safe_rl_navigation_atacom-sac.json").exists()
+
+
+class _CtrlC(BaseCallback):
+    """Raise KeyboardInterrupt (as Ctrl-C would) once ``at`` training steps are done."""
+
+    def __init__(self, at: int):
+        super().__init__()
+        self.at = at
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.at:
+            raise KeyboardInterrupt
+        return True
+
+
+def test_interrupted_run_writes_the_partial_json(tmp_path):
+    doc = run_safe_rl("navigation", "sac", seeds=3, quick=True, output_dir=tmp_path, progress=False,
+                      callbacks=[_CtrlC(250)])
+    saved = json.loads((tmp_path / "safe_rl_navigation_sac.json").read_text())
+    assert saved["interrupted"] is True and doc["interrupted"] is True
+    assert len(saved["runs"]) == 1  # the later seeds never started
+    run = saved["runs"][0]
+    assert run["interrupted"] and run["env_steps"] == 250 and run["episodes"] >= 2
+    assert saved["summary"]["episodes"]["mean"] == run["episodes"]
+    assert (tmp_path / "safe_rl_navigation_sac.png").exists()
+
+
+def test_task_names_and_analytic_fields():
+    from redsdf.envs import TASKS
+    from redsdf.envs.analytic import FieldUnion
+
+    assert TASK_NAMES == tuple(TASKS)
+    kwargs, described = field_kwargs("table", "analytic")
+    assert isinstance(kwargs["table_field"], FieldUnion) and "box union" in described["table_field"]
+    assert field_kwargs("hri", "builtin") == ({}, {"table_field": "builtin:table (pretrained)",
+                                                   "human_field": "builtin:human (pretrained)"})
