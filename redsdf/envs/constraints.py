@@ -57,13 +57,14 @@ class ArticulatedFieldConstraint(Constraint):
         x, dx_ds = self.points_jacobian(s)
         with torch.enable_grad():
             x_leaf = x.detach().requires_grad_(True)
-            # one copy of z per point, so one backward pass gives every point's own dd/dz
-            z_leaf = z.detach()[:, None, None, :].expand(*x.shape[:-1], z.shape[-1]).contiguous()
+            # one copy of z per group: the backward pass of sum_p w_p d_p (w held fixed) gives each
+            # point's w_p ∇x d_p and each group's sum_p w_p ∂d_p/∂z; a kinematic field runs its
+            # FK once per group, not once per point
+            z_leaf = z.detach()[:, None, None, :].expand(*x.shape[:-3], x.shape[-3], 1, z.shape[-1]).contiguous()
             leaves = [x_leaf, z_leaf.requires_grad_(True)] if with_z else [x_leaf]
             d = self.field.distance(x_leaf, z_leaf)
-            grads = torch.autograd.grad(d.sum(), leaves)
-        k, w = self._rows(d.detach())
-        wg = -w.unsqueeze(-1) * grads[0]  # (B, G, P, 3)
-        jac = torch.einsum("bgpi,bgpis->bgs", wg, dx_ds)
-        jac_z = -torch.einsum("bgp,bgpz->bgz", w, grads[1]) if with_z else None
+            k, w = self._rows(d.detach())
+            grads = torch.autograd.grad((w * d).sum(), leaves)
+        jac = -torch.einsum("bgpi,bgpis->bgs", grads[0], dx_ds)
+        jac_z = -grads[1].squeeze(-2) if with_z else None
         return ConstraintValue(k, jac, jac_z)
