@@ -11,7 +11,8 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
                "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
                "final_success_rate", "final_return", "total_contacts", "total_margin_violations",
                "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"},
-               "safety_overhead_frac", ["atacom_settings" | "pretraining"]}],
+               "safety_overhead_frac", "safety_overhead_frac_of_training_step",
+               ["atacom_settings" | "pretraining"]}],
      "summary": {METRIC: {"mean", "std", "n"}},
      "files": {"json", "plot"}}
 
@@ -25,7 +26,9 @@ included; SafeLayer's pretraining steps are counted apart, under ``pretraining``
 the wrapper's own cost per step (its action computation: ATACOM or SafeLayer; for plain SAC
 only the timing wrappers), both timed with ``perf_counter`` around ``step`` inside the agent's
 environment; ``training`` is the training wall time per step (SAC updates included);
-``safety_overhead_frac = safety_layer / env``. ``summary`` aggregates the runs over seeds (std
+``safety_overhead_frac = safety_layer / env``, and
+``safety_overhead_frac_of_training_step = safety_layer / (training - safety_layer)``, the layer's
+cost against a training step without it (env step plus SAC update). ``summary`` aggregates the runs over seeds (std
 with ddof 0). Ctrl-C stops training, writes what was logged and marks ``"interrupted": true``.
 """
 
@@ -51,7 +54,7 @@ QUICK_NOTE = (f"smoke run: {QUICK_EPISODE_STEPS}-step episodes, tiny networks an
               "(see hyperparameters); not comparable with full runs")
 FINAL_SUCCESS = "mean success over the last 10 % of training episodes (at least one), stochastic policy"
 SUMMARY_KEYS = ("final_success_rate", "final_return", "total_contacts", "total_margin_violations", "episodes",
-                "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac")
+                "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac", "safety_overhead_frac_of_training_step")
 
 
 def result_paths(output_dir: str | Path, task: str, algo: str) -> tuple[Path, Path]:
@@ -98,13 +101,16 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
     env_ms = inner.mean_ms() if inner is not None else None
     layer_ms = None if outer is None or outer.steps == 0 else outer.mean_ms() - env_ms
     env_steps = logger.num_timesteps
+    training_ms = 1e3 * wall_s / env_steps if env_steps else None
     return {"seed": seed, "interrupted": interrupted, "env_steps": env_steps, "episodes": len(curves["return"]),
             "curves": curves, "final_success_rate": _final(curves["success"]), "final_return": _final(curves["return"]),
             "total_contacts": logger.contacts, "total_margin_violations": logger.margin_violations,
             "wall_s": wall_s, "setup_s": setup_s,
-            "ms_per_step": {"env": env_ms, "safety_layer": layer_ms,
-                            "training": 1e3 * wall_s / env_steps if env_steps else None},
-            "safety_overhead_frac": layer_ms / env_ms if layer_ms is not None and env_ms else None, **details}
+            "ms_per_step": {"env": env_ms, "safety_layer": layer_ms, "training": training_ms},
+            "safety_overhead_frac": layer_ms / env_ms if layer_ms is not None and env_ms else None,
+            "safety_overhead_frac_of_training_step": (layer_ms / (training_ms - layer_ms)
+                                                      if layer_ms is not None and training_ms else None),
+            **details}
 
 
 def _summary(runs: list[dict]) -> dict[str, dict]:

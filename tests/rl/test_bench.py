@@ -14,7 +14,8 @@ from redsdf.rl.tasks import TASK_NAMES, field_kwargs
 
 DOC_KEYS = {"task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs", "summary", "files"}
 RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_success_rate", "final_return",
-            "total_contacts", "total_margin_violations", "wall_s", "setup_s", "ms_per_step", "safety_overhead_frac"}
+            "total_contacts", "total_margin_violations", "wall_s", "setup_s", "ms_per_step", "safety_overhead_frac",
+            "safety_overhead_frac_of_training_step"}
 EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"}}
 
 
