@@ -2,8 +2,8 @@
 
 Runs, for each object, the `redsdf generate` and `redsdf train` commands recorded in
 redsdf/assets/fields/README.md (keep the two in step). Datasets, checkpoints and logs go to
-build/fields/; only the field files land in the package. About 80 minutes of training in all
-on 2 CPU cores; run it on a quiet machine.
+build/fields/; only the field files land in the package. 10 minutes of training per field on
+one thread (40 in all; `--only` runs of two fields side by side fit a 2-core machine).
 
     python benchmarks/pretrained.py                 # all four
     python benchmarks/pretrained.py --only table    # one
@@ -25,13 +25,13 @@ ASSETS = "redsdf/assets/fields"
 #: object -> (generate arguments, train arguments); run from the repository root
 COMMANDS = {
     "table": (f"builtin:table -o {BUILD}/table.h5 --seed 0",
-              f"{BUILD}/table.h5 -o {ASSETS}/table.pt --max-minutes 10 --seed 0 --run-dir {BUILD}/table_run"),
+              f"{BUILD}/table.h5 -o {ASSETS}/table.pt --max-minutes 10 --seed 0 --threads 1 --run-dir {BUILD}/table_run"),
     "shelf": (f"builtin:shelf -o {BUILD}/shelf.h5 --seed 0",
-              f"{BUILD}/shelf.h5 -o {ASSETS}/shelf.pt --max-minutes 10 --seed 0 --run-dir {BUILD}/shelf_run"),
+              f"{BUILD}/shelf.h5 -o {ASSETS}/shelf.pt --max-minutes 10 --seed 0 --threads 1 --run-dir {BUILD}/shelf_run"),
     "panda": (f"--robot panda_arm --configs 10000 -o {BUILD}/panda.h5 --seed 0",
-              f"{BUILD}/panda.h5 -o {ASSETS}/panda.pt --max-minutes 30 --seed 0 --run-dir {BUILD}/panda_run"),
+              f"{BUILD}/panda.h5 -o {ASSETS}/panda.pt --max-minutes 10 --seed 0 --threads 1 --run-dir {BUILD}/panda_run"),
     "human": (f"--robot human --motion reach --configs 2000 -o {BUILD}/human.h5 --seed 0",
-              f"{BUILD}/human.h5 -o {ASSETS}/human.pt --max-minutes 30 --seed 0 --run-dir {BUILD}/human_run"),
+              f"{BUILD}/human.h5 -o {ASSETS}/human.pt --max-minutes 10 --seed 0 --threads 1 --run-dir {BUILD}/human_run"),
 }
 
 
