@@ -74,6 +74,7 @@ def cmd_train(args) -> int:
     config = TrainConfig(model=args.model, max_minutes=args.max_minutes, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                          seed=args.seed, hidden=args.hidden, layers=args.layers,
                          fourier_frequencies=args.fourier_frequencies, far_field=args.far_field,
+                         kinematics=not args.no_kinematics,
                          grid_levels=args.grid_levels, grid_max_resolution=args.grid_max_resolution,
                          grid_features=args.grid_features,
                          val_fraction=args.val_fraction, patience=args.patience,
@@ -225,7 +226,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"cells along the longest side at the finest grid level (default {TrainConfig.grid_max_resolution})")
     t.add_argument("--grid-features", type=int, default=TrainConfig.grid_features, help="values per grid vertex")
     t.add_argument("--far-field", choices=["auto", "box", "sphere", "point", "links"], default=TrainConfig.far_field,
-                   help="far prior: box (default, conservative), sphere (||x-c||-r), point (the paper's ||x-c||)")
+                   help="far prior: auto (default: links for robot datasets, box otherwise), box (conservative), sphere (||x-c||-r), point (the paper's ||x-c||), links (posed link boxes)")
+    t.add_argument("--no-kinematics", action="store_true",
+                   help="robot datasets: feed the raw q to the network instead of the points in every link frame")
     t.add_argument("--alpha-min", type=float, default=TrainConfig.alpha_min,
                    help=f"lower bound of the gate sharpness α, per bounding radius (default {TrainConfig.alpha_min})")
     t.add_argument("--rho-min", type=float, default=TrainConfig.rho_min,
