@@ -1,6 +1,16 @@
 import numpy as np
 import pytest
+import torch
 import trimesh
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Every test runs on one torch thread (restored after it), which leaves the second core free."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
 
 
 @pytest.fixture

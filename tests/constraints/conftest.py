@@ -1,16 +1,7 @@
-"""Shared helpers for the constraint tests; they run on one torch thread to leave the machine free."""
+"""Shared helpers for the constraint tests."""
 
 import pytest
 import torch
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Run each constraint test on one torch thread and restore the previous setting after it."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def fd_jacobian(fn, x: torch.Tensor, h: float = 1e-6) -> torch.Tensor:

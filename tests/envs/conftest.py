@@ -1,7 +1,6 @@
 """Fields for the task tests: exact analytic stand-ins, and one tiny field trained for real."""
 
 import pytest
-import torch
 
 from redsdf.data.dataset import write_dataset
 from redsdf.data.generate import generate_mesh_dataset
@@ -9,14 +8,6 @@ from redsdf.data.meshes import make_table
 from redsdf.data.sampling import SamplingConfig
 from redsdf.envs.analytic import LinkSpheres, shelf_boxes, table_boxes
 from redsdf.kinematics import load_robot
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 @pytest.fixture(scope="session")
