@@ -1,10 +1,11 @@
 """Extrapolation benchmark: ReDSDF against DeepSDF and ECoMaNN, same data, same budget.
 
 The same code as `redsdf bench extrapolation` (redsdf.evaluation.extrapolation): for each
-builtin object, one dataset, every model trained for --minutes through `redsdf train`'s code
-path, evaluated in the four shells of `redsdf eval`, timed for value + gradient queries.
+object (builtin meshes table and shelf, robots panda and human), one dataset, every model
+trained for --minutes through `redsdf train`'s code path, evaluated in the four shells of
+`redsdf eval` (robots: on held-out configurations), timed for value + gradient queries.
 
-    python benchmarks/extrapolation.py [--objects table,shelf] [--minutes 4] [--quick] [--threads 2]
+    python benchmarks/extrapolation.py [--objects table,shelf,panda,human] [--minutes 1.5] [--quick] [--threads 2]
 
 Prints one JSON document; writes extrapolation.json, .md and .png to benchmarks/results/
 (or --output-dir).

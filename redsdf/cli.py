@@ -285,10 +285,11 @@ def _add_bench_extrapolation(benchmarks) -> None:
     from redsdf.evaluation.extrapolation import OBJECTS, BenchSettings
 
     x = benchmarks.add_parser("extrapolation", help="ReDSDF vs DeepSDF and ECoMaNN: accuracy per shell, far from the data")
-    x.add_argument("--objects", default=",".join(OBJECTS), help=f"comma-separated builtin objects (default {','.join(OBJECTS)})")
+    x.add_argument("--objects", default=",".join(OBJECTS),
+                   help=f"comma-separated builtin meshes and robots (default {','.join(OBJECTS)})")
     x.add_argument("--minutes", type=float, default=None,
-                   help=f"training budget per model and object (default {BenchSettings.minutes:g}; --quick: 1/3)")
-    x.add_argument("--quick", action="store_true", help="smoke run: tiny datasets, 20 s per model, 2000 test points per shell")
+                   help=f"training budget per model and object (default {BenchSettings.minutes:g}: 18 min of training for all four objects; --quick: 1/6)")
+    x.add_argument("--quick", action="store_true", help="smoke run: tiny datasets, 10 s per model, 2000 test points per shell")
     x.add_argument("--threads", type=int, default=BenchSettings.threads, help="torch CPU threads (default %(default)s)")
     x.add_argument("--json", action="store_true", help="print the JSON document instead of the Markdown table")
     x.add_argument("--output-dir", default="benchmarks/results",

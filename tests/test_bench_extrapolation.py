@@ -1,4 +1,4 @@
-"""`redsdf bench extrapolation`: end to end with --quick on one object, and its bad input."""
+"""`redsdf bench extrapolation`: end to end with --quick on one mesh and on one robot, and its bad input."""
 
 import json
 
@@ -11,29 +11,41 @@ from redsdf.training.models import MODELS
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
 
-def test_quick_benchmark_writes_json_markdown_and_plot(tmp_path, capsys):
-    code = main(["bench", "extrapolation", "--quick", "--objects", "table", "--minutes", "0.02", "--threads", "1",
+def run_quick(tmp_path, capsys, obj: str, minutes: str) -> tuple[dict, str, str]:
+    """Run --quick on ``obj``; check the JSON document's shape and the files; returns (JSON, stderr, Markdown)."""
+    code = main(["bench", "extrapolation", "--quick", "--objects", obj, "--minutes", minutes, "--threads", "1",
                  "--json", "--output-dir", str(tmp_path)])
     out = capsys.readouterr()
     assert code == 0, out.err
     results = json.loads(out.out)  # exactly one JSON document on stdout, progress on stderr
-    assert "[extrapolation] table: training deepsdf" in out.err
     assert json.loads((tmp_path / "extrapolation.json").read_text()) == results
-    assert set(results) == {"table"} and set(results["table"]) == set(MODELS)
-    for model, r in results["table"].items():
+    assert set(results) == {obj} and set(results[obj]) == set(MODELS)
+    for model, r in results[obj].items():
         assert set(r) == {*SHELLS, "train_seconds", "steps", "throughput_pps"}, model
         for shell in SHELLS:
             assert set(r[shell]) == {"n", "mae_mm", "p95_mm", "max_mm", "over_1cm_frac"} and r[shell]["n"] == 2000
         assert r["steps"] > 0 and 0 < r["train_seconds"] < 60 and r["throughput_pps"] > 0
-    assert results["table"]["redsdf"]["beyond"]["over_1cm_frac"] == 0.0  # the box prior never overestimates
     table = (tmp_path / "extrapolation.md").read_text()
-    assert all(f"| table | {model} |" in table for model in MODELS)
+    assert all(f"| {obj} | {model} |" in table for model in MODELS)
     assert (tmp_path / "extrapolation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    return results, out.err, table
+
+
+def test_quick_benchmark_writes_json_markdown_and_plot(tmp_path, capsys):
+    results, err, _ = run_quick(tmp_path, capsys, "table", "0.02")
+    assert "[extrapolation] table: training deepsdf" in err
+    assert results["table"]["redsdf"]["beyond"]["over_1cm_frac"] == 0.0  # the box prior never overestimates
+
+
+def test_quick_benchmark_on_a_robot_uses_held_out_configurations(tmp_path, capsys):
+    _, err, table = run_quick(tmp_path, capsys, "panda", "0.1")
+    assert "panda: sampling 2000 exactly labelled test points per shell on 10 held-out configurations" in err
+    assert "Robots: training configurations panda 40; test points on 10 held-out configurations" in table
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--objects", "panda"], "object 'panda' is not supported by the extrapolation benchmark yet"),
-    (["--objects", "table,sofa"], "unknown object 'sofa': choose from table, shelf"),
+    (["--objects", ","], "--objects is empty"),
+    (["--objects", "table,sofa"], "unknown object 'sofa': choose from table, shelf, panda, human"),
     (["--minutes", "0"], "--minutes must be positive"),
 ])
 def test_bad_input_fails_with_one_line_before_any_work(tmp_path, capsys, argv, message):

@@ -23,6 +23,7 @@ from redsdf.data.dataset import PointDataset
 from redsdf.data.labels import signed_distance_gradient
 from redsdf.data.sampling import ROBOT_SAMPLING, SURFACE, SamplingConfig, sample_points
 from redsdf.errors import RedsdfError
+from redsdf.kinematics import human_motion
 
 
 class LinkDistance:
@@ -110,6 +111,16 @@ def sample_free_configurations(robot, n: int, seed: int, max_tries_factor: int =
                     if len(kept) == n:
                         break
     return torch.stack(kept)
+
+
+def human_configurations(robot, n: int, seed: int) -> torch.Tensor:
+    """(n, Q) configurations of the human model ``robot`` (float64, rad): half generated
+    motions (walk, reach, handover, bend), half random collision-free poses."""
+    kinds = ("walk", "reach", "handover", "bend")
+    per_kind = n // (2 * len(kinds))
+    motions = [human_motion(k, per_kind, seed=seed + i, robot=robot).to(torch.float64) for i, k in enumerate(kinds)]
+    random = sample_free_configurations(robot, n - per_kind * len(kinds), seed=seed)
+    return torch.cat([*motions, random])
 
 
 def generate_robot_dataset(robot, configs: torch.Tensor, sampling: SamplingConfig = ROBOT_SAMPLING,

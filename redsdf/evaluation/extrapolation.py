@@ -1,10 +1,12 @@
 """The extrapolation benchmark: ReDSDF against the DeepSDF and ECoMaNN baselines.
 
-For each object: one dataset (generated as by `redsdf generate`), every model of
-:data:`redsdf.training.models.MODELS` trained on it with the same wall-clock budget through
-`redsdf train`'s code path, saved and loaded back, then evaluated on the same fresh test
-points in the shells of `redsdf eval` (near, mid, far, beyond) and timed for value + gradient
-queries at a fixed batch. The result is one JSON document
+For each object: one dataset (for the builtin meshes table and shelf, generated as by
+`redsdf generate`; for the robots panda and human, collision-free configurations labelled
+exactly as in benchmarks/articulated.py), every model of :data:`redsdf.training.models.MODELS`
+trained on it with the same wall-clock budget through `redsdf train`'s code path, saved and
+loaded back, then evaluated on the same fresh test points in the shells of `redsdf eval`
+(near, mid, far, beyond; for a robot, posed at held-out random collision-free configurations)
+and timed for value + gradient queries at a fixed batch. The result is one JSON document
 
     {OBJECT: {MODEL: {SHELL: {n, mae_mm, p95_mm, max_mm, over_1cm_frac},
                       "train_seconds": s, "steps": n, "throughput_pps": points/s}}}
@@ -22,23 +24,30 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import numpy as np
 import torch
 
 from redsdf._atomic import atomic_path, check_output_path
+from redsdf.data.articulated import generate_robot_dataset, human_configurations, sample_free_configurations
 from redsdf.data.dataset import write_dataset
 from redsdf.data.generate import generate_mesh_dataset
 from redsdf.data.meshes import load_mesh
 from redsdf.data.sampling import SamplingConfig
 from redsdf.errors import RedsdfError
-from redsdf.evaluation.shells import SHELLS, predict, sample_shell_points, shell_metrics
+from redsdf.evaluation.shells import (SHELLS, ShellPairs, metrics_per_shell, predict_articulated, predict_shells,
+                                     sample_articulated_shells, sample_shell_points)
+from redsdf.kinematics import load_robot
 
-#: builtin objects the benchmark runs on
-OBJECTS = ("table", "shelf")
-#: objects of the issue that need articulated support here first
-ARTICULATED = ("panda", "human")
+#: builtin meshes the benchmark runs on
+MESHES = ("table", "shelf")
+#: robots: object name -> (its load_robot name, its training configurations (robot, n, seed) -> (n, Q))
+ARTICULATED: dict[str, tuple[str, Callable[..., torch.Tensor]]] = {
+    "panda": ("panda_arm", sample_free_configurations), "human": ("human", human_configurations)}
+OBJECTS = (*MESHES, *ARTICULATED)
+#: seeds of the robots' training and held-out configurations
+TRAIN_SEED, HELD_OUT_SEED = 0, 98765
 RESULT_FILES = ("extrapolation.json", "extrapolation.md", "extrapolation.png")
 #: the tiny datasets of ``--quick`` (26k points)
 QUICK_SAMPLING = SamplingConfig(surface=2000, near=12_000, mid=6000, far=6000)
@@ -51,22 +60,32 @@ class BenchSettings:
     minutes: training budget per model and object. n_per_shell: test points per shell.
     throughput_batch: points per value + gradient query; throughput_seconds: time spent timing
     them per model. quick: tiny datasets (``QUICK_SAMPLING``) instead of the default ones.
-    threads: torch CPU threads for everything.
+    threads: torch CPU threads for everything. panda_configs, human_configs: the robots'
+    training configurations (each labelled at ``ROBOT_SAMPLING``'s 520 points); eval_configs:
+    the held-out configurations a robot's ``n_per_shell`` test points per shell are spread over.
     """
 
     objects: tuple[str, ...] = OBJECTS
-    minutes: float = 4.0
+    minutes: float = 1.5
     quick: bool = False
     threads: int = 2
     n_per_shell: int = 20_000
     throughput_batch: int = 1024
     throughput_seconds: float = 2.0
+    panda_configs: int = 2000
+    human_configs: int = 400
+    eval_configs: int = 200
 
     @classmethod
     def quick_run(cls, objects: tuple[str, ...] = OBJECTS, minutes: float | None = None, threads: int = 2) -> "BenchSettings":
-        """Settings of a smoke run (about 20 s of training per model, 2000 test points per shell)."""
-        return cls(objects=objects, minutes=1 / 3 if minutes is None else minutes, quick=True, threads=threads,
-                   n_per_shell=2000, throughput_seconds=0.3)
+        """Settings of a smoke run (about 10 s of training per model, 2000 test points per shell,
+        40 / 20 panda / human configurations, 10 held-out ones)."""
+        return cls(objects=objects, minutes=1 / 6 if minutes is None else minutes, quick=True, threads=threads,
+                   n_per_shell=2000, throughput_seconds=0.3, panda_configs=40, human_configs=20, eval_configs=10)
+
+    def train_configs(self, name: str) -> int:
+        """How many training configurations robot ``name`` (a key of :data:`ARTICULATED`) gets."""
+        return {"panda": self.panda_configs, "human": self.human_configs}[name]
 
 
 def parse_objects(text: str) -> tuple[str, ...]:
@@ -75,38 +94,72 @@ def parse_objects(text: str) -> tuple[str, ...]:
     if not names:
         raise RedsdfError(f"--objects is empty: give a comma-separated list of {', '.join(OBJECTS)}")
     for name in names:
-        if name in ARTICULATED:
-            raise RedsdfError(f"object '{name}' is not supported by the extrapolation benchmark yet (articulated "
-                              f"objects): choose from {', '.join(OBJECTS)}")
         if name not in OBJECTS:
             raise RedsdfError(f"unknown object '{name}': choose from {', '.join(OBJECTS)}")
     return names
 
 
-def query_throughput(field: torch.nn.Module, centre, radius: float, batch: int, seconds: float) -> float:
-    """Median points/s of ``field.distance_and_gradient`` on ``batch`` points about ``centre``
-    (within about ``radius`` m), timed for at least 5 calls and ``seconds`` s (at most 200 calls)."""
+def query_throughput(field: torch.nn.Module, centre, radius: float, batch: int, seconds: float,
+                     q: torch.Tensor | None = None) -> float:
+    """Median points/s of ``field.distance_and_gradient(x, q)`` on ``batch`` points ``x`` about
+    ``centre`` (within about ``radius`` m), timed for at least 5 calls and ``seconds`` s (at
+    most 200 calls). An articulated field gets one configuration ``q`` (1, Q), broadcast over
+    the batch; a rigid one None."""
     x = torch.as_tensor(centre, dtype=torch.float32) + radius * torch.randn(batch, 3)
-    field.distance_and_gradient(x)
+    field.distance_and_gradient(x, q)
     times: list[float] = []
     while len(times) < 5 or (sum(times) < seconds and len(times) < 200):
         start = time.perf_counter()
-        field.distance_and_gradient(x)
+        field.distance_and_gradient(x, q)
         times.append(time.perf_counter() - start)
     return batch / float(np.median(times))
 
 
-def _make_dataset(name: str, settings: BenchSettings, path: Path):
-    """Generate builtin:NAME's dataset as `redsdf generate` does, write it to ``path``; returns the mesh."""
+def object_title(name: str, settings: BenchSettings) -> str:
+    """How the plot names object ``name``: its mesh, or its robot and held-out configurations."""
+    if name in ARTICULATED:
+        return f'{name}: load_robot("{ARTICULATED[name][0]}"), {settings.eval_configs} held-out configurations'
+    return f"builtin:{name}"
+
+
+@dataclass(frozen=True)
+class EvalSet:
+    """The fixed test points of one object: ``predictions(field)`` gives ``{shell: (predicted
+    (n,), exact (n,))}`` signed distances (m); ``q`` (1, Q) is the configuration throughput is
+    timed at (None for a rigid object)."""
+
+    predictions: Callable[[torch.nn.Module], ShellPairs]
+    q: torch.Tensor | None = None
+
+
+def _mesh_eval_set(name: str, settings: BenchSettings, path: Path, log: Callable[[str], None]) -> EvalSet:
+    """Generate builtin:NAME's dataset as `redsdf generate` does, write it to ``path``; sample its test points."""
     mesh = load_mesh(f"builtin:{name}")
     sampling = QUICK_SAMPLING if settings.quick else SamplingConfig()
     write_dataset(path, generate_mesh_dataset(mesh, sampling, source=f"builtin:{name}", progress=False))
-    return mesh
+    log(f"{name}: sampling {settings.n_per_shell} exactly labelled test points per shell")
+    shells = sample_shell_points(mesh, settings.n_per_shell)
+    return EvalSet(lambda field: predict_shells(field, shells))
+
+
+def _robot_eval_set(name: str, settings: BenchSettings, path: Path, log: Callable[[str], None]) -> EvalSet:
+    """Label robot NAME's training configurations as benchmarks/articulated.py does (source: its
+    load_robot name, for the kinematic ReDSDF), write them to ``path``; sample test points on
+    held-out random collision-free configurations."""
+    robot_name, configurations = ARTICULATED[name]
+    robot = load_robot(robot_name)
+    configs = configurations(robot, settings.train_configs(name), seed=TRAIN_SEED)
+    write_dataset(path, generate_robot_dataset(robot, configs, source=robot_name, progress=False))
+    log(f"{name}: sampling {settings.n_per_shell} exactly labelled test points per shell on "
+        f"{settings.eval_configs} held-out configurations")
+    held_out = sample_free_configurations(robot, settings.eval_configs, seed=HELD_OUT_SEED)
+    samples = sample_articulated_shells(robot, held_out, settings.n_per_shell)
+    return EvalSet(lambda field: predict_articulated(field, samples), samples[0][0])
 
 
 def bench_object(name: str, settings: BenchSettings, workdir: Path, log: Callable[[str], None]
                  ) -> tuple[dict, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """Train and evaluate every model on builtin:NAME.
+    """Train and evaluate every model on object NAME (a builtin mesh or a robot).
 
     Returns ``({MODEL: result}, {MODEL: (|true distance| (N,) m, |error| (N,) m)})``, the
     second for the error plot. Training code (Lightning) is imported here, not with the module.
@@ -118,10 +171,7 @@ def bench_object(name: str, settings: BenchSettings, workdir: Path, log: Callabl
 
     log(f"{name}: generating the dataset")
     data_path = workdir / f"{name}.h5"
-    mesh = _make_dataset(name, settings, data_path)
-    log(f"{name}: sampling {settings.n_per_shell} exactly labelled test points per shell")
-    shells = sample_shell_points(mesh, settings.n_per_shell)
-    true = np.concatenate([dist for _, dist in shells.values()])
+    test = (_robot_eval_set if name in ARTICULATED else _mesh_eval_set)(name, settings, data_path, log)
     results, errors = {}, {}
     for model in MODELS:
         log(f"{name}: training {model} for {settings.minutes:.3g} min")
@@ -131,17 +181,28 @@ def bench_object(name: str, settings: BenchSettings, workdir: Path, log: Callabl
                            progress=False)
         train_seconds = time.perf_counter() - started
         field = load_field(out)
-        preds = {shell: predict(field, points) for shell, (points, _) in shells.items()}
-        result = {shell: shell_metrics(preds[shell], shells[shell][1]) for shell in SHELLS}
+        pairs = test.predictions(field)
+        result = metrics_per_shell(pairs)
         result["train_seconds"] = train_seconds
         result["steps"] = int(meta["train"]["steps"])
         result["throughput_pps"] = query_throughput(field, field.centre.tolist(), field.radius,
-                                                    settings.throughput_batch, settings.throughput_seconds)
+                                                    settings.throughput_batch, settings.throughput_seconds, test.q)
         results[model] = result
-        errors[model] = (np.abs(true), np.abs(np.concatenate(list(preds.values())) - true))
+        pred, true = (np.concatenate(parts) for parts in zip(*pairs.values()))
+        errors[model] = (np.abs(true), np.abs(pred - true))
         log(f"{name}: {model}: {result['steps']} steps, far MAE {result['far']['mae_mm']:.1f} mm, "
             f"beyond MAE {result['beyond']['mae_mm']:.1f} mm")
     return results, errors
+
+
+def _robot_note(objects: Iterable[str], settings: BenchSettings) -> str:
+    """The robots' configuration counts for the table's heading ("" without robots)."""
+    robots = [name for name in objects if name in ARTICULATED]
+    if not robots:
+        return ""
+    counts = ", ".join(f"{name} {settings.train_configs(name)}" for name in robots)
+    return (f" Robots: training configurations {counts}; test points on {settings.eval_configs} held-out "
+            "configurations; throughput at one configuration.")
 
 
 def markdown_table(results: dict, settings: BenchSettings) -> str:
@@ -149,7 +210,8 @@ def markdown_table(results: dict, settings: BenchSettings) -> str:
     lines = [f"Extrapolation benchmark: {settings.minutes:.3g} min of training per model and object"
              f"{' (--quick: tiny datasets)' if settings.quick else ''}, {settings.threads} CPU threads, "
              f"torch {torch.__version__}, {settings.n_per_shell} test points per shell; "
-             f"throughput = value + gradient points/s at batch {settings.throughput_batch}.", "",
+             f"throughput = value + gradient points/s at batch {settings.throughput_batch}."
+             f"{_robot_note(results, settings)}", "",
              "| object | model | steps | train s | near MAE / p95 (mm) | mid MAE (mm) | far MAE (mm) | far over 1 cm "
              "| beyond MAE (mm) | beyond over 1 cm | value + grad points/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -163,8 +225,9 @@ def markdown_table(results: dict, settings: BenchSettings) -> str:
 
 
 def plot_errors(errors: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], path: Path) -> None:
-    """One panel per object: per model, the median absolute error (mm) in log-spaced bins of
-    the true |d| (m), with the 5-95 % band, floored at 1e-3 mm; log-log, shell limits dotted."""
+    """One panel per object, titled by its key of ``errors`` ({title: {MODEL: (|true d| (N,),
+    |error| (N,))}}, m): per model, the median absolute error (mm) in log-spaced bins of the
+    true |d| (m), with the 5-95 % band, floored at 1e-3 mm; log-log, shell limits dotted."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -172,7 +235,7 @@ def plot_errors(errors: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], pat
     edges = np.logspace(-4, 1, 26)
     centres = np.sqrt(edges[:-1] * edges[1:])
     fig, axes = plt.subplots(1, len(errors), figsize=(6 * len(errors), 4.5), squeeze=False, constrained_layout=True)
-    for ax, (obj, models) in zip(axes[0], errors.items()):
+    for ax, (title, models) in zip(axes[0], errors.items()):
         for model, (dist, err) in models.items():
             which = np.digitize(dist, edges) - 1
             rows = [(c, np.percentile(err[which == i] * 1000, [5, 50, 95])) for i, c in enumerate(centres)
@@ -188,7 +251,7 @@ def plot_errors(errors: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], pat
         ax.set_yscale("log")
         ax.set_xlabel("true distance |d| (m)")
         ax.set_ylabel("absolute error (mm): median, 5-95 %, floor 1e-3")
-        ax.set_title(f"builtin:{obj}")
+        ax.set_title(title)
         ax.legend(fontsize=8)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
@@ -216,7 +279,7 @@ def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress:
     results, errors = {}, {}
     with tempfile.TemporaryDirectory(prefix="redsdf_extrapolation_") as tmp:
         for name in settings.objects:
-            results[name], errors[name] = bench_object(name, settings, Path(tmp), log)
+            results[name], errors[object_title(name, settings)] = bench_object(name, settings, Path(tmp), log)
     with atomic_path(output_dir / "extrapolation.json") as tmp:
         tmp.write_text(json.dumps(results, indent=2))
     with atomic_path(output_dir / "extrapolation.md") as tmp:

@@ -18,6 +18,8 @@ from redsdf.data.sampling import bounding_sphere
 
 SHELLS = {"near": (0.0, 0.05), "mid": (0.05, 0.5), "far": (0.5, 3.0), "beyond": (3.0, 10.0)}
 UNSAFE_OVERESTIMATE_M = 0.01
+#: per shell, ``(test points (n, 3) or predicted distances (n,), exact signed distances (n,))``, in metres
+ShellPairs = dict[str, tuple[np.ndarray, np.ndarray]]
 
 
 def sample_shell_points(mesh: trimesh.Trimesh, n_per_shell: int = 20_000, seed: int = 12345,
@@ -74,32 +76,55 @@ def predict(field: torch.nn.Module, points: np.ndarray, q: torch.Tensor | None =
     return np.concatenate(chunks).astype(np.float64)
 
 
+def predict_shells(field: torch.nn.Module, shells: ShellPairs, q: torch.Tensor | None = None) -> ShellPairs:
+    """``{shell: (predicted (n,), exact (n,))}`` signed distances (m) of ``field`` at the points of
+    ``shells`` (as from :func:`sample_shell_points`), at configuration ``q`` (1, Q) if articulated."""
+    return {name: (predict(field, points, q), dist) for name, (points, dist) in shells.items()}
+
+
+def metrics_per_shell(pairs: ShellPairs) -> dict[str, dict[str, float]]:
+    """:func:`shell_metrics` of each shell's ``(predicted, exact)`` pair."""
+    return {name: shell_metrics(pred, true) for name, (pred, true) in pairs.items()}
+
+
 def evaluate_field(field: torch.nn.Module, mesh: trimesh.Trimesh, n_per_shell: int = 20_000,
                    seed: int = 12345) -> dict[str, dict[str, float]]:
     """Per-shell metrics of ``field`` against ``mesh``'s exact signed distance."""
-    shells = sample_shell_points(mesh, n_per_shell, seed)
-    return {name: shell_metrics(predict(field, points), dist) for name, (points, dist) in shells.items()}
+    return metrics_per_shell(predict_shells(field, sample_shell_points(mesh, n_per_shell, seed)))
 
 
-def evaluate_articulated(field: torch.nn.Module, robot, configs: torch.Tensor, n_per_shell: int = 20_000,
-                         seed: int = 12345) -> dict[str, dict[str, float]]:
-    """Per-shell metrics of a q-conditioned ``field`` over held-out ``configs`` (C, Q) of ``robot``.
+def sample_articulated_shells(robot, configs: torch.Tensor, n_per_shell: int = 20_000, seed: int = 12345
+                              ) -> list[tuple[torch.Tensor, ShellPairs]]:
+    """Fresh test points per shell for each of the held-out ``configs`` (C, Q) of ``robot``.
 
-    Each configuration contributes ``n_per_shell / C`` points per shell (at least 10),
-    labelled with the exact signed distance to the union of its posed links.
+    Returns ``[(q (1, Q) float32, {shell: (points (n, 3), exact distance (n,))})]``, one entry
+    per configuration, with ``n = max(10, n_per_shell // C)`` points per shell, labelled with the
+    exact signed distance (m) to the union of its posed links.
     """
     from redsdf.data.articulated import PosedRobot, union_signed_distance
 
     posed = PosedRobot.of(robot)
     per_config = max(10, n_per_shell // len(configs))
-    pred = {name: [] for name in SHELLS}
-    true = {name: [] for name in SHELLS}
+    samples = []
     for c, q in enumerate(configs):
         poses = posed.poses(robot, q)
         shells = sample_shell_points(posed.union_mesh(robot, poses), per_config, seed + c,
                                      label=lambda p: union_signed_distance(posed.links, poses, p)[0])
-        q_row = torch.as_tensor(q, dtype=torch.float32)[None]
-        for name, (points, dist) in shells.items():
-            pred[name].append(predict(field, points, q_row))
-            true[name].append(dist)
-    return {name: shell_metrics(np.concatenate(pred[name]), np.concatenate(true[name])) for name in SHELLS}
+        samples.append((torch.as_tensor(q, dtype=torch.float32)[None], shells))
+    return samples
+
+
+def predict_articulated(field: torch.nn.Module, samples: list[tuple[torch.Tensor, ShellPairs]]) -> ShellPairs:
+    """``{shell: (predicted (N,), exact (N,))}`` signed distances (m) of a q-conditioned ``field``
+    at the points of ``samples`` (from :func:`sample_articulated_shells`), all configurations
+    concatenated in order."""
+    per_config = [predict_shells(field, shells, q) for q, shells in samples]
+    return {name: (np.concatenate([pairs[name][0] for pairs in per_config]),
+                   np.concatenate([pairs[name][1] for pairs in per_config])) for name in SHELLS}
+
+
+def evaluate_articulated(field: torch.nn.Module, robot, configs: torch.Tensor, n_per_shell: int = 20_000,
+                         seed: int = 12345) -> dict[str, dict[str, float]]:
+    """Per-shell metrics of a q-conditioned ``field`` over held-out ``configs`` (C, Q) of ``robot``
+    (test points as in :func:`sample_articulated_shells`)."""
+    return metrics_per_shell(predict_articulated(field, sample_articulated_shells(robot, configs, n_per_shell, seed)))
