@@ -27,22 +27,13 @@ from pathlib import Path
 
 import torch
 
-from redsdf.data.articulated import generate_robot_dataset, sample_free_configurations
+from redsdf.data.articulated import generate_robot_dataset, human_configurations, sample_free_configurations
 from redsdf.data.dataset import write_dataset
 from redsdf.evaluation.shells import evaluate_articulated
 from redsdf.fields.io import load_field
-from redsdf.kinematics import human_motion, load_robot
+from redsdf.kinematics import load_robot
 
 RESULTS = Path(__file__).parent / "results"
-
-
-def human_configurations(robot, n: int, seed: int) -> torch.Tensor:
-    """Half generated motions (walk, reach, handover, bend), half random collision-free poses."""
-    kinds = ("walk", "reach", "handover", "bend")
-    per_kind = n // (2 * len(kinds))
-    motions = [human_motion(k, per_kind, seed=seed + i, robot=robot).to(torch.float64) for i, k in enumerate(kinds)]
-    random = sample_free_configurations(robot, n - per_kind * len(kinds), seed=seed)
-    return torch.cat([*motions, random])
 
 
 def bench_robot(name: str, n_configs: int, minutes: float, eval_configs: int, workdir: Path) -> dict:
