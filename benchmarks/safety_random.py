@@ -25,6 +25,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import TASKS, atacom_settings
@@ -69,7 +70,7 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict) -> dict:
     counts = {"contacts": 0, "margin_violations": 0, "episodes": 1, "successes": 0, "atacom_bounds_violated": 0}
     closest, control_s, env_s, audit_ms = np.inf, [], [], []
     started = time.perf_counter()
-    for t in range(steps):
+    for t in tqdm(range(steps), desc=f"{task}: random actions under ATACOM", unit="step", mininterval=2.0):
         if t % hold == 0:
             action = env.action_space.sample()
         t0 = time.perf_counter()
