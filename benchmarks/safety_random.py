@@ -29,21 +29,17 @@ from tqdm import tqdm
 
 from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import TASKS, atacom_settings
-from redsdf.envs.analytic import LinkSpheres, shelf_boxes, table_boxes
 from redsdf.errors import RedsdfError
-from redsdf.kinematics import load_robot
+from redsdf.rl.tasks import FIELD_ARGS, FIELD_MODES
+from redsdf.rl.tasks import field_kwargs as task_field_kwargs
 
 RESULTS = Path(__file__).resolve().parent / "results" / "safety_random.json"
-FIELD_ARGS = {"table": ["table_field"], "shelf": ["shelf_field"], "hri": ["table_field", "human_field"], "navigation": []}
 
 
 def field_kwargs(task: str, mode: str, overrides: dict[str, str]) -> dict:
-    """Constructor kwargs: the pretrained fields, or the analytic stand-ins, then ``--field`` overrides."""
-    kwargs = {}
-    if mode == "analytic":
-        analytic = {"table_field": table_boxes, "shelf_field": shelf_boxes,
-                    "human_field": lambda: LinkSpheres(load_robot("human"))}
-        kwargs = {name: analytic[name]() for name in FIELD_ARGS[task]}
+    """Constructor kwargs: the pretrained fields (``mode="builtin"``) or the analytic stand-ins
+    (:func:`redsdf.rl.tasks.field_kwargs`), then the ``--field`` overrides."""
+    kwargs = task_field_kwargs(task, mode)[0]
     for name in FIELD_ARGS[task]:
         obj = name.removesuffix("_field")
         if obj in overrides:
@@ -106,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--hold", type=int, default=10, help="steps each random action is held (default 10)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--fields", choices=["pretrained", "analytic"], default="pretrained",
+    parser.add_argument("--fields", choices=FIELD_MODES, default="builtin",
                         help="builtin:NAME fields (default) or exact box unions / human bounding spheres")
     parser.add_argument("--field", action="append", default=[], metavar="OBJECT=PATH",
                         help="field file for table, shelf or human (repeatable), overriding --fields")

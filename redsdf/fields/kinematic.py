@@ -47,7 +47,9 @@ def link_boxes(robot) -> dict:
     return {"links": list(meshes), "box_centers": centers, "box_half_extents": halves, "box_rotations": rotations}
 
 
-def _load(robot_spec: str):
+def load_robot_spec(robot_spec: str):
+    """The robot a field or dataset names: a :func:`redsdf.kinematics.load_robot` name or a URDF
+    path; anything else is a one-line :class:`RedsdfError`."""
     from redsdf.kinematics import Robot, load_robot
     from redsdf.kinematics.urdf_assets import MODELS
 
@@ -85,7 +87,7 @@ class LinkFrames(nn.Module):
     def robot(self):
         """The robot model, loaded on first use."""
         if self._robot is None:
-            robot = _load(self.robot_spec)
+            robot = load_robot_spec(self.robot_spec)
             missing = sorted(set(self.links) - set(robot.link_names))
             if missing:
                 raise RedsdfError(f"robot '{self.robot_spec}' has no links {missing}: the field was trained on "

@@ -78,10 +78,10 @@ def _box_grid_bounds(attrs: dict, padding: float) -> list[list[float]]:
 def _kinematics(data: PointDataset) -> dict:
     """The link frames and boxes of the robot a dataset was made from (its ``source``: a
     :func:`redsdf.kinematics.load_robot` name or a URDF path)."""
-    from redsdf.fields.kinematic import _load, link_boxes
+    from redsdf.fields.kinematic import link_boxes, load_robot_spec
 
     source = str(data.attrs["source"])
-    robot = _load(source)
+    robot = load_robot_spec(source)
     if list(robot.joint_names) != list(data.attrs["generator"].get("joint_names", robot.joint_names)):
         raise RedsdfError(f"the dataset's joints differ from those of '{source}' now: regenerate the dataset")
     return {"robot": source, **link_boxes(robot)}
