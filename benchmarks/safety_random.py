@@ -4,7 +4,9 @@ For each task: ``--steps`` steps of uniformly random agent actions (each held fo
 steps, so the robot travels far enough to meet the obstacles) through
 :class:`~redsdf.constraints.ATACOMWrapper` with :func:`redsdf.envs.atacom_settings`; every step
 is audited by the task (exact meshes / closed form). Counts exact contacts and margin
-violations separately, and times the parts of a step on a sample of steps: the ATACOM control,
+violations separately, which obstacle each contact touched, and how many contacts followed a
+step on which ATACOM's safety terms alone exceeded the velocity bounds (``--hold`` steps back),
+and times the parts of a step on a sample of steps: the ATACOM control,
 the environment step (which includes the audit), and the audit alone.
 
     python benchmarks/safety_random.py                       # 10^5 steps per task, pretrained fields
@@ -63,7 +65,10 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict) -> dict:
     base = env.unwrapped
     env.action_space.seed(seed)
     env.reset(seed=seed)
-    counts = {"contacts": 0, "margin_violations": 0, "episodes": 1, "successes": 0, "atacom_bounds_violated": 0}
+    counts = {"contacts": 0, "margin_violations": 0, "episodes": 1, "successes": 0, "atacom_bounds_violated": 0,
+              "contacts_after_bounds_violated": 0}
+    by_obstacle: dict[str, int] = {}
+    last_bounds_violation = -np.inf
     closest, control_s, env_s, audit_ms = np.inf, [], [], []
     started = time.perf_counter()
     for t in tqdm(range(steps), desc=f"{task}: random actions under ATACOM", unit="step", mininterval=2.0):
@@ -80,6 +85,12 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict) -> dict:
         counts["margin_violations"] += info["margin_violation"]
         counts["successes"] += info["success"]
         counts["atacom_bounds_violated"] += env._last["atacom_bounds_violated"]
+        if env._last["atacom_bounds_violated"]:
+            last_bounds_violation = t
+        if info["contact"]:
+            obstacle = info["closest_pair"][1].split(":")[0]
+            by_obstacle[obstacle] = by_obstacle.get(obstacle, 0) + 1
+            counts["contacts_after_bounds_violated"] += int(t - last_bounds_violation <= hold)
         closest = min(closest, info["exact_distance"])
         if t % max(1, steps // 20) == 0:
             audit_ms.append(_audit_ms(base, 10))
@@ -88,7 +99,7 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict) -> dict:
             counts["episodes"] += 1
     wall = time.perf_counter() - started
     control_ms, env_ms = 1e3 * np.median(control_s), 1e3 * np.median(env_s)
-    return {"steps": steps, **counts, "min_exact_distance_m": float(closest), "declared_margin_m": base.audit.margin
+    return {"steps": steps, **counts, "contacts_by_obstacle": by_obstacle, "min_exact_distance_m": float(closest), "declared_margin_m": base.audit.margin
             if hasattr(base, "audit") else base.margin, "wall_s": wall, "ms_per_step": 1e3 * wall / steps,
             "median_ms": {"atacom_control": control_ms, "env_step_with_audit": env_ms,
                           "audit": float(np.median(audit_ms)), "env_step_without_audit": env_ms - float(np.median(audit_ms))},

@@ -74,7 +74,8 @@ def cmd_train(args) -> int:
     config = TrainConfig(model=args.model, max_minutes=args.max_minutes, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                          seed=args.seed, hidden=args.hidden, layers=args.layers,
                          fourier_frequencies=args.fourier_frequencies, far_field=args.far_field,
-                         kinematics=not args.no_kinematics,
+                         kinematics=not args.no_kinematics, link_hidden=args.link_hidden,
+                         link_layers=args.link_layers,
                          grid_levels=args.grid_levels, grid_max_resolution=args.grid_max_resolution,
                          grid_features=args.grid_features,
                          val_fraction=args.val_fraction, patience=args.patience,
@@ -228,7 +229,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--far-field", choices=["auto", "box", "sphere", "point", "links"], default=TrainConfig.far_field,
                    help="far prior: auto (default: links for robot datasets, box otherwise), box (conservative), sphere (||x-c||-r), point (the paper's ||x-c||), links (posed link boxes)")
     t.add_argument("--no-kinematics", action="store_true",
-                   help="robot datasets: feed the raw q to the network instead of the points in every link frame")
+                   help="robot datasets: one network fed the raw q instead of one network per link on the point in its frame")
+    t.add_argument("--link-hidden", type=int, default=TrainConfig.link_hidden,
+                   help=f"robot datasets: width of each link's network (default {TrainConfig.link_hidden})")
+    t.add_argument("--link-layers", type=int, default=TrainConfig.link_layers,
+                   help=f"robot datasets: depth of each link's network (default {TrainConfig.link_layers})")
     t.add_argument("--alpha-min", type=float, default=TrainConfig.alpha_min,
                    help=f"lower bound of the gate sharpness α, per bounding radius (default {TrainConfig.alpha_min})")
     t.add_argument("--rho-min", type=float, default=TrainConfig.rho_min,

@@ -1,10 +1,11 @@
-"""Link frames of an articulated object: the input encoding and far prior of q-conditioned fields.
+"""Link frames of an articulated object: where its links are, and their boxes as far prior.
 
 A robot's (or the human's) signed distance depends on q only through where its links are, so
-an articulated ReDSDF can see each point in every link's frame instead of the raw joint
-values: ``x_l = R_l(q)ᵀ (x - t_l(q))`` for the L links that carry geometry. The same frames
-give a configuration-dependent far prior, the minimum over links of the signed distance to
-each link's oriented bounding box:
+an articulated ReDSDF sees a point in each link's frame, ``x_l = R_l(q)ᵀ (x - t_l(q))`` for the
+L links that carry geometry, and learns one field per link on it
+(:class:`redsdf.fields.redsdf.ReDSDF` with ``kinematics``). The same frames give a
+configuration-dependent far prior, the minimum over links of the signed distance to each
+link's oriented bounding box:
 
     g(x, q) = min_l box_l(x_l).
 
@@ -69,6 +70,9 @@ class LinkFrames(nn.Module):
         links: the L link names that carry geometry, in the order of the boxes.
         box_centers, box_half_extents, box_rotations: ``(L, 3)``, ``(L, 3)``, ``(L, 3, 3)``
             oriented bounding boxes in the links' frames (m).
+
+    Each link's box centre and half-diagonal (``link_radii`` (L,), m) are the origin and the
+    length unit of that link's network in a kinematic ReDSDF.
     """
 
     def __init__(self, robot: str, links: Sequence[str], box_centers, box_half_extents, box_rotations):
@@ -80,6 +84,8 @@ class LinkFrames(nn.Module):
         self.register_buffer("box_rotations", torch.tensor(box_rotations, dtype=torch.float32))
         if self.box_centers.shape != (len(self.links), 3) or self.box_rotations.shape != (len(self.links), 3, 3):
             raise RedsdfError("kinematics config: one box centre, half-extent and rotation per link is needed")
+        self.register_buffer("link_radii", torch.linalg.vector_norm(self.box_half_extents, dim=-1),
+                             persistent=False)
         self._robot = None
         self._index: list[int] | None = None
 
@@ -112,10 +118,14 @@ class LinkFrames(nn.Module):
         poses = poses.to(x)
         return (poses[..., :3] @ x.unsqueeze(-1).unsqueeze(-3)).squeeze(-1) + poses[..., 3]
 
-    def box_prior(self, local: torch.Tensor) -> torch.Tensor:
-        """``min_l`` signed distance to link l's box ``(...)`` from link-local points ``(..., L, 3)``."""
+    def box_distances(self, local: torch.Tensor) -> torch.Tensor:
+        """Signed distance ``(..., L)`` to each link's box from link-local points ``(..., L, 3)``."""
         in_box = ((local - self.box_centers.to(local)).unsqueeze(-2) @ self.box_rotations.to(local)).squeeze(-2)
         excess = in_box.abs() - self.box_half_extents.to(local)
         outside = torch.linalg.vector_norm(excess.clamp(min=0.0), dim=-1)
         inside = excess.amax(dim=-1).clamp(max=0.0)
-        return (outside + inside).amin(dim=-1)
+        return outside + inside
+
+    def box_prior(self, local: torch.Tensor) -> torch.Tensor:
+        """``min_l`` signed distance to link l's box ``(...)`` from link-local points ``(..., L, 3)``."""
+        return self.box_distances(local).amin(dim=-1)

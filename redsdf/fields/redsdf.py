@@ -14,9 +14,20 @@ depend on x and q), and g is the far-field prior:
              link's oriented bounding box: a lower bound for each configuration q
              (:mod:`redsdf.fields.kinematic`).
 
-An articulated field built with ``kinematics`` sees each point in the frame of every link
-(from forward kinematics at q) instead of the raw joint values: the distance depends on q only
-through the link poses, and this encoding says so.
+An articulated field built with ``kinematics`` is a union of per-link ReDSDFs. The object is a
+union of rigid links, so its distance is the minimum over links of each link's distance, a
+function of the point in that link's frame x_l (forward kinematics at q) alone:
+
+    d(x, q) = min_l d_l(x_l),   d_l = (1 - σ_l) f_l(x_l) + σ_l box_l(x_l),
+    f_l = box_l + r_l h_l,      σ_l = sigmoid(α_l (||x_l - c_l|| - ρ_l)),
+
+each link with its own network h_l, α_l, ρ_l (:mod:`redsdf.fields.linkwise`), centre c_l and
+length unit r_l (its bounding box's centre and half-diagonal), and its box as prior. h_l starts
+at zero, so every link starts at a lower bound of its own distance and the minimum picks the
+nearest link; trained from the union's labels, a link whose network started too high would
+never be the minimum and never learn. Every link
+field is learned once for all configurations, so accuracy carries over to poses never seen in
+training, and the far field tends to min_l box_l, a lower bound for every q.
 
 The gate is bounded, α ≥ alpha_min and rho_min ≤ ρ ≤ rho_max, so beyond rho_max the prior takes over
 at a guaranteed rate whatever the network learned; the network's input is pulled back onto a
@@ -41,6 +52,7 @@ from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.fields.encoding import FourierFeatures, GridFeatures
 from redsdf.fields.kinematic import LinkFrames
+from redsdf.fields.linkwise import linkwise_mlp
 from redsdf.fields.primitives import Box
 
 FAR_FIELDS = ("box", "sphere", "point", "links")
@@ -69,8 +81,9 @@ class ReDSDF(DistanceField):
             grid_features values per vertex, grid_bounds ((3,), (3,)) the world box (m) the
             grids cover (default: the cube of half-side r about x_c).
         kinematics: for articulated objects, the :class:`LinkFrames` arguments (robot, links and
-            per-link boxes, see :func:`redsdf.fields.kinematic.link_boxes`): the network's input
-            is then the Fourier features of x in every link's frame, without the raw q.
+            per-link boxes, see :func:`redsdf.fields.kinematic.link_boxes`): the field is then the
+            union of per-link ReDSDFs (module docstring), ``hidden`` and ``layers`` the size of
+            each link's network, and the gate bounds in units of each link's r_l.
     """
 
     def __init__(self, centre: Sequence[float], bounding_radius: float,
@@ -93,6 +106,9 @@ class ReDSDF(DistanceField):
             raise RedsdfError("feature grids cover a fixed box of space: use them without kinematics (grid_levels=0)")
         if far_field == "links" and kinematics is None:
             raise RedsdfError("far_field='links' needs the kinematics of an articulated object: train on a robot dataset")
+        if kinematics is not None and far_field != "links":
+            raise RedsdfError(f"a kinematic field's prior is its links' boxes, not far_field='{far_field}': "
+                              "use --far-field links (or auto), or --no-kinematics")
         self.config = {
             "centre": [float(c) for c in centre], "bounding_radius": float(bounding_radius),
             "box_center": None if box_center is None else [float(c) for c in box_center],
@@ -121,21 +137,28 @@ class ReDSDF(DistanceField):
                     if far_field == "box" else None)
         self.features = FourierFeatures(fourier_frequencies)
         self.links = None if kinematics is None else LinkFrames(**kinematics)
-        width_in = (self.features.out_dim(3) + self.q_dim if self.links is None
-                    else self.features.out_dim(3 * len(self.links.links)))
         self.grid = None
-        if grid_levels:
-            lower, upper = ((torch.tensor(grid_bounds, dtype=torch.float32) - self.centre) / self.radius
-                            if grid_bounds is not None else (-torch.ones(3), torch.ones(3)))
-            self.grid = GridFeatures(lower.tolist(), upper.tolist(), levels=grid_levels,
-                                     max_resolution=grid_max_resolution, features=grid_features)
-            width_in += self.grid.out_dim()
-        trunk: list[nn.Module] = []
-        for i in range(layers):
-            trunk += [nn.Linear(width_in if i == 0 else hidden, hidden), nn.SiLU()]
-        self.trunk = nn.Sequential(*trunk)
-        self.distance_head = nn.Linear(hidden, 1)
-        self.gate_head = nn.Sequential(nn.Linear(hidden, 32), nn.SiLU(), nn.Linear(32, 2))
+        if self.links is not None:
+            n_links = len(self.links.links)
+            self.trunk = linkwise_mlp(n_links, [self.features.out_dim(3)] + [hidden] * layers, activate_last=True)
+            self.distance_head = linkwise_mlp(n_links, [hidden, 1], activate_last=False)
+            self.gate_head = linkwise_mlp(n_links, [hidden, 2], activate_last=False)
+            nn.init.zeros_(self.distance_head[-1].weight)
+            nn.init.zeros_(self.distance_head[-1].bias)
+        else:
+            width_in = self.features.out_dim(3) + self.q_dim
+            if grid_levels:
+                lower, upper = ((torch.tensor(grid_bounds, dtype=torch.float32) - self.centre) / self.radius
+                                if grid_bounds is not None else (-torch.ones(3), torch.ones(3)))
+                self.grid = GridFeatures(lower.tolist(), upper.tolist(), levels=grid_levels,
+                                         max_resolution=grid_max_resolution, features=grid_features)
+                width_in += self.grid.out_dim()
+            trunk: list[nn.Module] = []
+            for i in range(layers):
+                trunk += [nn.Linear(width_in if i == 0 else hidden, hidden), nn.SiLU()]
+            self.trunk = nn.Sequential(*trunk)
+            self.distance_head = nn.Linear(hidden, 1)
+            self.gate_head = nn.Sequential(nn.Linear(hidden, 32), nn.SiLU(), nn.Linear(32, 2))
         nn.init.zeros_(self.gate_head[-1].weight)
         with torch.no_grad():  # softplus(b) = init value at the start
             rho_raw = (_inv_softplus(rho_init - rho_min) if rho_max is None
@@ -156,10 +179,9 @@ class ReDSDF(DistanceField):
             raise RedsdfError("this field has no kinematics: only fields trained on robot datasets have link poses")
         return self.links.poses(q)
 
-    def far_prior(self, x: torch.Tensor, local: torch.Tensor | None = None) -> torch.Tensor:
-        """The far-field prior g(x) (...) in metres (``local``: x in the link frames, for "links")."""
-        if self.far_field == "links":
-            return self.links.box_prior(local)
+    def far_prior(self, x: torch.Tensor) -> torch.Tensor:
+        """The far-field prior g(x) (...) in metres of a rigid field (kinematic fields: see
+        :meth:`components`' "g")."""
         if self.far_field == "box":
             return self.box.distance(x)
         r = torch.linalg.vector_norm(x - self.centre.to(x), dim=-1)
@@ -169,39 +191,66 @@ class ReDSDF(DistanceField):
         """Pull vectors ``v`` (..., 3) (units of r) back onto the ball of radius input_clip."""
         return v * (self.input_clip / torch.linalg.vector_norm(v, dim=-1, keepdim=True).clamp(min=self.input_clip))
 
+    def _gate(self, raw: torch.Tensor, radius) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sharpness α (1/m) and radius ρ (m) from the gate head's raw output ``raw`` (..., 2),
+        within the bounds, for the length unit ``radius`` (m; a float or broadcastable tensor)."""
+        raw_alpha, raw_rho = raw.unbind(-1)
+        alpha = (self.alpha_min + nn.functional.softplus(raw_alpha)) / radius
+        rho_unit = self.rho_min + (nn.functional.softplus(raw_rho) if self.rho_max is None
+                                   else (self.rho_max - self.rho_min) * torch.sigmoid(raw_rho))
+        return alpha, rho_unit * radius
+
     def components(self, x: torch.Tensor, q: torch.Tensor | None = None,
                    poses: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """All parts of the model at ``x`` (..., 3), each (...): the distance d, the network's f,
-        the prior g (m), the gate σ, its sharpness α (1/m) and radius ρ (m).
+        the prior g (m), the gate σ, its sharpness α (1/m) and radius ρ (m). For kinematic
+        fields f, σ, α and ρ are those of the nearest link, whose index is ``"link"``.
 
         Kinematic fields accept precomputed ``poses`` (``link_poses(q)``, broadcastable to x's
         leading dimensions) in place of q; training passes them to skip the FK per step."""
+        if self.links is not None:
+            return self._link_components(x, self.link_poses(q) if poses is None else poses)
         local = (x - self.centre.to(x)) / self.radius
-        local_norm = torch.linalg.vector_norm(local, dim=-1, keepdim=True)
         # the network sees x pulled back onto a ball of radius input_clip (units of r): f stays
         # bounded far away, so (1 - σ) f vanishes there and d tends to the prior g
-        link_local = None
-        if self.links is not None:
-            link_local = LinkFrames.local(x, self.link_poses(q) if poses is None else poses)
-            h = self.features(self._clip(link_local / self.radius).flatten(-2))
-        else:
-            clipped = self._clip(local)
-            h = self.features(clipped)
-            if self.grid is not None:
-                h = torch.cat([h, self.grid(clipped)], dim=-1)
-            if self.q_dim:
-                h = torch.cat([h, q.to(x).expand(*x.shape[:-1], self.q_dim)], dim=-1)
+        clipped = self._clip(local)
+        h = self.features(clipped)
+        if self.grid is not None:
+            h = torch.cat([h, self.grid(clipped)], dim=-1)
+        if self.q_dim:
+            h = torch.cat([h, q.to(x).expand(*x.shape[:-1], self.q_dim)], dim=-1)
         h = self.trunk(h)
-        raw_alpha, raw_rho = self.gate_head(h).unbind(-1)
-        alpha = (self.alpha_min + nn.functional.softplus(raw_alpha)) / self.radius
-        rho_unit = self.rho_min + (nn.functional.softplus(raw_rho) if self.rho_max is None
-                                   else (self.rho_max - self.rho_min) * torch.sigmoid(raw_rho))
-        rho = rho_unit * self.radius
-        sigma = torch.sigmoid(alpha * (local_norm.squeeze(-1) * self.radius - rho))
-        g = self.far_prior(x, link_local)
+        alpha, rho = self._gate(self.gate_head(h), self.radius)
+        sigma = torch.sigmoid(alpha * (torch.linalg.vector_norm(local, dim=-1) * self.radius - rho))
+        g = self.far_prior(x)
         f = self.distance_head(h).squeeze(-1) * self.radius
         d = (1.0 - sigma) * f + sigma * g
         return {"d": d, "f": f, "g": g, "sigma": sigma, "alpha": alpha, "rho": rho}
+
+    def _link_components(self, x: torch.Tensor, poses: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`components` of a kinematic field: per-link ReDSDFs, the nearest one wins."""
+        frames = self.links
+        local = LinkFrames.local(x, poses)  # (..., L, 3)
+        offset = local - frames.box_centers.to(x)
+        radii = frames.link_radii.to(x)
+        lead, n_links = offset.shape[:-2], offset.shape[-2]
+        # the links' networks act on (L, N, features), each on its link's clipped input
+        h = self.features(self._clip(offset / radii[:, None]).reshape(-1, n_links, 3).transpose(0, 1))
+        h = self.trunk(h)
+        g = frames.box_distances(local)
+        # each link's network corrects its box distance, from zero at the start: every link
+        # starts at a lower bound of its own distance, so the minimum picks the right link
+        f = g + self.distance_head(h).squeeze(-1).transpose(0, 1).reshape(*lead, n_links) * radii
+        alpha, rho = self._gate(self.gate_head(h).transpose(0, 1).reshape(*lead, n_links, 2), radii)
+        sigma = torch.sigmoid(alpha * (torch.linalg.vector_norm(offset, dim=-1) - rho))
+        d = (1.0 - sigma) * f + sigma * g
+        d_min, nearest = d.min(dim=-1)
+
+        def at_nearest(v: torch.Tensor) -> torch.Tensor:
+            return v.gather(-1, nearest.unsqueeze(-1)).squeeze(-1)
+
+        return {"d": d_min, "f": at_nearest(f), "g": g.amin(dim=-1), "sigma": at_nearest(sigma),
+                "alpha": at_nearest(alpha), "rho": at_nearest(rho), "link": nearest}
 
     def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         return self.components(x, q)["d"]

@@ -18,7 +18,8 @@ class TrainConfig:
     features, grids, far field, gate bounds, ``loss``) do not affect the baselines.
     ``far_field="auto"`` is the link-box prior for kinematic fields and the oriented box
     otherwise; ``kinematics`` (robot datasets only) encodes points in the link frames instead
-    of feeding q to the network (see :mod:`redsdf.fields.kinematic`).
+    of feeding q to the network (see :mod:`redsdf.fields.kinematic`); such a field has one
+    network per link, ``link_layers`` x ``link_hidden``, in place of ``layers`` x ``hidden``.
     """
 
     model: str = "redsdf"
@@ -42,6 +43,8 @@ class TrainConfig:
     grid_lr_factor: float = 10.0
     far_field: str = "auto"
     kinematics: bool = True
+    link_hidden: int = 32
+    link_layers: int = 2
     alpha_min: float = 8.0
     rho_min: float = 0.0
     rho_max: float | None = 1.6

@@ -113,13 +113,18 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     if best.best_model_path:
         state = torch.load(best.best_model_path, map_location="cpu", weights_only=True)["state_dict"]
         module.load_state_dict(state)
+    val_mae = float(best.best_model_score) if best.best_model_score is not None else None
+    if val_mae is None:  # the budget ended before the first validation: validate the final field once
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", module="lightning")
+            val_mae = float(trainer.validate(module, dataloaders=_loader(val_set), verbose=False)[0]["val/mae_mm"])
     metadata = {
         "object": str(data.attrs["source"]), "source_hash": str(data.attrs["source_hash"]),
         "centre": list(data.attrs["centre"]), "bounding_radius": float(data.attrs["bounding_radius"]),
         "training_data": str(Path(dataset_path).name), "training_data_sha256": file_sha256(Path(dataset_path)),
         "train": {**{k: v for k, v in asdict(config).items() if k != "loss"}, "loss": model_spec(config.model).loss_settings(config).as_dict(),
                   "steps": int(trainer.global_step), "wall_seconds_this_run": wall_seconds,
-                  "best_val_mae_mm": float(best.best_model_score) if best.best_model_score is not None else None},
+                  "best_val_mae_mm": val_mae},
     }
     if trainer.is_global_zero:
         save_field(module.field.cpu().eval(), output, metadata)

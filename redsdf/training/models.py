@@ -88,7 +88,9 @@ def _kinematics(data: PointDataset) -> dict:
 
 
 def build_redsdf(data: PointDataset, config: TrainConfig) -> ReDSDF:
-    """A fresh ReDSDF sized to the dataset's object (centre, radius, oriented box).
+    """A fresh ReDSDF sized to the dataset's object (centre, radius, oriented box); for a robot
+    dataset (with ``config.kinematics``) a union of per-link networks of ``config.link_hidden`` x
+    ``config.link_layers``.
 
     Feature grids, if any, cover the axis-aligned bounds of the oriented box grown by
     ``config.grid_padding`` metres.
@@ -97,7 +99,8 @@ def build_redsdf(data: PointDataset, config: TrainConfig) -> ReDSDF:
     kinematics = _kinematics(data) if data.q_dim and config.kinematics else None
     far_field = config.far_field if config.far_field != "auto" else ("links" if kinematics else "box")
     return ReDSDF(a["centre"], a["bounding_radius"], a["box_center"], a["box_half_extents"], a["box_rotation"],
-                  q_dim=data.q_dim, hidden=config.hidden, layers=config.layers,
+                  q_dim=data.q_dim, hidden=config.link_hidden if kinematics else config.hidden,
+                  layers=config.link_layers if kinematics else config.layers,
                   fourier_frequencies=config.fourier_frequencies, far_field=far_field, kinematics=kinematics,
                   alpha_min=config.alpha_min, rho_min=config.rho_min, rho_max=config.rho_max,
                   grid_levels=config.grid_levels, grid_max_resolution=config.grid_max_resolution,

@@ -7,6 +7,7 @@ import torch
 from redsdf import RedsdfError, load_field, save_field
 from redsdf.data.articulated import PosedRobot, union_signed_distance
 from redsdf.fields.kinematic import LinkFrames, link_boxes
+from redsdf.fields.linkwise import LinkwiseLinear
 from redsdf.fields.redsdf import ReDSDF
 
 
@@ -20,8 +21,10 @@ def panda():
 @pytest.fixture(scope="module")
 def field(panda):
     torch.manual_seed(0)
-    return ReDSDF([0.0, 0.0, 0.5], 1.0, q_dim=panda.num_joints, hidden=32, layers=2, far_field="links",
-                  kinematics={"robot": "panda_arm", **link_boxes(panda)})
+    field = ReDSDF([0.0, 0.0, 0.5], 1.0, q_dim=panda.num_joints, hidden=32, layers=2, far_field="links",
+                   kinematics={"robot": "panda_arm", **link_boxes(panda)})
+    torch.nn.init.normal_(field.distance_head[-1].weight, std=0.3)  # as if trained: not the bare box prior
+    return field
 
 
 def test_link_box_prior_is_a_lower_bound_of_the_exact_distance(panda, field):
@@ -78,3 +81,28 @@ def test_unknown_links_or_robot_are_clear_errors(panda):
         LinkFrames("not_a_robot", **boxes).poses(torch.zeros(1, 7))
     with pytest.raises(RedsdfError, match="needs the kinematics"):
         ReDSDF([0.0, 0.0, 0.0], 1.0, far_field="links")
+    with pytest.raises(RedsdfError, match="prior is its links' boxes"):
+        ReDSDF([0.0, 0.0, 0.0], 1.0, q_dim=7, far_field="box", box_center=[0, 0, 0], box_half_extents=[1, 1, 1],
+               kinematics={"robot": "panda_arm", **link_boxes(panda)})
+
+
+def test_linkwise_layer_is_one_affine_map_per_link():
+    torch.manual_seed(5)
+    layer = LinkwiseLinear(3, 4, 2)
+    x = torch.randn(3, 10, 4)
+    expected = torch.stack([x[l] @ layer.weight[l] + layer.bias[l] for l in range(3)])
+    assert torch.allclose(layer(x), expected, atol=1e-6)
+
+
+def test_a_link_only_changes_the_field_where_it_is_nearest(panda, field):
+    """The field is the minimum over per-link fields: turning the last joint moves link 7, the
+    hand and the fingers only, so wherever another link is nearest in both poses, d is unchanged."""
+    q = panda.sample_configurations(1, generator=torch.Generator().manual_seed(6))[0]
+    turned = q.clone()
+    turned[6] += 0.8
+    x = torch.rand(500, 3, generator=torch.Generator().manual_seed(7)) * torch.tensor([0.6, 0.6, 0.4]) - torch.tensor([0.3, 0.3, 0.0])
+    before, after = field.components(x, q), field.components(x, turned)
+    moving = [field.links.links.index(n) for n in ("panda_link7", "panda_hand", "panda_leftfinger", "panda_rightfinger")]
+    static = ~torch.isin(before["link"], torch.tensor(moving)) & ~torch.isin(after["link"], torch.tensor(moving))
+    assert static.sum() > 100
+    assert torch.equal(before["d"][static], after["d"][static])

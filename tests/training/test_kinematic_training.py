@@ -1,4 +1,4 @@
-"""`redsdf train` on a robot dataset builds a kinematic field (link frames, link-box prior)."""
+"""`redsdf train` on a robot dataset builds a kinematic field (per-link networks, link-box prior)."""
 
 import torch
 
@@ -38,6 +38,8 @@ def test_no_kinematics_keeps_the_raw_q_input(tmp_path):
     data = generate_robot_dataset(robot, configs, ROBOT_SAMPLING, source="panda_arm", progress=False)
     write_dataset(tmp_path / "panda.h5", data)
     config = TrainConfig(max_minutes=None, epochs=1, batch_size=512, hidden=16, layers=1, kinematics=False, threads=1)
-    train_field(tmp_path / "panda.h5", tmp_path / "panda.pt", config, progress=False)
+    meta = train_field(tmp_path / "panda.h5", tmp_path / "panda.pt", config, progress=False)
     field = load_field(tmp_path / "panda.pt")
     assert field.config["kinematics"] is None and field.config["far_field"] == "box"
+    # one epoch, validation every 5: the final field is validated once instead
+    assert meta["train"]["best_val_mae_mm"] > 0
