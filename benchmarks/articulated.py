@@ -6,7 +6,7 @@ points per configuration exactly (union of link SDFs), train a q-conditioned ReD
 given budget with `redsdf train`'s code path, and evaluate it on held-out random collision-free
 configurations in the four shells of `redsdf eval`. The kinematics throughput (FK, collision
 points and their Jacobian at batch 1, 1k and 100k) comes from benchmarks/kinematics.py, run in
-the same process.
+the same process; it goes into articulated.json only (kinematics.json keeps its standalone run).
 
     python benchmarks/articulated.py [--minutes 10] [--panda-configs 10000] [--human-configs 2000] [--eval-configs 200]
 
@@ -17,8 +17,6 @@ and articulated.png.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
 import sys
 import tempfile
@@ -102,8 +100,7 @@ def main() -> None:
     sys.path.insert(0, str(Path(__file__).parent))
     import kinematics as kinematics_benchmark  # benchmarks/kinematics.py
 
-    with contextlib.redirect_stdout(io.StringIO()):  # it prints its own report; one document here
-        results["kinematics"] = kinematics_benchmark.main()
+    results["kinematics"] = kinematics_benchmark.measure()  # its own files stay those of its standalone run
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "articulated.json").write_text(json.dumps(results, indent=2))
     plot(results, RESULTS / "articulated.png")

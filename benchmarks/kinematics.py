@@ -50,7 +50,8 @@ def _row(robot_name: str, op: str, batch: int, times: tuple[float, float]) -> di
             "configs_per_s": round(batch / median * 1e3, 1), "configs_per_s_best": round(batch / fastest * 1e3, 1)}
 
 
-def main() -> dict:
+def measure() -> dict:
+    """The report (as written to kinematics.json), without writing or printing anything."""
     torch.set_num_threads(THREADS)
     load_before = os.getloadavg()[0]
     rows = []
@@ -91,7 +92,12 @@ def main() -> dict:
                    "met_by_median": target["median_ms"] <= TARGET_MS, "met_by_min": target["min_ms"] <= TARGET_MS},
         "results": rows,
     }
-    _plot(rows, RESULTS / "kinematics.png")
+    return report
+
+
+def main() -> dict:
+    report = measure()
+    _plot(report["results"], RESULTS / "kinematics.png")
     with atomic_path(RESULTS / "kinematics.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2) + "\n")
     print(json.dumps(report, indent=2))
