@@ -39,7 +39,8 @@ class ArmReachEnv(gym.Env):
         name: the obstacle's name in ``info["closest_pair"]``.
         margin: distance (m) the collision points keep from the obstacle (the declared margin).
         joint_margin: distance (rad) kept from the joint limits.
-        max_joint_velocity: bound (rad/s) of every joint velocity (the action space).
+        max_joint_velocity: bound (rad/s) of every joint velocity (the action space); ``None``:
+            the Panda's own limits from its URDF (2.175 rad/s for joints 1-4, 2.61 for 5-7).
         n_points: collision points sampled on the arm (the fixed base link's are dropped).
         per_link: most collision points kept per link.
         temperature: soft-min temperature (m) over each link's points.
@@ -53,7 +54,7 @@ class ArmReachEnv(gym.Env):
     progress_gain = 10.0
 
     def __init__(self, base_pose: np.ndarray, field: DistanceField, mesh: trimesh.Trimesh, name: str,
-                 margin: float = 0.04, joint_margin: float = 0.05, max_joint_velocity: float = 1.5,
+                 margin: float = 0.04, joint_margin: float = 0.05, max_joint_velocity: float | None = 1.5,
                  n_points: int = 512, per_link: int = 16, temperature: float = 0.005, dt: float = 0.02):
         self.dt = float(dt)
         self.margin = float(margin)
@@ -67,8 +68,9 @@ class ArmReachEnv(gym.Env):
                             reduce="softmin", temperature=temperature, points_jacobian=self.points),
         ]
         self.dynamics = ControlAffine.single_integrator(self.robot.num_joints)
-        self.action_space = gym.spaces.Box(-max_joint_velocity, max_joint_velocity, (self.robot.num_joints,),
-                                           dtype=np.float32)
+        bound = (self.robot.velocity_limits.numpy() if max_joint_velocity is None
+                 else np.full(self.robot.num_joints, float(max_joint_velocity)))
+        self.action_space = gym.spaces.Box(-bound.astype(np.float32), bound.astype(np.float32), dtype=np.float32)
         self.robot_links = LinkSet(self.robot.collision_meshes, self.robot.link_names)
         self.audit = MeshAudit(self.robot_links, [StaticMesh(mesh, name)], self.moving_bodies(), margin)
         self._ee = self.robot.link_names.index(EE_LINK)

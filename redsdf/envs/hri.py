@@ -2,7 +2,10 @@
 
 The scene of :mod:`redsdf.envs.table`, plus the meshed 36-joint human (``load_robot("human")``)
 standing at the table's long side: its model frame (soles on z = 0, facing +x) is turned to face
--y and placed at (-0.15, 0.65, 0), 0.25 m from the table's edge, beside the robot's workspace. Each
+-y and placed at (0.05, 0.65, 0), 0.25 m from the table's edge and 0.8 m along it from the robot's
+base, so its reaching hands share the arm's workspace but cannot sweep through the arm's
+shoulder (which no joint speed can move out of the way; at -0.15 m, 0.2 m closer, every contact
+in 2·10⁴ random-action steps was of that kind or a hand outrunning the arm). Each
 episode plays a fresh generated motion (:func:`~redsdf.kinematics.human_motion`, ``"reach"`` by
 default: one arm reaches forward, over the table, and back) in real time.
 
@@ -25,7 +28,7 @@ from redsdf.envs.table import TABLE_BASE, TARGET_HIGH, TARGET_LOW, checked_table
 from redsdf.data.meshes import make_table
 from redsdf.kinematics import human_motion, load_robot
 
-HUMAN_PLACEMENT = np.array([[0, 1.0, 0, -0.15], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
+HUMAN_PLACEMENT = np.array([[0, 1.0, 0, 0.05], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
 KEYPOINTS = ("middle_pelvis", "middle_head", "left_hand", "right_hand")
 
 
@@ -37,13 +40,19 @@ class HRIEnv(ArmReachEnv):
         human_field: the human's articulated field (36 configuration variables): object, file or
             ``"builtin:human"`` (default).
         motion: the kind of generated human motion (see :data:`~redsdf.kinematics.HUMAN_MOTIONS`).
-        human_margin: distance (m) the arm's points keep from the human.
+        human_margin: distance (m) the arm's points keep from the human; 8 cm by default, as the
+            arm's collision points (16 per link) are up to a few cm apart and a hand can reach
+            between them (at 5 cm, 1 contact in 2·10⁴ random-action steps: the field at the
+            nearest point said 17 mm while the hand touched the link).
         horizon: frames of motion generated per episode (at least the episode length).
         kwargs: :class:`~redsdf.envs.arm.ArmReachEnv` settings (margin, max_joint_velocity, ...).
+            ``max_joint_velocity`` defaults to the Panda's own limits (2.175-2.61 rad/s), not
+            Table's 1.5 rad/s: a hand reaching at up to 1.4 m/s can close on the arm faster than
+            1.5 rad/s joints retreat, and ATACOM's agent part stays at ``action_scale`` anyway.
     """
 
     def __init__(self, table_field: FieldSpec = "builtin:table", human_field: FieldSpec = "builtin:human",
-                 motion: str = "reach", human_margin: float = 0.05, horizon: int = 200, **kwargs):
+                 motion: str = "reach", human_margin: float = 0.08, horizon: int = 200, **kwargs):
         self.human = load_robot("human")
         human_motion(motion, 1, robot=self.human)  # an unknown motion kind fails here, not at reset
         self.motion = motion
@@ -52,6 +61,7 @@ class HRIEnv(ArmReachEnv):
         self._keypoints = [self.human.link_names.index(n) for n in KEYPOINTS]
         self._time = 0
         self._set_motion(self.human.home.double()[None].expand(self.horizon + 1, -1))
+        kwargs.setdefault("max_joint_velocity", None)
         super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", **kwargs)
         field = resolve_field(human_field, "human_field", ("human",), q_dim=self.human.num_joints)
         placement = torch.as_tensor(HUMAN_PLACEMENT)

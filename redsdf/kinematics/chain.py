@@ -100,12 +100,14 @@ class JointSpace:
     Attributes:
         names: actuated joint names, in the order of ``q``.
         lower, upper: (Q,) limits in rad or m; ``-inf`` / ``inf`` for continuous joints.
+        velocity: (Q,) velocity limits in rad/s or m/s from the URDF; ``inf`` where it gives none.
         select: (C, Q) with C the chain's joint count; ``offset``: (C,).
     """
 
     names: tuple[str, ...]
     lower: np.ndarray
     upper: np.ndarray
+    velocity: np.ndarray
     select: np.ndarray
     offset: np.ndarray
 
@@ -127,13 +129,15 @@ def joint_space(robot, chain_joint_names: list[str], urdf_name: str) -> JointSpa
             offset[row] = 0.0 if mimic.offset is None else float(mimic.offset)
         else:
             select[row, column[name]] = 1.0
-    lower, upper = [], []
+    lower, upper, velocity = [], [], []
     for name in names:
         joint = joints[name]
+        given = None if joint.limit is None else joint.limit.velocity
+        velocity.append(math.inf if given is None or not given > 0 else float(given))
         if joint.type == "continuous" or joint.limit is None or joint.limit.lower is None:
             lower.append(-math.inf)
             upper.append(math.inf)
         else:
             lower.append(float(joint.limit.lower))
             upper.append(float(joint.limit.upper))
-    return JointSpace(names, np.array(lower), np.array(upper), select, offset)
+    return JointSpace(names, np.array(lower), np.array(upper), np.array(velocity), select, offset)

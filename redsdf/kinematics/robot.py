@@ -174,6 +174,11 @@ class Robot:
         return torch.as_tensor(self._space.lower, dtype=dtype), torch.as_tensor(self._space.upper, dtype=dtype)
 
     @property
+    def velocity_limits(self) -> torch.Tensor:
+        """(Q,) joint velocity limits from the URDF in rad/s or m/s (default dtype); ``inf`` where it gives none."""
+        return torch.as_tensor(self._space.velocity, dtype=torch.get_default_dtype())
+
+    @property
     def home(self) -> torch.Tensor:
         """(Q,) home configuration (default dtype, CPU)."""
         return torch.as_tensor(self._home, dtype=torch.get_default_dtype())

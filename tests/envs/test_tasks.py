@@ -46,6 +46,9 @@ def test_hri_exposes_the_human_as_external_state(analytic_kwargs):
     env.step(np.zeros(7, dtype=np.float32))
     np.testing.assert_allclose(env.external_state, z + env.dt * z_dot, atol=1e-12)
     assert env.observation_space.shape == (31,)
+    # the arm may use the Panda's own joint speeds (URDF) to get away from the human
+    np.testing.assert_allclose(env.action_space.high, [2.175] * 4 + [2.61] * 3, rtol=1e-6)
+    np.testing.assert_allclose(env.robot.velocity_limits.numpy(), env.action_space.high, rtol=1e-6)
 
 
 def test_table_task_runs_on_a_trained_field_file(tiny_table_field):

@@ -82,3 +82,8 @@ def test_first_use_under_inference_mode_keeps_autograd_working(tiny_urdf):
     q = torch.zeros(2, requires_grad=True)
     robot.collision_points(q, 8).sum().backward()
     assert q.grad is not None and torch.isfinite(q.grad).all()
+
+
+def test_velocity_limits_come_from_the_urdf(tiny):
+    # actuated joints swing (1 rad/s) and slide (0.5 m/s); the mimic joint follows swing
+    assert tiny.velocity_limits.tolist() == [1.0, 0.5]
