@@ -104,3 +104,11 @@ def test_field_rejects_nan_and_wrong_shapes(trained):
         field(torch.tensor([[0.0, float("nan"), 0.0]]))
     with pytest.raises(redsdf.RedsdfError, match="shape"):
         field(torch.zeros(3, 2))
+
+
+def test_show_reads_field_files_and_builtin_names(trained, capsys):
+    field = trained[3]
+    for path in (str(field), "builtin:table"):
+        assert main(["show", path]) == 0
+        shown = json.loads(capsys.readouterr().out)
+        assert shown["class"] == "ReDSDF" and shown["metadata"]["train"]["steps"] > 0

@@ -56,7 +56,10 @@ def save_field(field: DistanceField, path: str | Path, metadata: dict | None = N
 
 
 def read_field_file(path: str | Path, map_location=None) -> dict:
-    """The raw payload of a field file, validated; raises :class:`RedsdfError` on any problem."""
+    """The raw payload of a field file (or ``"builtin:NAME"``), validated; raises
+    :class:`RedsdfError` on any problem."""
+    if isinstance(path, str) and path.startswith(BUILTIN_PREFIX):
+        path = builtin_field_path(path[len(BUILTIN_PREFIX):])
     path = Path(path)
     if not path.is_file():
         raise RedsdfError(f"field file '{path}' not found: train one with `redsdf train DATA.h5 -o {path}`")
@@ -78,8 +81,6 @@ def load_field(path: str | Path, map_location=None) -> DistanceField:
     ``"builtin:NAME"`` (table, shelf, panda, human) loads the pretrained field shipped in
     ``redsdf/assets/fields/NAME.pt``.
     """
-    if isinstance(path, str) and path.startswith(BUILTIN_PREFIX):
-        path = builtin_field_path(path[len(BUILTIN_PREFIX):])
     payload = read_field_file(path, map_location)
     field = FIELD_CLASSES[payload["class"]](**payload["config"])
     try:
