@@ -63,7 +63,7 @@ def load_robot_spec(robot_spec: str):
 
 
 class LinkFrames(nn.Module):
-    """World-to-link transforms of an articulated object, link-local coordinates and the box prior.
+    """World-to-link transforms of an articulated object, link-local coordinates and the link boxes.
 
     Args:
         robot: a :func:`redsdf.kinematics.load_robot` name or a URDF path.
@@ -118,14 +118,11 @@ class LinkFrames(nn.Module):
         poses = poses.to(x)
         return (poses[..., :3] @ x.unsqueeze(-1).unsqueeze(-3)).squeeze(-1) + poses[..., 3]
 
-    def box_distances(self, local: torch.Tensor) -> torch.Tensor:
-        """Signed distance ``(..., L)`` to each link's box from link-local points ``(..., L, 3)``."""
-        in_box = ((local - self.box_centers.to(local)).unsqueeze(-2) @ self.box_rotations.to(local)).squeeze(-2)
-        excess = in_box.abs() - self.box_half_extents.to(local)
+    def box_distances(self, offset: torch.Tensor) -> torch.Tensor:
+        """Signed distance ``(..., L)`` (m) to each link's box from ``offset`` ``(..., L, 3)``, the
+        points in each link's frame minus that link's box centre."""
+        in_box = (offset.unsqueeze(-2) @ self.box_rotations.to(offset)).squeeze(-2)
+        excess = in_box.abs() - self.box_half_extents.to(offset)
         outside = torch.linalg.vector_norm(excess.clamp(min=0.0), dim=-1)
         inside = excess.amax(dim=-1).clamp(max=0.0)
         return outside + inside
-
-    def box_prior(self, local: torch.Tensor) -> torch.Tensor:
-        """``min_l`` signed distance to link l's box ``(...)`` from link-local points ``(..., L, 3)``."""
-        return self.box_distances(local).amin(dim=-1)

@@ -230,14 +230,13 @@ class ReDSDF(DistanceField):
     def _link_components(self, x: torch.Tensor, poses: torch.Tensor) -> dict[str, torch.Tensor]:
         """:meth:`components` of a kinematic field: per-link ReDSDFs, the nearest one wins."""
         frames = self.links
-        local = LinkFrames.local(x, poses)  # (..., L, 3)
-        offset = local - frames.box_centers.to(x)
+        offset = LinkFrames.local(x, poses) - frames.box_centers.to(x)  # (..., L, 3) from each box centre
         radii = frames.link_radii.to(x)
         lead, n_links = offset.shape[:-2], offset.shape[-2]
         # the links' networks act on (L, N, features), each on its link's clipped input
         h = self.features(self._clip(offset / radii[:, None]).reshape(-1, n_links, 3).transpose(0, 1))
         h = self.trunk(h)
-        g = frames.box_distances(local)
+        g = frames.box_distances(offset)
         # each link's network corrects its box distance, from zero at the start: every link
         # starts at a lower bound of its own distance, so the minimum picks the right link
         f = g + self.distance_head(h).squeeze(-1).transpose(0, 1).reshape(*lead, n_links) * radii

@@ -67,3 +67,7 @@ class TrainConfig:
             raise RedsdfError(f"--epochs must be positive, got {self.epochs}")
         if not 0 < self.val_fraction < 1:
             raise RedsdfError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
+        for flag, value in (("--hidden", self.hidden), ("--layers", self.layers),
+                            ("--link-hidden", self.link_hidden), ("--link-layers", self.link_layers)):
+            if value < 1:
+                raise RedsdfError(f"{flag} must be a positive number of units or layers, got {value}")
