@@ -29,9 +29,10 @@ Table-v0            q (7) / q̇ (7) rad/s,   joint limits − 0.05 rad (14) + ta
                     dt 0.02 s, 200 steps   per link, margin 0.04 m (10)
 Shelf-v0            as Table               joint limits (14) + shelf field (10)     none
 (ShelfEnv)
-HRI-v0 (HRIEnv)     as Table, but          joint limits (14) + table field (10) +   human configuration (36,),
-                    |q̇_i| ≤ URDF limits    human field d(x, z) (10), margin 0.08 m  rad; ż rad/s
-                    (2.175-2.61 rad/s)
+HRI-v0 (HRIEnv)     as Table, but          joint limits (14) + table field (10) +   human configuration (36,)
+                    |q̇_i| ≤ URDF limits    human field d(x, z) (10), margin 0.08 m  and its velocity (36,):
+                    (2.175-2.61 rad/s)     plus 0.15 s of the human's closing       rad, rad/s; ż: velocity
+                                           speed (look-ahead)                       and acceleration
 ==================  =====================  =======================================  =============================
 
 Observations (float32 Box, unbounded):

@@ -3,6 +3,13 @@
 :class:`~redsdf.constraints.FieldConstraint` takes rigid fields only; a moving human is an
 articulated field ``d(x, z)`` with its configuration ``z`` as the external state, so ATACOM
 needs ``dk/dz`` for the drift term ``J_z ż``. Both Jacobians come from one autograd pass.
+
+With a look-ahead time ``τ`` the constraint also keeps the margin from where the body will be
+``τ`` seconds on at its present speed (speed-and-separation monitoring, as in ISO/TS 15066):
+to first order ``d(x, z + τ ż) = d - τ r`` with ``r = -∂d/∂z ż`` the rate (m/s) at which
+the body closes on the point, so the union of "now" and "in ``τ``" is
+``margin + τ max(r, 0) - d``. The external state is then ``[z, ż]``: the body's speed is part
+of the state, and its rate of change (the body's acceleration) enters ATACOM's drift term.
 """
 
 from __future__ import annotations
@@ -19,7 +26,14 @@ PointsJacobian = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
 class ArticulatedFieldConstraint(Constraint):
-    """``k[g] = margin - softmin_p d(x_gp(s), z)`` ``(B, G)`` for an articulated field ``d(x, z)``.
+    """``k[g] = margin + τ max(r_g, 0) - softmin_p d(x_gp(s), z)`` ``(B, G)`` for an articulated field ``d(x, z)``.
+
+    ``r_g = -Σ_p w_p ∂d_p/∂z · ż`` (m/s) is the rate at which the body closes on group ``g``
+    (``w_p`` the soft-min weights). Without look-ahead (``τ = 0``) the external state is the
+    configuration ``z`` ``(Z,)`` and the Jacobians are exact. With ``τ > 0`` it is
+    ``[z, ż]`` ``(2 Z,)``; ``dk/dż`` is exact, and ``dk/ds``, ``dk/dz`` leave out the look-ahead
+    term's own change with ``s`` and ``z`` (second derivatives of ``d``, whose double backward
+    would cost a second pass through the field): they are those of the present distance.
 
     Args:
         field: an articulated :class:`~redsdf.fields.DistanceField` with ``q_dim = Z``.
@@ -30,19 +44,23 @@ class ArticulatedFieldConstraint(Constraint):
         state_dim: S.
         temperature: soft-min temperature T (m); the soft-min is below the minimum by at most
             ``T log P``, so the constraint is conservative.
+        look_ahead: ``τ`` (s), 0 for none.
     """
 
     def __init__(self, field: DistanceField, points_jacobian: PointsJacobian, margin: float, groups: int,
-                 state_dim: int, temperature: float = 0.005):
+                 state_dim: int, temperature: float = 0.005, look_ahead: float = 0.0):
         if not isinstance(field, DistanceField) or not field.q_dim:
             raise RedsdfError("ArticulatedFieldConstraint needs an articulated field (q_dim > 0): use FieldConstraint")
         if not temperature > 0:
             raise RedsdfError(f"soft-min temperature must be positive, got {temperature}")
-        super().__init__(groups, state_dim, field.q_dim)
+        if not look_ahead >= 0:
+            raise RedsdfError(f"look_ahead must be >= 0 seconds, got {look_ahead}")
+        super().__init__(groups, state_dim, field.q_dim * (2 if look_ahead > 0 else 1))
         self.field = field
         self.points_jacobian = points_jacobian
         self.margin = float(margin)
         self.temperature = float(temperature)
+        self.look_ahead = float(look_ahead)
 
     def _rows(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Rows ``(B, G)`` and soft-min weights ``(B, G, P)`` of distances ``(B, G, P)``."""
@@ -50,21 +68,33 @@ class ArticulatedFieldConstraint(Constraint):
         return self.margin + self.temperature * torch.logsumexp(scaled, dim=-1), torch.softmax(scaled, dim=-1)
 
     def value(self, s, z=None):
+        if self.look_ahead > 0:
+            return self.evaluate(s, z).k
         x, _ = self.points_jacobian(s)
         return self._rows(self.field.distance(x, z[:, None, None, :]))[0]
 
     def evaluate(self, s, z=None, with_z=False):
         x, dx_ds = self.points_jacobian(s)
+        config = z[:, : self.field.q_dim]
+        need_z = with_z or self.look_ahead > 0
         with torch.enable_grad():
             x_leaf = x.detach().requires_grad_(True)
             # one copy of z per group: the backward pass of sum_p w_p d_p (w held fixed) gives each
             # point's w_p ∇x d_p and each group's sum_p w_p ∂d_p/∂z; a kinematic field runs its
             # FK once per group, not once per point
-            z_leaf = z.detach()[:, None, None, :].expand(*x.shape[:-3], x.shape[-3], 1, z.shape[-1]).contiguous()
-            leaves = [x_leaf, z_leaf.requires_grad_(True)] if with_z else [x_leaf]
+            z_leaf = config.detach()[:, None, None, :].expand(*x.shape[:-3], x.shape[-3], 1, config.shape[-1])
+            z_leaf = z_leaf.contiguous().requires_grad_(need_z)
+            leaves = [x_leaf, z_leaf] if need_z else [x_leaf]
             d = self.field.distance(x_leaf, z_leaf)
             k, w = self._rows(d.detach())
             grads = torch.autograd.grad((w * d).sum(), leaves)
         jac = -torch.einsum("bgpi,bgpis->bgs", grads[0], dx_ds)
-        jac_z = -grads[1].squeeze(-2) if with_z else None
-        return ConstraintValue(k, jac, jac_z)
+        grad_z = grads[1].squeeze(-2) if need_z else None  # (B, G, Z): sum_p w_p ∂d_p/∂z
+        if self.look_ahead == 0:
+            return ConstraintValue(k, jac, -grad_z if with_z else None)
+        closing = -(grad_z * z[:, None, self.field.q_dim:]).sum(-1)  # r (B, G), m/s
+        k = k + self.look_ahead * closing.clamp_min(0.0)
+        if not with_z:
+            return ConstraintValue(k, jac)
+        approaching = (closing > 0).to(grad_z.dtype).unsqueeze(-1)
+        return ConstraintValue(k, jac, torch.cat([-grad_z, -self.look_ahead * approaching * grad_z], dim=-1))

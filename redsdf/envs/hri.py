@@ -9,8 +9,13 @@ in 2·10⁴ random-action steps was of that kind or a hand outrunning the arm). 
 episode plays a fresh generated motion (:func:`~redsdf.kinematics.human_motion`, ``"reach"`` by
 default: one arm reaches forward, over the table, and back) in real time.
 
-The human's configuration is the external state ``z`` (36,) and ``ż`` its velocity over the
-coming step, so ATACOM's drift term ``J_z ż`` anticipates the human's motion. The human field is
+The human's configuration (36,) and its velocity over the coming step (36,) are the external
+state ``z``; ``ż`` is that velocity and the human's acceleration, so ATACOM's drift term
+``J_z ż`` anticipates the human's motion. With the velocity in the state the human constraint
+also looks ahead: each arm link keeps the margin from where the human will be 0.15 s on at its
+present closing speed (``look_ahead``; in 2·10⁴ random-action steps the closest approach to the
+human went from 29 to 63 mm with it, and the arm's safety terms exceeded the joint speed
+limits on 111 steps instead of 69). The human field is
 articulated, ``d(x, z)`` in the human model's frame, and the arm's points are mapped into that
 frame before it is queried.
 """
@@ -29,6 +34,7 @@ from redsdf.data.meshes import make_table
 from redsdf.kinematics import human_motion, load_robot
 
 HUMAN_PLACEMENT = np.array([[0, 1.0, 0, 0.05], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
+LOOK_AHEAD = 0.15
 KEYPOINTS = ("middle_pelvis", "middle_head", "left_hand", "right_hand")
 
 
@@ -44,6 +50,9 @@ class HRIEnv(ArmReachEnv):
             arm's collision points (16 per link) are up to a few cm apart and a hand can reach
             between them (at 5 cm, 1 contact in 2·10⁴ random-action steps: the field at the
             nearest point said 17 mm while the hand touched the link).
+        look_ahead: seconds (τ) the arm also keeps the margin from where the human will be at
+            its present speed (speed-and-separation; see
+            :class:`~redsdf.envs.constraints.ArticulatedFieldConstraint`); 0 for none.
         horizon: frames of motion generated per episode (at least the episode length).
         kwargs: :class:`~redsdf.envs.arm.ArmReachEnv` settings (margin, max_joint_velocity, ...).
             ``max_joint_velocity`` defaults to the Panda's own limits (2.175-2.61 rad/s), not
@@ -52,10 +61,12 @@ class HRIEnv(ArmReachEnv):
     """
 
     def __init__(self, table_field: FieldSpec = "builtin:table", human_field: FieldSpec = "builtin:human",
-                 motion: str = "reach", human_margin: float = 0.08, horizon: int = 200, **kwargs):
+                 motion: str = "reach", human_margin: float = 0.08, look_ahead: float = LOOK_AHEAD,
+                 horizon: int = 200, **kwargs):
         self.human = load_robot("human")
         human_motion(motion, 1, robot=self.human)  # an unknown motion kind fails here, not at reset
         self.motion = motion
+        self.look_ahead = float(look_ahead)
         self.horizon = int(horizon)
         self.human_links = LinkSet(self.human.collision_meshes, self.human.link_names, prefix="human:")
         self._keypoints = [self.human.link_names.index(n) for n in KEYPOINTS]
@@ -67,7 +78,7 @@ class HRIEnv(ArmReachEnv):
         placement = torch.as_tensor(HUMAN_PLACEMENT)
         self.constraints.append(ArticulatedFieldConstraint(
             field, lambda s: self.points.in_frame(s, placement), human_margin, self.points.groups,
-            self.robot.num_joints, temperature=kwargs.get("temperature", 0.005)))
+            self.robot.num_joints, temperature=kwargs.get("temperature", 0.005), look_ahead=self.look_ahead))
         self.audit.margin = min(self.margin, human_margin)
 
     def _set_motion(self, configs: torch.Tensor) -> None:
@@ -77,16 +88,28 @@ class HRIEnv(ArmReachEnv):
         self._poses = HUMAN_PLACEMENT @ poses
         self._time = 0
 
+    def _human_velocity(self, time: int) -> np.ndarray:
+        """The human's joint velocities (36,) in rad/s over the step from ``time`` (0 after the motion ends)."""
+        now, later = (min(t, len(self._configs) - 1) for t in (time, time + 1))
+        return (self._configs[later] - self._configs[now]) / self.dt
+
     @property
     def external_state(self) -> np.ndarray:
-        """The human's configuration ``z`` (36,) in rad, now."""
-        return self._configs[min(self._time, len(self._configs) - 1)]
+        """The human's configuration ``z`` (36,) in rad now, followed by its velocity ``ż`` over the
+        coming step (36,) in rad/s when the constraint looks ahead (72,)."""
+        config = self._configs[min(self._time, len(self._configs) - 1)]
+        if self.look_ahead == 0:
+            return config
+        return np.concatenate([config, self._human_velocity(self._time)])
 
     @property
     def external_velocity(self) -> np.ndarray:
-        """``ż`` (36,) in rad/s over the coming step (0 after the motion ends)."""
-        now, later = (min(t, len(self._configs) - 1) for t in (self._time, self._time + 1))
-        return (self._configs[later] - self._configs[now]) / self.dt
+        """The rate of :attr:`external_state`: ``ż`` (rad/s), and with look-ahead the acceleration
+        ``z̈`` (rad/s²) from the next step's velocity."""
+        velocity = self._human_velocity(self._time)
+        if self.look_ahead == 0:
+            return velocity
+        return np.concatenate([velocity, (self._human_velocity(self._time + 1) - velocity) / self.dt])
 
     def moving_bodies(self) -> list[LinkSet]:
         return [self.human_links]

@@ -95,3 +95,31 @@ def test_articulated_constraint_jacobians_match_finite_differences():
     torch.testing.assert_close(ev.k, c(s, z))
     torch.testing.assert_close(ev.jac, fd_s, atol=1e-7, rtol=1e-6)
     torch.testing.assert_close(ev.jac_z, fd_z, atol=1e-7, rtol=1e-6)
+
+
+def test_look_ahead_keeps_the_margin_from_where_the_body_will_be():
+    """One point per group, so the soft-min is the distance itself: a sphere closing at speed v
+    straight on a point adds τ v (d(x, z + τ ż) = d - τ v exactly); one moving away adds nothing."""
+    tau = 0.2
+
+    def points(s):  # group 0 at the state, group 1 0.5 m further along x
+        x = torch.stack([s, s + torch.tensor([0.5, 0.0, 0.0], dtype=s.dtype)], dim=1)[:, :, None, :]
+        return x, torch.eye(3, dtype=s.dtype).expand(*x.shape, 3)
+
+    c = ArticulatedFieldConstraint(MovingSphere(), points, margin=0.05, groups=2, state_dim=3, look_ahead=tau)
+    assert c.external_dim == 4  # [centre (2), its velocity (2)]
+    s = torch.tensor([[0.4, 0.0, 0.0]], dtype=torch.float64)
+    z = torch.tensor([[0.7, 0.0, -1.5, 0.0]], dtype=torch.float64)  # between the groups, moving to group 0
+    still = ArticulatedFieldConstraint(MovingSphere(), points, margin=0.05, groups=2, state_dim=3)
+    now = still(s, z[:, :2])
+    torch.testing.assert_close(c(s, z), now + torch.tensor([[tau * 1.5, 0.0]], dtype=torch.float64))
+    future = z[:, :2] + tau * z[:, 2:]
+    torch.testing.assert_close(c(s, z)[:, 0], still(s, future)[:, 0])
+    # dk/dż is exact: finite differences in the velocity part of z
+    ev = c.evaluate(s, z, with_z=True)
+    h = 1e-6
+    fd = torch.stack([(c(s, z + h * e) - c(s, z - h * e)) / (2 * h) for e in torch.eye(4, dtype=s.dtype)[2:]], -1)
+    torch.testing.assert_close(ev.jac_z[..., 2:], fd, atol=1e-7, rtol=1e-6)
+    torch.testing.assert_close(ev.jac, still.evaluate(s, z[:, :2]).jac)
+    with pytest.raises(RedsdfError, match="look_ahead"):
+        ArticulatedFieldConstraint(MovingSphere(), points, margin=0.05, groups=2, state_dim=3, look_ahead=-1.0)

@@ -41,10 +41,19 @@ def test_atacom_random_actions_make_no_exact_contact(task, steps, analytic_kwarg
 def test_hri_exposes_the_human_as_external_state(analytic_kwargs):
     env = gym.make("redsdf/HRI-v0", **analytic_kwargs["hri"]).unwrapped
     env.reset(seed=1)
+    for _ in range(20):  # into the motion, where the human moves
+        env.step(np.zeros(7, dtype=np.float32))
     z, z_dot = env.external_state.copy(), env.external_velocity.copy()
-    assert z.shape == z_dot.shape == (36,)
+    # with look-ahead the external state is [configuration, velocity] and its rate [velocity, acceleration]
+    assert z.shape == z_dot.shape == (72,)
+    np.testing.assert_array_equal(z[36:], z_dot[:36])
+    assert np.abs(z_dot[:36]).max() > 0.01
     env.step(np.zeros(7, dtype=np.float32))
     np.testing.assert_allclose(env.external_state, z + env.dt * z_dot, atol=1e-12)
+    plain = gym.make("redsdf/HRI-v0", look_ahead=0.0, **analytic_kwargs["hri"]).unwrapped
+    plain.reset(seed=1)
+    assert plain.external_state.shape == plain.external_velocity.shape == (36,)
+    assert plain.constraints[-1].external_dim == 36
     assert env.observation_space.shape == (31,)
     # the arm may use the Panda's own joint speeds (URDF) to get away from the human
     np.testing.assert_allclose(env.action_space.high, [2.175] * 4 + [2.61] * 3, rtol=1e-6)
