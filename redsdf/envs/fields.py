@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
-
-import torch
 
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.fields.io import load_field
+from redsdf.fields.precision import NativePrecision
 
 FieldSpec = DistanceField | str | Path
 
@@ -22,12 +20,12 @@ def resolve_field(spec: FieldSpec, role: str, objects: tuple[str, ...], source_h
     dataset's source, e.g. ``"builtin:table"`` or ``"human"``) or on a mesh whose hash is in
     ``source_hashes`` (the same geometry from a mesh file); a field object is taken as it is.
     Either way it must take ``q_dim`` configuration variables. The tasks compute in float64
-    (the wrapper's dtype), so a field with float32 weights is returned as a float64 copy.
+    (the wrapper's dtype); the field is returned wrapped in
+    :class:`~redsdf.fields.NativePrecision`, so a learned field runs in the dtype of its weights
+    (float32 for the shipped ones: half the cost, distances within about 1e-7 m).
     """
     if isinstance(spec, DistanceField):
         field = spec
-        if any(p.dtype != torch.float64 for p in field.parameters()):
-            field = copy.deepcopy(field)
     elif isinstance(spec, (str, Path)):
         field = load_field(spec)
         meta = getattr(field, "metadata", {}) or {}
@@ -40,4 +38,4 @@ def resolve_field(spec: FieldSpec, role: str, objects: tuple[str, ...], source_h
     if field.q_dim != q_dim:
         raise RedsdfError(f"{role} takes {field.q_dim} configuration variables, the task needs {q_dim}: "
                           f"pass a field of {objects[0]}")
-    return field.to(torch.float64).eval()
+    return NativePrecision(field).eval()

@@ -6,6 +6,7 @@ import torch
 
 from redsdf import RedsdfError, load_field, save_field
 from redsdf.data.articulated import PosedRobot, union_signed_distance
+from redsdf.fields import NativePrecision
 from redsdf.fields.kinematic import LinkFrames, link_boxes
 from redsdf.fields.linkwise import LinkwiseLinear
 from redsdf.fields.redsdf import ReDSDF
@@ -106,3 +107,21 @@ def test_a_link_only_changes_the_field_where_it_is_nearest(panda, field):
     static = ~torch.isin(before["link"], torch.tensor(moving)) & ~torch.isin(after["link"], torch.tensor(moving))
     assert static.sum() > 100
     assert torch.equal(before["d"][static], after["d"][static])
+
+
+def test_native_precision_runs_a_float32_field_for_float64_callers(panda, field):
+    """A float32 articulated field answers float64 queries in float64, with its float32 values and
+    gradients (x and q) flowing back through the casts."""
+    wrapped = NativePrecision(field.float())
+    assert wrapped.q_dim == field.q_dim and wrapped.compute_dtype == torch.float32
+    gen = torch.Generator().manual_seed(0)
+    x = (torch.rand(64, 3, generator=gen, dtype=torch.float64) - 0.5) * 1.2 + torch.tensor([0.0, 0.0, 0.5])
+    q = panda.home.double().expand(64, -1).clone().requires_grad_(True)
+    d, grad = wrapped.distance_and_gradient(x, q)
+    assert d.dtype == grad.dtype == torch.float64
+    d32, grad32 = field.distance_and_gradient(x.float(), q.float())
+    torch.testing.assert_close(d, d32.double())
+    torch.testing.assert_close(grad, grad32.double())
+    with torch.enable_grad():
+        (dq,) = torch.autograd.grad(wrapped(x, q).sum(), q)
+    assert dq.dtype == torch.float64 and dq.abs().max() > 0

@@ -1,0 +1,39 @@
+"""Evaluate a learned field in the precision of its own weights, whatever the caller's dtype.
+
+Controllers such as ATACOM compute in float64 (the slack's gain spans many decades near the
+boundary), but a field learned to millimetres gains nothing from float64 weights: float32
+distances differ by about 1e-7 m, and its matrix products cost half as much.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from redsdf.fields.base import DistanceField
+
+
+class NativePrecision(DistanceField):
+    """``field`` evaluated in the dtype of its parameters; inputs are cast in, distances cast back.
+
+    The casts are differentiable, so gradients (with respect to ``x`` and ``q``) come back in
+    the caller's dtype. A field without parameters is evaluated in the caller's dtype.
+
+    Args:
+        field: any :class:`DistanceField`; its ``q_dim`` and ``metadata`` are passed through.
+    """
+
+    def __init__(self, field: DistanceField):
+        super().__init__()
+        self.field = field
+        self.q_dim = field.q_dim
+        self.metadata = getattr(field, "metadata", {})
+
+    @property
+    def compute_dtype(self) -> torch.dtype | None:
+        """The dtype the wrapped field runs in (``None``: the caller's)."""
+        return next((p.dtype for p in self.field.parameters()), None)
+
+    def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        dtype = self.compute_dtype or x.dtype
+        d = self.field.distance(x.to(dtype), None if q is None else q.to(dtype))
+        return d.to(x.dtype)
