@@ -22,7 +22,8 @@ def resolve_field(spec: FieldSpec, role: str, objects: tuple[str, ...], source_h
     Either way it must take ``q_dim`` configuration variables. The tasks compute in float64
     (the wrapper's dtype); the field is returned wrapped in
     :class:`~redsdf.fields.NativePrecision`, so a learned field runs in the dtype of its weights
-    (float32 for the shipped ones: half the cost, distances within about 1e-7 m).
+    (float32 for the shipped ones: distances within about 1e-7 m of float64, and the human
+    constraint about 1.5x faster on one CPU thread).
     """
     if isinstance(spec, DistanceField):
         field = spec

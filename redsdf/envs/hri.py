@@ -9,13 +9,15 @@ in 2·10⁴ random-action steps was of that kind or a hand outrunning the arm). 
 episode plays a fresh generated motion (:func:`~redsdf.kinematics.human_motion`, ``"reach"`` by
 default: one arm reaches forward, over the table, and back) in real time.
 
-The human's configuration (36,) and its velocity over the coming step (36,) are the external
-state ``z``; ``ż`` is that velocity and the human's acceleration, so ATACOM's drift term
-``J_z ż`` anticipates the human's motion. With the velocity in the state the human constraint
-also looks ahead: each arm link keeps the margin from where the human will be 0.15 s on at its
-present closing speed (``look_ahead``; in 2·10⁴ random-action steps the closest approach to the
-human went from 29 to 63 mm with it, and the arm's safety terms exceeded the joint speed
-limits on 111 steps instead of 69). The human field is
+The human's configuration ``z`` (36,) is the external state and ``ż`` its velocity over the
+coming step, so ATACOM's drift term ``J_z ż`` anticipates the human's motion. With
+``look_ahead = τ > 0`` each arm link also keeps the margin from where the human will be ``τ``
+seconds on at its present closing speed (speed and separation); the external state is then the
+configuration and its velocity (72,), and ``ż`` their rates. It is off by default: at
+τ = 0.15 s the closest approach in 2·10⁴ random-action steps went from 29 to 63 mm, but
+10⁵ steps had 2 contacts with the human instead of 1, both after steps where ATACOM's safety
+terms exceeded the joint speed limits (574 such steps instead of 233): the hand still
+outran the arm, and the growing margin asked for more speed more often. The human field is
 articulated, ``d(x, z)`` in the human model's frame, and the arm's points are mapped into that
 frame before it is queried.
 """
@@ -34,7 +36,6 @@ from redsdf.data.meshes import make_table
 from redsdf.kinematics import human_motion, load_robot
 
 HUMAN_PLACEMENT = np.array([[0, 1.0, 0, 0.05], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
-LOOK_AHEAD = 0.15
 KEYPOINTS = ("middle_pelvis", "middle_head", "left_hand", "right_hand")
 
 
@@ -61,7 +62,7 @@ class HRIEnv(ArmReachEnv):
     """
 
     def __init__(self, table_field: FieldSpec = "builtin:table", human_field: FieldSpec = "builtin:human",
-                 motion: str = "reach", human_margin: float = 0.08, look_ahead: float = LOOK_AHEAD,
+                 motion: str = "reach", human_margin: float = 0.08, look_ahead: float = 0.0,
                  horizon: int = 200, **kwargs):
         self.human = load_robot("human")
         human_motion(motion, 1, robot=self.human)  # an unknown motion kind fails here, not at reset

@@ -44,20 +44,28 @@ def test_hri_exposes_the_human_as_external_state(analytic_kwargs):
     for _ in range(20):  # into the motion, where the human moves
         env.step(np.zeros(7, dtype=np.float32))
     z, z_dot = env.external_state.copy(), env.external_velocity.copy()
-    # with look-ahead the external state is [configuration, velocity] and its rate [velocity, acceleration]
-    assert z.shape == z_dot.shape == (72,)
-    np.testing.assert_array_equal(z[36:], z_dot[:36])
-    assert np.abs(z_dot[:36]).max() > 0.01
+    assert z.shape == z_dot.shape == (36,) and np.abs(z_dot).max() > 0.01
     env.step(np.zeros(7, dtype=np.float32))
     np.testing.assert_allclose(env.external_state, z + env.dt * z_dot, atol=1e-12)
-    plain = gym.make("redsdf/HRI-v0", look_ahead=0.0, **analytic_kwargs["hri"]).unwrapped
-    plain.reset(seed=1)
-    assert plain.external_state.shape == plain.external_velocity.shape == (36,)
-    assert plain.constraints[-1].external_dim == 36
     assert env.observation_space.shape == (31,)
     # the arm may use the Panda's own joint speeds (URDF) to get away from the human
     np.testing.assert_allclose(env.action_space.high, [2.175] * 4 + [2.61] * 3, rtol=1e-6)
     np.testing.assert_allclose(env.robot.velocity_limits.numpy(), env.action_space.high, rtol=1e-6)
+
+
+def test_hri_look_ahead_puts_the_human_velocity_into_the_external_state(analytic_kwargs):
+    env = gym.make("redsdf/HRI-v0", look_ahead=0.15, **analytic_kwargs["hri"]).unwrapped
+    env.reset(seed=1)
+    for _ in range(20):
+        env.step(np.zeros(7, dtype=np.float32))
+    z, z_dot = env.external_state.copy(), env.external_velocity.copy()
+    # [configuration, velocity], and its rate [velocity, acceleration]
+    assert z.shape == z_dot.shape == (72,) and env.constraints[-1].external_dim == 72
+    np.testing.assert_array_equal(z[36:], z_dot[:36])
+    env.step(np.zeros(7, dtype=np.float32))
+    np.testing.assert_allclose(env.external_state, z + env.dt * z_dot, atol=1e-12)
+    safe = ATACOMWrapper(env, **atacom_settings("hri"))
+    assert np.isfinite(safe.action(np.zeros(7))).all()
 
 
 def test_table_task_runs_on_a_trained_field_file(tiny_table_field):
