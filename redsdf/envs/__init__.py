@@ -9,8 +9,9 @@ with :class:`~redsdf.constraints.ATACOMWrapper` to act in ATACOM's safe action s
     env = ATACOMWrapper(gym.make("redsdf/Table-v0", table_field="table.pt"), **atacom_settings("table"))
 
 :func:`atacom_settings` gives the wrapper settings the safety benchmark uses: the tangent speed
-of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf, 1 m/s for navigation), an exponential slack with β = 30 per unit of k (the default β = 1 lets the
-arm approach an obstacle at a few percent of its speed already 15 cm away) and λ = 10 / s.
+of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf, 1 m/s for navigation), an
+exponential slack with β = 30 per unit of k (the default β = 1 lets the arm approach an
+obstacle at a few percent of its speed already 15 cm away) and λ = 10 / s.
 
 Kinematic simulation, explicit Euler, velocity control. Every task exposes on ``env.unwrapped``
 what the wrapper needs: ``state`` (NumPy (S,)), ``constraints`` (list of
@@ -29,10 +30,10 @@ Table-v0            q (7) / q̇ (7) rad/s,   joint limits − 0.05 rad (14) + ta
                     dt 0.02 s, 200 steps   per link, margin 0.04 m (10)
 Shelf-v0            as Table               joint limits (14) + shelf field (10)     none
 (ShelfEnv)
-HRI-v0 (HRIEnv)     as Table, but          joint limits (14) + table field (10) +   human configuration (36,)
-                    |q̇_i| ≤ URDF limits    human field d(x, z) (10), margin 0.08 m  and its velocity (36,):
-                    (2.175-2.61 rad/s)     (with ``look_ahead``: plus the human's   (with ``look_ahead``: and
-                                           closing speed times the look-ahead)      its velocity (36,))
+HRI-v0 (HRIEnv)     as Table, but          joint limits (14) + table field (10) +   human configuration (36,),
+                    |q̇_i| ≤ URDF limits    human field d(x, z) (10), margin 0.08 m  rad; ż rad/s (with
+                    (2.175-2.61 rad/s)     (with ``look_ahead``: plus the human's   ``look_ahead``: [z, ż] (72,)
+                                           closing speed times the look-ahead)      and its rate [ż, z̈])
 ==================  =====================  =======================================  =============================
 
 Observations (float32 Box, unbounded):
@@ -86,10 +87,11 @@ for _id, _cls, _steps in TASKS.values():
 
 def atacom_settings(task: str) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`)."""
-    # the shelf's boards pass between an arm link's collision points (up to 25 mm from the nearest
-    # one), so its arm keeps a tighter hold on the margin: at a tangent speed of 1.5 rad/s a
-    # greedy push into the boards overshot the margin by up to 23 mm per step and touched once
-    # in 6,000 steps; at 1.0 rad/s by at most 5 mm (the overshoot grows with the step squared)
+    # the shelf's board edges can pass between an arm link's collision points (16 per link, whose
+    # farthest surface point is 40-96 mm from the nearest one), so its arm keeps a tighter hold
+    # on the margin: at a tangent speed of 1.5 rad/s a greedy push into the boards overshot the
+    # margin by up to 23 mm per step and touched once in 6,000 steps; at 1.0 rad/s by at most
+    # 5 mm (the overshoot grows with the step squared)
     scale = {"navigation": 1.0, "shelf": 1.0}.get(task, 1.5)
     return {"action_scale": scale, "slack": Slack("exp", beta=30.0), "contraction": 10.0}
 
