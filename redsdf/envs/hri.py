@@ -16,8 +16,8 @@ seconds on at its present closing speed (speed and separation); the external sta
 configuration and its velocity (72,), and ``ż`` their rates. It is off by default: at
 τ = 0.15 s the closest approach in 2·10⁴ random-action steps went from 29 to 63 mm, but
 10⁵ steps had 2 contacts with the human instead of 1, both after steps where ATACOM's safety
-terms exceeded the joint speed limits (574 such steps instead of 228; same seed, 1 thread): the hand still
-outran the arm, and the growing margin asked for more speed more often. The human field is
+terms exceeded the joint speed limits (574 such steps instead of 228; same seed, 1 thread):
+the hand still outran the arm, and the growing margin asked for more speed more often. The human field is
 articulated, ``d(x, z)`` in the human model's frame, and the arm's points are mapped into that
 frame before it is queried.
 """

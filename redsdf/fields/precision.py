@@ -2,7 +2,7 @@
 
 Controllers such as ATACOM compute in float64 (the slack's gain spans many decades near the
 boundary), but a field learned to millimetres gains nothing from float64 weights: float32
-distances differ by about 1e-7 m, and its matrix products cost half as much.
+distances differ by about 1e-7 m, and the HRI task's human constraint runs about 1.5x faster.
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ class NativePrecision(DistanceField):
         return next((p.dtype for p in self.field.parameters()), None)
 
     def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        """Signed distance ``(...)`` in m, in ``x``'s dtype, at points ``x`` ``(..., 3)`` (m) and
+        configurations ``q`` ``(..., Q)``."""
         dtype = self.compute_dtype or x.dtype
         d = self.field.distance(x.to(dtype), None if q is None else q.to(dtype))
         return d.to(x.dtype)
