@@ -101,8 +101,9 @@ class FieldConstraint(Constraint):
 
     ``points_fn(s)`` (or ``points_fn(s, z)``) returns points ``(B, G, P, 3)`` in metres in the
     fields' frame, e.g. ``G`` robot links with ``P`` collision points each (``(B, G, 3)`` means
-    ``P = 1``). For field ``f`` and group ``g``: ``k[f * G + g] = margin - reduce_p d_f(x_gp)``,
-    so ``N = F * G``. Reductions:
+    ``P = 1``). For field ``f`` and group ``g``: ``k[f * G + g] = margin - reduce_p (d_f(x_gp) - r_gp)``,
+    so ``N = F * G``, with ``r`` the radii of spheres centred at the points (0 for plain points):
+    ``k < 0`` keeps every point of every sphere ``margin`` away. Reductions:
 
     * ``"min"``: the exact closest point; the Jacobian is that point's, so it jumps when the
       closest point changes.
@@ -127,11 +128,13 @@ class FieldConstraint(Constraint):
         temperature: soft-min temperature (m).
         external_dim: ``Z`` when ``points_fn`` also takes the external state ``z``.
         points_jacobian: optional closed-form points Jacobian, as above.
+        radii: ``(G, P)`` sphere radii (m) at the points, e.g.
+            :attr:`~redsdf.envs.points.RobotPoints.radii`; ``None`` for points.
     """
 
     def __init__(self, field: DistanceField | Sequence[DistanceField], points_fn: StateFn, margin: float,
                  groups: int, state_dim: int, reduce: str = "min", temperature: float = 0.01,
-                 external_dim: int = 0, points_jacobian: StateFn | None = None):
+                 external_dim: int = 0, points_jacobian: StateFn | None = None, radii: torch.Tensor | None = None):
         fields = [field] if isinstance(field, DistanceField) else list(field)
         if not fields or not all(isinstance(f, DistanceField) for f in fields):
             raise RedsdfError("FieldConstraint needs a DistanceField or a non-empty list of them")
@@ -143,7 +146,10 @@ class FieldConstraint(Constraint):
             raise RedsdfError(f"soft-min temperature must be positive, got {temperature}")
         if not callable(points_fn):
             raise RedsdfError("FieldConstraint needs a callable points_fn(s) -> (B, G, P, 3)")
+        if radii is not None and (radii.ndim != 2 or radii.shape[0] != groups):
+            raise RedsdfError(f"radii must have shape (G, P) with G={groups}, got {tuple(radii.shape)}")
         super().__init__(len(fields) * groups, state_dim, external_dim)
+        self.radii = radii
         self.fields = torch.nn.ModuleList(fields)
         self.points_fn = points_fn
         self.points_jacobian = points_jacobian
@@ -187,7 +193,9 @@ class FieldConstraint(Constraint):
         return torch.stack(d), torch.stack(g)
 
     def _reduce(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Reduced distances ``(F, B, G)`` and the weights ``(F, B, G, P)`` of each point."""
+        """Reduced clearances ``(F, B, G)`` of distances ``(F, B, G, P)`` and the weights ``(F, B, G, P)`` of each point."""
+        if self.radii is not None:
+            d = d - self.radii.to(d)
         if d.shape[-1] == 1:
             return d[..., 0], torch.ones_like(d)
         if self.reduce == "min":

@@ -41,8 +41,11 @@ class ArmReachEnv(gym.Env):
         joint_margin: distance (rad) kept from the joint limits.
         max_joint_velocity: bound (rad/s) of every joint velocity (the action space); ``None``:
             the Panda's own limits from its URDF (2.175 rad/s for joints 1-4, 2.61 for 5-7).
-        n_points: collision points sampled on the arm (the fixed base link's are dropped).
-        per_link: most collision points kept per link.
+        spheres: the most (m) the arm's covering spheres may stick out of its links (see
+            :mod:`redsdf.envs.points`); ``None``: surface points instead, which leave gaps an
+            obstacle's edge can reach into. The fixed base link's are dropped either way.
+        n_points: surface points sampled on the arm (when ``spheres`` is ``None``).
+        per_link: most surface points kept per link.
         temperature: soft-min temperature (m) over each link's points.
         dt: control period (s).
     """
@@ -55,17 +58,19 @@ class ArmReachEnv(gym.Env):
 
     def __init__(self, base_pose: np.ndarray, field: DistanceField, mesh: trimesh.Trimesh, name: str,
                  margin: float = 0.04, joint_margin: float = 0.05, max_joint_velocity: float | None = 1.5,
-                 n_points: int = 512, per_link: int = 16, temperature: float = 0.005, dt: float = 0.02):
+                 spheres: float | None = 0.02, n_points: int = 512, per_link: int = 16, temperature: float = 0.005,
+                 dt: float = 0.02):
         self.dt = float(dt)
         self.margin = float(margin)
         self.robot = load_robot("panda_arm", base_pose=np.asarray(base_pose, dtype=np.float64))
         lower, upper = self.robot.joint_limits
         self.lower, self.upper = lower.double().numpy(), upper.double().numpy()
-        self.points = RobotPoints(self.robot, n_points, per_link, exclude=("panda_link0",))
+        self.points = RobotPoints(self.robot, spheres, n_points, per_link, exclude=("panda_link0",))
         self.constraints: list[Constraint] = [
             JointLimits(lower + joint_margin, upper - joint_margin),
             FieldConstraint(field, lambda s: self.points(s)[0], margin, self.points.groups, self.robot.num_joints,
-                            reduce="softmin", temperature=temperature, points_jacobian=self.points),
+                            reduce="softmin", temperature=temperature, points_jacobian=self.points,
+                            radii=self.points.radii),
         ]
         self.dynamics = ControlAffine.single_integrator(self.robot.num_joints)
         bound = (self.robot.velocity_limits.numpy() if max_joint_velocity is None

@@ -26,7 +26,9 @@ PointsJacobian = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
 class ArticulatedFieldConstraint(Constraint):
-    """``k[g] = margin + τ max(r_g, 0) - softmin_p d(x_gp(s), z)`` ``(B, G)`` for an articulated field ``d(x, z)``.
+    """``k[g] = margin + τ max(r_g, 0) - softmin_p (d(x_gp(s), z) - ρ_gp)`` ``(B, G)`` for an articulated field ``d(x, z)``.
+
+    ``ρ`` are the radii of spheres centred at the points (0 for plain points).
 
     ``r_g = -Σ_p w_p ∂d_p/∂z · ż`` (m/s) is the rate at which the body closes on group ``g``
     (``w_p`` the soft-min weights). Without look-ahead (``τ = 0``) the external state is the
@@ -45,10 +47,12 @@ class ArticulatedFieldConstraint(Constraint):
         temperature: soft-min temperature T (m); the soft-min is below the minimum by at most
             ``T log P``, so the constraint is conservative.
         look_ahead: ``τ`` (s), 0 for none.
+        radii: ``(G, P)`` sphere radii ``ρ`` (m) at the points; ``None`` for points.
     """
 
     def __init__(self, field: DistanceField, points_jacobian: PointsJacobian, margin: float, groups: int,
-                 state_dim: int, temperature: float = 0.005, look_ahead: float = 0.0):
+                 state_dim: int, temperature: float = 0.005, look_ahead: float = 0.0,
+                 radii: torch.Tensor | None = None):
         if not isinstance(field, DistanceField) or not field.q_dim:
             raise RedsdfError("ArticulatedFieldConstraint needs an articulated field (q_dim > 0): use FieldConstraint")
         if not temperature > 0:
@@ -61,9 +65,12 @@ class ArticulatedFieldConstraint(Constraint):
         self.margin = float(margin)
         self.temperature = float(temperature)
         self.look_ahead = float(look_ahead)
+        self.radii = radii
 
     def _rows(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Rows ``(B, G)`` and soft-min weights ``(B, G, P)`` of distances ``(B, G, P)``."""
+        if self.radii is not None:
+            d = d - self.radii.to(d)
         scaled = -d / self.temperature
         return self.margin + self.temperature * torch.logsumexp(scaled, dim=-1), torch.softmax(scaled, dim=-1)
 

@@ -47,10 +47,11 @@ class HRIEnv(ArmReachEnv):
         human_field: the human's articulated field (36 configuration variables): object, file or
             ``"builtin:human"`` (default).
         motion: the kind of generated human motion (see :data:`~redsdf.kinematics.HUMAN_MOTIONS`).
-        human_margin: distance (m) the arm's points keep from the human; 8 cm by default, as the
-            arm's collision points (16 per link) are up to a few cm apart and a hand can reach
-            between them (at 5 cm, 1 contact in 2·10⁴ random-action steps: the field at the
-            nearest point said 17 mm while the hand touched the link).
+        human_margin: distance (m) the arm keeps from the human. With the arm's covering spheres
+            (the default) 5 cm: in 2·10⁴ random-action steps 0 contacts, closest 23.5 mm. With
+            surface points (``spheres=None``) use 8 cm, as a hand can reach between the points
+            (at 5 cm, 1 contact in 2·10⁴ steps: the field at the nearest point said 17 mm while
+            the hand touched the link).
         look_ahead: seconds (τ) the arm also keeps the margin from where the human will be at
             its present speed (speed-and-separation; see
             :class:`~redsdf.envs.constraints.ArticulatedFieldConstraint`); 0 for none.
@@ -62,7 +63,7 @@ class HRIEnv(ArmReachEnv):
     """
 
     def __init__(self, table_field: FieldSpec = "builtin:table", human_field: FieldSpec = "builtin:human",
-                 motion: str = "reach", human_margin: float = 0.08, look_ahead: float = 0.0,
+                 motion: str = "reach", human_margin: float = 0.05, look_ahead: float = 0.0,
                  horizon: int = 200, **kwargs):
         self.human = load_robot("human")
         human_motion(motion, 1, robot=self.human)  # an unknown motion kind fails here, not at reset
@@ -79,7 +80,8 @@ class HRIEnv(ArmReachEnv):
         placement = torch.as_tensor(HUMAN_PLACEMENT)
         self.constraints.append(ArticulatedFieldConstraint(
             field, lambda s: self.points.in_frame(s, placement), human_margin, self.points.groups,
-            self.robot.num_joints, temperature=kwargs.get("temperature", 0.005), look_ahead=self.look_ahead))
+            self.robot.num_joints, temperature=kwargs.get("temperature", 0.005), look_ahead=self.look_ahead,
+            radii=self.points.radii))
         self.audit.margin = min(self.margin, human_margin)
 
     def _set_motion(self, configs: torch.Tensor) -> None:

@@ -24,6 +24,7 @@ from redsdf.errors import RedsdfError
 from redsdf.kinematics.chain import JointSpace, build_pk_chain, frozen_values, joint_space
 from redsdf.kinematics.geometry import Shape, link_meshes, read_link_shapes
 from redsdf.kinematics.points import sample_surface_points
+from redsdf.kinematics.spheres import cover_with_spheres
 from redsdf.kinematics.urdf_assets import mesh_resolver, model_urdf
 
 LIMIT_TOLERANCE = 1e-5
@@ -121,7 +122,8 @@ class Robot:
         self.joint_names: list[str] = list(self._space.names)
         self._parent = {link.name: None for link in model.links} | {j.child: j.parent for j in model.joints}
         self._tensors: dict[tuple[torch.dtype, torch.device], _Tensors] = {(torch.float64, torch.device("cpu")): self._build_tensors(chain64)}
-        self._points: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._points: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # key -> (link, local): surface points, sphere centres
+        self._radii: dict[tuple, np.ndarray] = {}  # sphere radii per key of self._points
         self._meshes: dict[str, trimesh.Trimesh] | None = None
         self._checker = None
         self._allowed_pairs = [tuple(p) for p in allowed_pairs]
@@ -286,9 +288,14 @@ class Robot:
         Returns:
             ``(link (P,) int64 index into link_names, local (P, 3) float64 in m)``.
         """
+        link, local = self._points[self._surface_key(n_points, seed)]
+        return torch.as_tensor(link), torch.as_tensor(local)
+
+    def _surface_key(self, n_points: int, seed: int) -> tuple:
+        """The key of the surface point set ``(n_points, seed)``, sampled on first use."""
         if n_points < 1:
             raise RedsdfError(f"n_points must be at least 1, got {n_points}")
-        key = (int(n_points), int(seed))
+        key = ("surface", int(n_points), int(seed))
         if key not in self._points:
             names = list(self.shapes)
             home = self._poses(torch.as_tensor(self._home), self._tensors_for(torch.float64, torch.device("cpu")))[:, 0]
@@ -296,13 +303,37 @@ class Robot:
             meshes = self.collision_meshes
             which, local = sample_surface_points([meshes[n] for n in names], home[index].numpy(), n_points, seed)
             self._points[key] = (np.asarray(index)[which], local)
-        link, local = self._points[key]
-        return torch.as_tensor(link), torch.as_tensor(local)
+        return key
 
-    def _point_set(self, n_points: int, seed: int, t: _Tensors) -> _PointSet:
-        key = (int(n_points), int(seed))
+    def collision_spheres(self, protrusion: float = 0.02) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Spheres covering every link's collision surface (see :mod:`.spheres`), built once per ``protrusion``.
+
+        Args:
+            protrusion: the most (m) a sphere may stick out of its link.
+
+        Returns:
+            ``(link (S,) int64 index into link_names, centre (S, 3) float64 in the link frame in m,
+            radius (S,) float64 in m)``, grouped by link in the order of :attr:`shapes`.
+        """
+        key = self._spheres_key(protrusion)
+        link, centre = self._points[key]
+        return torch.as_tensor(link), torch.as_tensor(centre), torch.as_tensor(self._radii[key])
+
+    def _spheres_key(self, protrusion: float) -> tuple:
+        """The key of the covering spheres for ``protrusion``, built on first use."""
+        key = ("spheres", float(protrusion))
+        if key not in self._points:
+            meshes = self.collision_meshes
+            covers = {name: cover_with_spheres(meshes[name], protrusion) for name in self.shapes}
+            link = np.concatenate([np.full(len(r), self._link_index[n]) for n, (_, r) in covers.items()])
+            self._points[key] = (link, np.concatenate([c for c, _ in covers.values()]))
+            self._radii[key] = np.concatenate([r for _, r in covers.values()])
+        return key
+
+    def _point_set(self, key: tuple, t: _Tensors) -> _PointSet:
+        """The point set stored under ``key`` by :meth:`surface_points` or :meth:`collision_spheres`."""
         if key not in t.point_sets:
-            link, local = (v.numpy() for v in self.surface_points(n_points, seed))
+            link, local = self._points[key]
             links, k = np.unique(link, return_inverse=True)
             slot = np.zeros(len(link), dtype=np.int64)
             for group in range(len(links)):
@@ -338,7 +369,7 @@ class Robot:
             (..., P, 3) points in the world frame (m), same dtype and device as ``q``.
         """
         q, t = self._check(q)
-        points = self._posed_points(self._poses(q, t), self._point_set(n_points, seed, t))
+        points = self._posed_points(self._poses(q, t), self._point_set(self._surface_key(n_points, seed), t))
         return points.reshape(*q.shape[:-1], n_points, 3)
 
     def collision_points_and_jacobian(self, q: torch.Tensor, n_points: int = 64,
@@ -352,9 +383,20 @@ class Robot:
         Returns:
             ``(points (..., P, 3) in m, jacobian (..., P, 3, Q) in m/rad or m/m)``.
         """
+        return self._points_and_jacobian(q, self._surface_key(n_points, seed))
+
+    def sphere_centres_and_jacobian(self, q: torch.Tensor, protrusion: float = 0.02) -> tuple[torch.Tensor, torch.Tensor]:
+        """Centres of :meth:`collision_spheres` and their Jacobian, as :meth:`collision_points_and_jacobian`.
+
+        Returns:
+            ``(centres (..., S, 3) in m, jacobian (..., S, 3, Q))``; the radii do not depend on ``q``.
+        """
+        return self._points_and_jacobian(q, self._spheres_key(protrusion))
+
+    def _points_and_jacobian(self, q: torch.Tensor, key: tuple) -> tuple[torch.Tensor, torch.Tensor]:
         q, t = self._check(q)
         poses = self._poses(q, t)
-        ps = self._point_set(n_points, seed, t)
+        ps = self._point_set(key, t)
         points = self._posed_points(poses, ps)
         joint_frames = poses[t.joint_frame]  # (C, B, 4, 4)
         axis = torch.einsum("abij,aj->bia", joint_frames[..., :3, :3], t.joint_axis)  # (B, 3, C)
@@ -372,7 +414,7 @@ class Robot:
         if t.jacobian_select is not None:
             jacobian = jacobian @ t.jacobian_select
         lead = q.shape[:-1]
-        return points.reshape(*lead, n_points, 3), jacobian.reshape(*lead, n_points, 3, self.num_joints)
+        return points.reshape(*lead, size, 3), jacobian.reshape(*lead, size, 3, self.num_joints)
 
     def point_jacobian(self, q: torch.Tensor, n_points: int = 64, seed: int = 0) -> torch.Tensor:
         """(..., P, 3, Q) Jacobian of :meth:`collision_points` with respect to ``q``."""

@@ -184,3 +184,19 @@ def test_bad_inputs_raise_clear_errors():
         FieldConstraint(Sphere(), lambda s: s, 0.1, groups=1, state_dim=3)(torch.zeros(2, 3))
     with pytest.raises(RedsdfError, match="reduce"):
         FieldConstraint(Sphere(), arm_points, 0.1, groups=3, state_dim=3, reduce="mean")
+
+
+def test_sphere_radii_keep_the_whole_sphere_margin_away(fd):
+    """With radii, each point is a sphere's centre: against a plane, the hard-min row is
+    margin - min_p (height_p - r_p) exactly, and the Jacobian is that of the centres."""
+    radii = torch.tensor([[0.01, 0.02, 0.03, 0.04]], dtype=D).expand(3, 4)
+    plane = plane_obstacle((0.0, 0.0, 1.0), 0.0, points_fn=arm_points, margin=0.05, groups=3, state_dim=3, radii=radii)
+    plain = plane_obstacle((0.0, 0.0, 1.0), 0.0, points_fn=arm_points, margin=0.05, groups=3, state_dim=3)
+    s = torch.rand(5, 3, dtype=D) * 2 * math.pi
+    height = arm_points(s)[..., 2]
+    torch.testing.assert_close(plane(s), 0.05 - (height - radii).amin(-1))
+    assert torch.allclose(plane.jacobian(s), fd(plane, s), atol=1e-6)
+    with pytest.raises(RedsdfError, match="radii must have shape"):
+        plane_obstacle((0.0, 0.0, 1.0), 0.0, points_fn=arm_points, margin=0.05, groups=3, state_dim=3,
+                       radii=radii[:2])
+    assert plain(s).shape == plane(s).shape

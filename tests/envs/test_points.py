@@ -1,0 +1,47 @@
+"""The arm's covering spheres bound its links' exact clearance; surface points do not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from redsdf.envs.points import RobotPoints
+from redsdf.errors import RedsdfError
+from redsdf.kinematics import load_robot
+
+
+@pytest.fixture(scope="module")
+def panda_arm():
+    try:
+        return load_robot("panda_arm")
+    except RedsdfError as exc:
+        pytest.skip(str(exc))
+
+
+def _clearance_to_plane(robot, q: torch.Tensor, normal: np.ndarray, links: list[str]) -> np.ndarray:
+    """Exact lowest height (m) of each link's mesh above the plane through the origin with ``normal``."""
+    meshes = robot.posed_link_meshes(q)
+    return np.array([(np.asarray(meshes[name].vertices) @ normal).min() for name in links])
+
+
+def test_spheres_never_overestimate_a_links_clearance_and_stick_out_at_most_the_protrusion(panda_arm):
+    spheres = RobotPoints(panda_arm, spheres=0.02, exclude=("panda_link0",))
+    points = RobotPoints(panda_arm, spheres=None, exclude=("panda_link0",))
+    assert spheres.radii.shape == spheres.index.shape and (spheres.radii > 0).all()
+    assert torch.equal(points.radii, torch.zeros_like(points.radii, dtype=torch.float64))
+    rng = np.random.default_rng(0)
+    q = panda_arm.sample_configurations(20, torch.Generator().manual_seed(1), dtype=torch.float64)
+    worst_points = 0.0
+    for qi in q:
+        normal = rng.normal(size=3)
+        normal /= np.linalg.norm(normal)
+        exact = _clearance_to_plane(panda_arm, qi, normal, spheres.group_links)
+        centres, _ = spheres(qi[None])
+        bound = ((centres[0].numpy() @ normal) - spheres.radii.numpy()).min(axis=1)
+        assert (bound <= exact + 0.003).all()  # conservative up to the gaps between the covered samples (< 3 mm)
+        assert (bound >= exact - 0.02 - 1e-9).all()  # by at most the protrusion
+        surface, _ = points(qi[None])
+        worst_points = max(worst_points, float(((surface[0].numpy() @ normal).min(axis=1) - exact).max()))
+    assert worst_points > 0.005  # the surface points overestimate some link's clearance by more than 5 mm
