@@ -26,12 +26,13 @@ Navigation-v0       [x, y, θ] / [v, ω],    4 walls (plane fields) + moving dis
 (NavigationEnv)     |v| ≤ 1, |ω| ≤ 3;      at the look-ahead point, margin 0.05 m   velocity; m, m/s
                     dt 0.02 s, 500 steps   (5 rows)
 Table-v0            q (7) / q̇ (7) rad/s,   joint limits − 0.05 rad (14) + table     none
-(TableEnv)          |q̇_i| ≤ 1.5;           field at 10 links × 16 points, soft-min
-                    dt 0.02 s, 200 steps   per link, margin 0.04 m (10)
+(TableEnv)          |q̇_i| ≤ 1.5;           field at the covering spheres of 10
+                    dt 0.02 s, 200 steps   links (2-14 each), soft-min per link,
+                                           margin 0.04 m (10)
 Shelf-v0            as Table               joint limits (14) + shelf field (10)     none
 (ShelfEnv)
 HRI-v0 (HRIEnv)     as Table, but          joint limits (14) + table field (10) +   human configuration (36,),
-                    |q̇_i| ≤ URDF limits    human field d(x, z) (10), margin 0.08 m  rad; ż rad/s (with
+                    |q̇_i| ≤ URDF limits    human field d(x, z) (10), margin 0.05 m  rad; ż rad/s (with
                     (2.175-2.61 rad/s)     (with ``look_ahead``: plus the human's   ``look_ahead``: [z, ż] (72,)
                                            closing speed times the look-ahead)      and its rate [ż, z̈])
 ==================  =====================  =======================================  =============================
@@ -42,6 +43,11 @@ Observations (float32 Box, unbounded):
 * Table / Shelf: ``[q (7), tool centre point (3), target (3)]`` (13), world frame, m.
 * HRI: Table's 13, then the human's pelvis, head, left hand, right hand positions (12) and the
   hands' velocities over the coming step (6): 31.
+
+Collision geometry of the arm: spheres covering each link's collision mesh, sticking out of it by
+at most 2 cm (:mod:`redsdf.kinematics.spheres`); a row keeps every sphere of its link ``radius +
+margin`` from the obstacle, so it holds for the whole link, not only at sampled points (the
+arm tasks' ``spheres=None`` falls back to 16 surface points per link, which leave 4-10 cm gaps).
 
 Rewards: ``10 ×`` the decrease of the distance to the target (m) per step; ``+10`` and the end
 on success (within 5 cm; 15 cm for navigation); ``−10`` and the end on an exact contact.
@@ -87,11 +93,10 @@ for _id, _cls, _steps in TASKS.values():
 
 def atacom_settings(task: str) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`)."""
-    # the shelf's board edges can pass between an arm link's collision points (16 per link, whose
-    # farthest surface point is 40-96 mm from the nearest one), so its arm keeps a tighter hold
-    # on the margin: at a tangent speed of 1.5 rad/s a greedy push into the boards overshot the
-    # margin by up to 23 mm per step and touched once in 6,000 steps; at 1.0 rad/s by at most
-    # 5 mm (the overshoot grows with the step squared)
+    # the shelf's arm keeps a tighter hold on the margin: at a tangent speed of 1.5 rad/s a greedy
+    # push into the boards overshot the margin by up to 23 mm per step and touched once in 6,000
+    # steps (with surface points, whose gaps let the board edge reach the link); at 1.0 rad/s by
+    # at most 5 mm (the overshoot grows with the step squared)
     scale = {"navigation": 1.0, "shelf": 1.0}.get(task, 1.5)
     return {"action_scale": scale, "slack": Slack("exp", beta=30.0), "contraction": 10.0}
 

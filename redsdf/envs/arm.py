@@ -37,7 +37,7 @@ class ArmReachEnv(gym.Env):
         field: the obstacle's distance field in the world frame.
         mesh: the obstacle's exact mesh (world frame) for the audit.
         name: the obstacle's name in ``info["closest_pair"]``.
-        margin: distance (m) the collision points keep from the obstacle (the declared margin).
+        margin: distance (m) the arm keeps from the obstacle (the declared margin).
         joint_margin: distance (rad) kept from the joint limits.
         max_joint_velocity: bound (rad/s) of every joint velocity (the action space); ``None``:
             the Panda's own limits from its URDF (2.175 rad/s for joints 1-4, 2.61 for 5-7).

@@ -16,8 +16,9 @@ seconds on at its present closing speed (speed and separation); the external sta
 configuration and its velocity (72,), and ``ż`` their rates. It is off by default: at
 τ = 0.15 s the closest approach in 2·10⁴ random-action steps went from 29 to 63 mm, but
 10⁵ steps had 2 contacts with the human instead of 1, both after steps where ATACOM's safety
-terms exceeded the joint speed limits (574 such steps instead of 228; same seed, 1 thread):
-the hand still outran the arm, and the growing margin asked for more speed more often. The human field is
+terms exceeded the joint speed limits (574 such steps instead of 228; same seed, 1 thread;
+measured with surface points before the covering spheres): the hand still outran the arm, and
+the growing margin asked for more speed more often. The human field is
 articulated, ``d(x, z)`` in the human model's frame, and the arm's points are mapped into that
 frame before it is queried.
 """
@@ -48,10 +49,11 @@ class HRIEnv(ArmReachEnv):
             ``"builtin:human"`` (default).
         motion: the kind of generated human motion (see :data:`~redsdf.kinematics.HUMAN_MOTIONS`).
         human_margin: distance (m) the arm keeps from the human. With the arm's covering spheres
-            (the default) 5 cm: in 2·10⁴ random-action steps 0 contacts, closest 23.5 mm. With
-            surface points (``spheres=None``) use 8 cm, as a hand can reach between the points
-            (at 5 cm, 1 contact in 2·10⁴ steps: the field at the nearest point said 17 mm while
-            the hand touched the link).
+            (the default) 5 cm: 10⁵ random-action steps under ATACOM had no contact (closest
+            0.6 mm) and 55 steps below the 4 cm audit margin. With surface points
+            (``spheres=None``) it was 8 cm, as a hand can reach between the points (at 5 cm, 1
+            contact in 2·10⁴ steps: the field at the nearest point said 17 mm while the hand
+            touched the link), and 10⁵ steps still had 1 contact and 561 margin violations.
         look_ahead: seconds (τ) the arm also keeps the margin from where the human will be at
             its present speed (speed-and-separation; see
             :class:`~redsdf.envs.constraints.ArticulatedFieldConstraint`); 0 for none.

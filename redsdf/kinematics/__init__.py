@@ -1,5 +1,5 @@
 """Batched robot kinematics on pytorch-kinematics: link poses, collision points on the link
-surfaces and their Jacobian, posed collision meshes, self-collision checks, and generated
+surfaces or spheres covering the links and their Jacobian, posed collision meshes, self-collision checks, and generated
 motions for the articulated human model.
 
 Importing this package loads neither lightning nor the optional robot-model wheels; only
