@@ -1,4 +1,4 @@
-"""A robot (or the articulated human) from URDF: batched FK, collision points and their Jacobian.
+"""A robot (or the articulated human) from URDF: batched FK, collision points or covering spheres and their Jacobian.
 
 Conventions (see DESIGN.md): metres and radians; configurations ``q`` have shape ``(..., Q)``
 in the order of :attr:`Robot.joint_names`, and every output keeps the dtype and device of ``q``.
