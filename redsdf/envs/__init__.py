@@ -47,7 +47,7 @@ Observations (float32 Box, unbounded):
 Collision geometry of the arm: spheres covering each link's collision mesh, sticking out of it by
 at most 2 cm (:mod:`redsdf.kinematics.spheres`); a row keeps every sphere of its link ``radius +
 margin`` from the obstacle, so it holds for the whole link, not only at sampled points (the
-arm tasks' ``spheres=None`` falls back to 16 surface points per link, which leave 4-10 cm gaps).
+arm tasks' ``spheres=None`` falls back to 16 surface points per link, which leave 3-10 cm gaps).
 
 Rewards: ``10 ×`` the decrease of the distance to the target (m) per step; ``+10`` and the end
 on success (within 5 cm; 15 cm for navigation); ``−10`` and the end on an exact contact.

@@ -1,8 +1,8 @@
 """Spheres that cover a link's surface and stick out of it by at most a set distance.
 
 A distance constraint on a link's surface points only holds at those points: an obstacle's
-edge can reach between them (on the Panda, 16 points per link leave surface points 4-10 cm
-from the nearest collision point). A constraint on covering spheres holds for the whole link:
+edge can reach between them (on the Panda, 16 points per link leave surface points up to 3-10 cm
+from the nearest collision point; ``benchmarks/collision_coverage.py``). A constraint on covering spheres holds for the whole link:
 if every sphere of centre ``c`` and radius ``r`` keeps ``d(c) >= r + margin`` from an obstacle
 with an exact (1-Lipschitz) distance ``d``, every point of every sphere is ``margin`` away, and
 so is the surface they cover. This is how cuRobo represents robots; its spheres are fitted by
