@@ -1,12 +1,12 @@
 """Spheres that cover a link's surface and stick out of it by at most a set distance.
 
 A distance constraint on a link's surface points only holds at those points: an obstacle's
-edge can reach between them (on the Panda, 16 points per link leave surface points up to 3-10 cm
-from the nearest collision point; ``benchmarks/collision_coverage.py``). A constraint on covering spheres holds for the whole link:
-if every sphere of centre ``c`` and radius ``r`` keeps ``d(c) >= r + margin`` from an obstacle
-with an exact (1-Lipschitz) distance ``d``, every point of every sphere is ``margin`` away, and
-so is the surface they cover. This is how cuRobo represents robots; its spheres are fitted by
-optimisation, ours by the greedy cover below.
+edge can reach between them (on the Panda, 16 points per link leave surface points up to
+3-10 cm from the nearest collision point; ``benchmarks/collision_coverage.py``). A constraint
+on covering spheres holds for the whole link: if every sphere of centre ``c`` and radius ``r``
+keeps ``d(c) >= r + margin`` from an obstacle with an exact (1-Lipschitz) distance ``d``, every
+point of every sphere is ``margin`` away, and so is the surface they cover. This is how cuRobo
+represents robots; its spheres are fitted by optimisation, ours by the greedy cover below.
 
 Construction, per mesh:
 
@@ -21,8 +21,9 @@ Construction, per mesh:
 4. Each sample is assigned to the chosen sphere it is deepest inside, and each sphere's radius
    shrinks to its farthest assigned sample.
 
-The samples are covered exactly; a surface point between samples lies outside the spheres by at
-most the samples' spacing (a few mm; :func:`uncovered_distance` measures it).
+The samples are covered exactly; a surface point between samples lies outside the spheres by
+about the samples' spacing at most (Panda links at 2 cm: 1.9 mm; :func:`uncovered_distance`
+measures it).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ GRID_CELLS_ACROSS = 5
 MAX_CANDIDATES = 2000
 """Candidate centres kept per mesh (a seeded random subset of the grid beyond that)."""
 
-_COVERS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # built covers by mesh content and settings: about 0.15 s per Panda link
+_COVERS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # covers by mesh content and settings (0.15 s per Panda link)
 
 
 def _interior_candidates(mesh: trimesh.Trimesh, spacing: float,
