@@ -3,6 +3,9 @@ import pytest
 import torch
 import trimesh
 
+from redsdf.errors import RedsdfError
+from redsdf.kinematics import Robot, load_robot
+
 
 @pytest.fixture(autouse=True)
 def one_thread():
@@ -31,3 +34,18 @@ def box_sdf(points: np.ndarray, center=(0.1, -0.2, 0.3), half=(0.2, 0.15, 0.1)) 
     """Exact signed distance to the box of the ``box_mesh`` fixture."""
     excess = np.abs(points - np.asarray(center)) - np.asarray(half)
     return np.linalg.norm(np.maximum(excess, 0), axis=1) + np.minimum(excess.max(axis=1), 0)
+
+
+def named_robot(name: str) -> Robot:
+    """``load_robot(name)``, or skip the test with the install hint when the model's wheel is missing."""
+    try:
+        return load_robot(name)
+    except RedsdfError as exc:
+        if "pip install" in str(exc):
+            pytest.skip(str(exc))
+        raise
+
+
+@pytest.fixture(scope="session")
+def panda_arm() -> Robot:
+    return named_robot("panda_arm")

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from redsdf import RedsdfError
 from redsdf.cli import main
 from redsdf.data.articulated import PosedRobot, generate_robot_dataset, sample_free_configurations, union_signed_distance
 from redsdf.data.dataset import read_dataset
@@ -87,10 +86,3 @@ def test_cli_generates_a_robot_dataset_and_refuses_bad_combinations(tmp_path, ca
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.h5"]
 
 
-@pytest.fixture(scope="module")
-def panda_arm():
-    from redsdf.kinematics import load_robot
-    try:
-        return load_robot("panda_arm")
-    except RedsdfError as err:
-        pytest.skip(str(err))

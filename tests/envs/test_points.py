@@ -3,21 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import torch
-import trimesh
 
 from redsdf.envs.points import RobotPoints
-from redsdf.errors import RedsdfError
-from redsdf.kinematics import load_robot
-
-
-@pytest.fixture(scope="module")
-def panda_arm():
-    try:
-        return load_robot("panda_arm")
-    except RedsdfError as exc:
-        pytest.skip(str(exc))
 
 
 def _clearance_to_plane(robot, q: torch.Tensor, normal: np.ndarray, links: list[str]) -> np.ndarray:

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from redsdf.errors import RedsdfError
-from redsdf.kinematics import Robot, load_robot
+from redsdf.kinematics import Robot
+from tests.conftest import named_robot
 
 TINY_URDF = """<?xml version="1.0"?>
 <robot name="tiny">
@@ -32,15 +32,6 @@ TINY_URDF = """<?xml version="1.0"?>
 """
 
 
-def _named(name: str) -> Robot:
-    try:
-        return load_robot(name)
-    except RedsdfError as exc:
-        if "pip install" in str(exc):
-            pytest.skip(str(exc))
-        raise
-
-
 @pytest.fixture(scope="session")
 def tiny_urdf(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("tiny") / "tiny.urdf"
@@ -55,14 +46,9 @@ def tiny(tiny_urdf) -> Robot:
 
 @pytest.fixture(scope="session")
 def panda() -> Robot:
-    return _named("panda")
-
-
-@pytest.fixture(scope="session")
-def panda_arm() -> Robot:
-    return _named("panda_arm")
+    return named_robot("panda")
 
 
 @pytest.fixture(scope="session")
 def human() -> Robot:
-    return _named("human")
+    return named_robot("human")
