@@ -14,6 +14,13 @@ from redsdf.fields.primitives import Box, Capsule, Plane, Sphere, Vector
 StateFn = Callable[..., torch.Tensor]
 
 
+def check_radii(radii: torch.Tensor | None, groups: int) -> torch.Tensor | None:
+    """``radii`` ``(G, P)`` (m) of spheres centred at a constraint's points, checked to have ``G = groups`` rows."""
+    if radii is not None and (radii.ndim != 2 or radii.shape[0] != groups):
+        raise RedsdfError(f"radii must have shape (G, P) with G={groups}, got {tuple(radii.shape)}")
+    return radii
+
+
 def _limits(value: Vector, name: str) -> torch.Tensor:
     t = torch.as_tensor(value, dtype=torch.get_default_dtype()).reshape(-1)
     if t.numel() == 0 or not torch.isfinite(t).all():
@@ -146,10 +153,8 @@ class FieldConstraint(Constraint):
             raise RedsdfError(f"soft-min temperature must be positive, got {temperature}")
         if not callable(points_fn):
             raise RedsdfError("FieldConstraint needs a callable points_fn(s) -> (B, G, P, 3)")
-        if radii is not None and (radii.ndim != 2 or radii.shape[0] != groups):
-            raise RedsdfError(f"radii must have shape (G, P) with G={groups}, got {tuple(radii.shape)}")
         super().__init__(len(fields) * groups, state_dim, external_dim)
-        self.radii = radii
+        self.radii = check_radii(radii, groups)
         self.fields = torch.nn.ModuleList(fields)
         self.points_fn = points_fn
         self.points_jacobian = points_jacobian

@@ -19,6 +19,7 @@ from typing import Callable
 import torch
 
 from redsdf.constraints.base import Constraint, ConstraintValue
+from redsdf.constraints.builders import check_radii
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 
@@ -65,7 +66,7 @@ class ArticulatedFieldConstraint(Constraint):
         self.margin = float(margin)
         self.temperature = float(temperature)
         self.look_ahead = float(look_ahead)
-        self.radii = radii
+        self.radii = check_radii(radii, groups)
 
     def _rows(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Rows ``(B, G)`` and soft-min weights ``(B, G, P)`` of distances ``(B, G, P)``."""

@@ -103,6 +103,8 @@ def test_articulated_constraint_jacobians_match_finite_differences():
     torch.testing.assert_close(same(s, z), c(s, z) + 0.02)  # one radius for all: the row moves by it
     fd_s = torch.stack([(spheres(s + h * e, z) - spheres(s - h * e, z)) / (2 * h) for e in torch.eye(3, dtype=s.dtype)], -1)
     torch.testing.assert_close(spheres.evaluate(s, z).jac, fd_s, atol=1e-7, rtol=1e-6)
+    with pytest.raises(RedsdfError, match="radii must have shape"):
+        ArticulatedFieldConstraint(MovingSphere(), points, margin=0.05, groups=2, state_dim=3, radii=radii[:1])
 
 
 def test_look_ahead_keeps_the_margin_from_where_the_body_will_be():
