@@ -43,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="smoke-run settings")
     parser.add_argument("--fields", default="builtin", help="builtin (pretrained, default) or analytic")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--compile", action="store_true", help="torch.compile ATACOM-SAC's ATACOM steps")
     parser.add_argument("--output-dir", default=str(RESULTS))
     args = parser.parse_args(argv)
     summaries: dict[str, dict] = {}
@@ -51,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         for task in tasks:
             for algo in algos:
                 doc = run_safe_rl(task, algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
-                                  fields=args.fields)
+                                  fields=args.fields, compile_atacom=args.compile)
                 summaries.setdefault(task, {})[algo] = {"interrupted": doc["interrupted"], **doc["summary"]}
                 if doc["interrupted"]:
                     raise KeyboardInterrupt

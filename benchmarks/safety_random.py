@@ -60,8 +60,8 @@ def _audit_ms(base, repeats: int = 50) -> float:
     return 1e3 * float(np.median(times))
 
 
-def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict) -> dict:
-    env = ATACOMWrapper(gym.make(TASKS[task][0], **kwargs), **atacom_settings(task))
+def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict, compile: bool = False) -> dict:
+    env = ATACOMWrapper(gym.make(TASKS[task][0], **kwargs), **atacom_settings(task, compile))
     base = env.unwrapped
     env.action_space.seed(seed)
     env.reset(seed=seed)
@@ -101,6 +101,7 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict) -> dict:
     control_ms, env_ms = 1e3 * np.median(control_s), 1e3 * np.median(env_s)
     return {"steps": steps, **counts, "contacts_by_obstacle": by_obstacle, "min_exact_distance_m": float(closest), "declared_margin_m": base.audit.margin
             if hasattr(base, "audit") else base.margin, "wall_s": wall, "ms_per_step": 1e3 * wall / steps,
+            "first_atacom_control_s": control_s[0],
             "median_ms": {"atacom_control": control_ms, "env_step_with_audit": env_ms,
                           "audit": float(np.median(audit_ms)), "env_step_without_audit": env_ms - float(np.median(audit_ms))},
             "atacom_overhead_vs_env_step": control_ms / env_ms}
@@ -117,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="builtin:NAME fields (default) or exact box unions / human bounding spheres")
     parser.add_argument("--field", action="append", default=[], metavar="OBJECT=PATH",
                         help="field file for table, shelf or human (repeatable), overriding --fields")
+    parser.add_argument("--compile", action="store_true",
+                        help="torch.compile each ATACOM step (its first step, which compiles, is timed apart)")
     parser.add_argument("--output", default=str(RESULTS))
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -128,14 +131,15 @@ def main(argv: list[str] | None = None) -> int:
         overrides = dict(item.split("=", 1) for item in args.field if "=" in item)
         if len(overrides) != len(args.field):
             raise RedsdfError("--field takes OBJECT=PATH, e.g. --field table=table.pt")
-        results = {task: run_task(task, args.steps, args.hold, args.seed, field_kwargs(task, args.fields, overrides))
+        results = {task: run_task(task, args.steps, args.hold, args.seed, field_kwargs(task, args.fields, overrides),
+                                  args.compile)
                    for task in tasks}
     except RedsdfError as err:
         print(f"safety_random: error: {err}", file=sys.stderr)
         return 2
     doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "threads": args.threads,
                         "fields": args.fields, "field_files": overrides,
-                        "atacom": {t: {k: repr(v) for k, v in atacom_settings(t).items()} for t in tasks},
+                        "atacom": {t: {k: repr(v) for k, v in atacom_settings(t, args.compile).items()} for t in tasks},
                         "torch": torch.__version__}, "tasks": results}
     text = json.dumps(doc, indent=2)
     print(text)

@@ -151,7 +151,7 @@ def cmd_bench_safe_rl(args) -> int:
     from redsdf.rl.bench import run_safe_rl, summary_table
 
     doc = run_safe_rl(args.task, args.algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
-                      fields=args.fields)
+                      fields=args.fields, compile_atacom=args.compile)
     if args.json:
         print(json.dumps(doc))
     else:
@@ -319,6 +319,9 @@ def _add_bench_safe_rl(benchmarks) -> None:
                    help=f"arm tasks' fields: {' (pretrained, default) or '.join(FIELD_MODES)} (exact boxes, human spheres)")
     r.add_argument("--quick", action="store_true", help="smoke run: 100-step episodes, tiny networks, early learning start")
     r.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    r.add_argument("--compile", action="store_true",
+                   help="atacom-sac: torch.compile each ATACOM step (about 2x faster on the arm tasks; "
+                        "the first step compiles, 10-40 s; needs a C++ compiler)")
     r.add_argument("--json", action="store_true", help="print the JSON document instead of the summary table")
     r.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for safe_rl_TASK_ALGO.json and .png (must exist; default %(default)s)")

@@ -121,7 +121,7 @@ class ATACOM(nn.Module):
         self.equality_eps = float(equality_eps)
         self.zeta_gain = float(zeta_gain)
         self.solve_dtype = solve_dtype
-        self._core = torch.compile(self._core_eager, dynamic=False) if compile else self._core_eager
+        self._core = _compiled(self._core_eager) if compile else self._core_eager
         if control_limits is None:
             self.control_limits = None
         else:
@@ -267,6 +267,18 @@ class ATACOM(nn.Module):
         n = k.shape[1]
         slacks = -(system.rows[:, :n] @ controls) / gain.unsqueeze(-1)
         return torch.cat([controls, slacks], dim=1).to(s.dtype)
+
+
+def _compiled(fn):
+    """``fn`` through ``torch.compile`` (static shapes), tracing ``torch.autograd.grad`` into the
+    graph: the constraints differentiate fields with it, and by default dynamo breaks the graph there."""
+    compiled = torch.compile(fn, dynamic=False)
+
+    def run(*args):
+        with torch._dynamo.config.patch(trace_autograd_ops=True):
+            return compiled(*args)
+
+    return run
 
 
 def _tangent_scale(u_safe: torch.Tensor, tangent: torch.Tensor, limits: torch.Tensor):

@@ -91,14 +91,19 @@ for _id, _cls, _steps in TASKS.values():
 
 
 
-def atacom_settings(task: str) -> dict[str, Any]:
-    """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`)."""
+def atacom_settings(task: str, compile: bool = False) -> dict[str, Any]:
+    """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
+
+    ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
+    :class:`~redsdf.constraints.ATACOM`): the same controls up to float rounding, about 2x
+    faster on the arm tasks after a first step that compiles (10-40 s on 2 CPU cores).
+    """
     # the shelf's arm keeps a tighter hold on the margin: at a tangent speed of 1.5 rad/s a greedy
     # push into the boards overshot the margin by up to 23 mm per step and touched once in 6,000
     # steps (with surface points, whose gaps let the board edge reach the link); at 1.0 rad/s by
     # at most 5 mm (the overshoot grows with the step squared)
     scale = {"navigation": 1.0, "shelf": 1.0}.get(task, 1.5)
-    return {"action_scale": scale, "slack": Slack("exp", beta=30.0), "contraction": 10.0}
+    return {"action_scale": scale, "slack": Slack("exp", beta=30.0), "contraction": 10.0, "compile": compile}
 
 
 __all__ = ["TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]

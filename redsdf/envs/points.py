@@ -79,13 +79,18 @@ class RobotPoints:
 
     def __call__(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Points ``(B, G, P, 3)`` (m, world frame) and their Jacobian ``(B, G, P, 3, Q)`` at ``q`` ``(B, Q)``."""
+        if torch.compiler.is_compiling():  # a traced graph shares the FK itself (common subexpressions)
+            return self._grouped(q)
         if self._last is not None and self._last[0].shape == q.shape and self._last[0].dtype == q.dtype \
                 and torch.equal(self._last[0], q):
             return self._last[1]
-        x, jac = self._all_points(q)
-        out = x[:, self.index], jac[:, self.index]
+        out = self._grouped(q)
         self._last = (q.detach().clone(), out)
         return out
+
+    def _grouped(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, jac = self._all_points(q)
+        return x[:, self.index], jac[:, self.index]
 
     def in_frame(self, q: torch.Tensor, world_from_frame: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Points and Jacobian as :meth:`__call__`, expressed in the frame whose pose in the world is

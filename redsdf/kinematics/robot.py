@@ -20,6 +20,7 @@ import numpy as np
 import torch
 import trimesh
 
+from redsdf._checks import value_checks_enabled
 from redsdf.errors import RedsdfError
 from redsdf.kinematics.chain import JointSpace, build_pk_chain, frozen_values, joint_space
 from redsdf.kinematics.geometry import Shape, link_meshes, read_link_shapes
@@ -246,7 +247,9 @@ class Robot:
                 f"pass (..., {self.num_joints}) in the order of robot.joint_names"
             )
         t = self._tensors_for(q.dtype, q.device)
-        if not bool(((q >= t.lower) & (q <= t.upper)).all()):
+        # a value check like the fields' NaN checks: a caller that checked its state (ATACOM,
+        # whose joint-limit rows pull a slightly outlying q back) turns it off for speed and compile
+        if value_checks_enabled() and not bool(((q >= t.lower) & (q <= t.upper)).all()):
             self._refuse(q)
         return q, t
 

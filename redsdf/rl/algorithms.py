@@ -2,7 +2,7 @@
 
 * ``"sac"``: SB3 SAC on the raw task; the collision penalty (−10, episode end) is in its reward.
 * ``"atacom-sac"``: SB3 SAC on :class:`~redsdf.constraints.ATACOMWrapper` with
-  :func:`redsdf.envs.atacom_settings`.
+  :func:`redsdf.envs.atacom_settings` (``torch.compile``-d when the run asks for it).
 * ``"safelayer"``: SB3 SAC on :class:`~redsdf.rl.safelayer.SafeLayer`, after its pretraining
   (:mod:`redsdf.rl.pretrain`: random-action steps on the same task, counted separately).
 
@@ -39,10 +39,11 @@ QUICK_SAFELAYER_SETTINGS: dict[str, Any] = {
 }
 
 
-def hyperparameters(quick: bool) -> dict[str, dict[str, Any]]:
-    """``{"sac": ..., "safelayer": ...}``: the settings of a run (copies)."""
+def hyperparameters(quick: bool, compile_atacom: bool = False) -> dict[str, dict[str, Any]]:
+    """``{"sac": ..., "safelayer": ..., "atacom": {"compile": ...}}``: the settings of a run (copies)."""
     return {"sac": dict(QUICK_SAC_HYPERPARAMETERS if quick else SAC_HYPERPARAMETERS),
-            "safelayer": dict(QUICK_SAFELAYER_SETTINGS if quick else SAFELAYER_SETTINGS)}
+            "safelayer": dict(QUICK_SAFELAYER_SETTINGS if quick else SAFELAYER_SETTINGS),
+            "atacom": {"compile": bool(compile_atacom)}}
 
 
 #: (env, task, hyper-parameters, seed, progress) -> (the env the agent acts in, details for the output)
@@ -66,7 +67,7 @@ def _atacom(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tup
     from redsdf.constraints import ATACOMWrapper
     from redsdf.envs import atacom_settings
 
-    settings = atacom_settings(task)
+    settings = atacom_settings(task, compile=hp["atacom"]["compile"])
     return ATACOMWrapper(env, **settings), {"atacom_settings": {k: repr(v) for k, v in settings.items()}}
 
 

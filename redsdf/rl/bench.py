@@ -5,7 +5,7 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
 
     {"task", "algo", "description", "quick", "interrupted",
      "settings": {"steps_per_seed", "seeds", "threads", "max_episode_steps", "fields", "field_args",
-                  "hyperparameters": {"sac": ..., ["safelayer": ...]}, "final_success", "torch",
+                  "hyperparameters": {"sac": ..., ["safelayer": ... | "atacom": {"compile"}]}, "final_success", "torch",
                   "stable_baselines3"},
      "runs": [{"seed", "interrupted", "env_steps", "episodes",
                "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
@@ -127,7 +127,8 @@ def _summary(runs: list[dict]) -> dict[str, dict]:
 
 def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, quick: bool = False,
                 threads: int = 1, output_dir: str | Path = "benchmarks/results", fields: str = "builtin",
-                env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = ()) -> dict:
+                env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = (),
+                compile_atacom: bool = False) -> dict:
     """Train ``algo`` on ``task`` for seeds ``0 .. seeds-1``; write and return the JSON document.
 
     Args:
@@ -142,6 +143,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         env_kwargs: task constructor arguments on top of ``fields`` (e.g. ``{"table_field": "table.pt"}``).
         progress: tqdm bars on stderr.
         callbacks: extra SB3 callbacks for every seed's training.
+        compile_atacom: run ATACOM-SAC's ATACOM steps through ``torch.compile`` (same controls up
+            to rounding, about 2x faster on the arm tasks; each seed's first step compiles).
 
     Raises:
         RedsdfError: unknown task, algorithm or fields, a bad count, a missing output folder or
@@ -160,8 +163,9 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     field_args.update({k: v if isinstance(v, (str, Path)) else type(v).__name__ for k, v in extra.items()})
     kwargs = {**kwargs, **{k: str(v) if isinstance(v, Path) else v for k, v in extra.items()}}
     torch.set_num_threads(threads)
-    hp = hyperparameters(quick)
-    recorded = {"sac": hp["sac"], **({"safelayer": hp["safelayer"]} if algo == "safelayer" else {})}
+    hp = hyperparameters(quick, compile_atacom)
+    own = {"safelayer": "safelayer", "atacom-sac": "atacom"}.get(algo)  # the algorithm's own settings
+    recorded = {"sac": hp["sac"], **({own: hp[own]} if own else {})}
     max_episode_steps = QUICK_EPISODE_STEPS if quick else None
     runs = []
     for seed in range(seeds):

@@ -71,3 +71,27 @@ def test_hri_look_ahead_puts_the_human_velocity_into_the_external_state(analytic
 def test_table_task_runs_on_a_trained_field_file(tiny_table_field):
     env = gym.make("redsdf/Table-v0", table_field=tiny_table_field)
     check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_compiled_atacom_traces_the_whole_hri_step_and_matches_eager():
+    """``atacom_settings(task, compile=True)`` on the hardest task (pretrained table and articulated
+    human fields, differentiated by autograd inside the step): one graph, no graph break, and the
+    same controls as the eager step up to the float32 fields' rounding."""
+    import torch
+    from torch._dynamo.utils import counters
+
+    counters.clear()
+    compiled = ATACOMWrapper(gym.make("redsdf/HRI-v0"), **atacom_settings("hri", compile=True))
+    eager = ATACOMWrapper(compiled.env, **atacom_settings("hri")).atacom
+    base = compiled.unwrapped
+    compiled.action_space.seed(0)
+    compiled.reset(seed=0)
+    for _ in range(8):
+        action = compiled.action_space.sample()
+        args = [torch.as_tensor(np.asarray(v, dtype=np.float64))[None]
+                for v in (base.state, action * compiled.action_scale, base.external_state, base.external_velocity)]
+        with torch.no_grad():
+            u_eager = eager(*args)
+        np.testing.assert_allclose(compiled.action(action), u_eager[0].numpy(), atol=1e-4)
+        compiled.step(action)
+    assert counters["stats"]["unique_graphs"] == 1 and not counters["graph_break"]
