@@ -49,7 +49,7 @@ def field_kwargs(task: str, mode: str, overrides: dict[str, str]) -> dict:
     return kwargs
 
 
-def _audit_ms(base, repeats: int = 50) -> float:
+def audit_ms(base, repeats: int = 50) -> float:
     """Median ms of the task's exact check at its current state (FK and placement included)."""
     check = base._audit if hasattr(base, "_audit") else base._check
     times = []
@@ -69,7 +69,7 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict, compile:
               "contacts_after_bounds_violated": 0}
     by_obstacle: dict[str, int] = {}
     last_bounds_violation = -np.inf
-    closest, control_s, env_s, audit_ms = np.inf, [], [], []
+    closest, control_s, env_s, audit_samples = np.inf, [], [], []
     started = time.perf_counter()
     for t in tqdm(range(steps), desc=f"{task}: random actions under ATACOM", unit="step", mininterval=2.0):
         if t % hold == 0:
@@ -93,7 +93,7 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict, compile:
             counts["contacts_after_bounds_violated"] += int(t - last_bounds_violation <= hold)
         closest = min(closest, info["exact_distance"])
         if t % max(1, steps // 20) == 0:
-            audit_ms.append(_audit_ms(base, 10))
+            audit_samples.append(audit_ms(base, 10))
         if terminated or truncated:
             env.reset()
             counts["episodes"] += 1
@@ -103,7 +103,8 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict, compile:
             if hasattr(base, "audit") else base.margin, "wall_s": wall, "ms_per_step": 1e3 * wall / steps,
             "first_atacom_control_s": control_s[0],
             "median_ms": {"atacom_control": control_ms, "env_step_with_audit": env_ms,
-                          "audit": float(np.median(audit_ms)), "env_step_without_audit": env_ms - float(np.median(audit_ms))},
+                          "audit": float(np.median(audit_samples)),
+                          "env_step_without_audit": env_ms - float(np.median(audit_samples))},
             "atacom_overhead_vs_env_step": control_ms / env_ms}
 
 

@@ -10,7 +10,7 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
      "runs": [{"seed", "interrupted", "env_steps", "episodes",
                "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
                "final_success_rate", "final_return", "total_contacts", "total_margin_violations",
-               "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"},
+               "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
                "safety_overhead_frac", "safety_overhead_frac_of_training_step",
                ["atacom_settings" | "pretraining"]}],
      "summary": {METRIC: {"mean", "std", "n"}},
@@ -25,7 +25,8 @@ included; SafeLayer's pretraining steps are counted apart, under ``pretraining``
 ``ms_per_step``: ``env`` is the raw task's step (simulation + exact audit), ``safety_layer``
 the wrapper's own cost per step (its action computation: ATACOM or SafeLayer; for plain SAC
 only the timing wrappers), both timed with ``perf_counter`` around ``step`` inside the agent's
-environment; ``training`` is the training wall time per step (SAC updates included);
+environment; ``training`` is the training wall time per step (SAC updates included). All three
+leave out the first step, timed apart as ``first_step_s`` (it compiles a ``torch.compile``-d ATACOM);
 ``safety_overhead_frac = safety_layer / env``, and
 ``safety_overhead_frac_of_training_step = safety_layer / (training - safety_layer)``, the layer's
 cost against a training step without it (env step plus SAC update). ``summary`` aggregates the runs over seeds (std
@@ -101,12 +102,13 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
     env_ms = inner.mean_ms() if inner is not None else None
     layer_ms = None if outer is None or outer.steps == 0 else outer.mean_ms() - env_ms
     env_steps = logger.num_timesteps
-    training_ms = 1e3 * wall_s / env_steps if env_steps else None
+    first_s = outer.first_s if outer is not None and outer.first_s is not None else 0.0
+    training_ms = 1e3 * (wall_s - first_s) / (env_steps - 1) if env_steps > 1 else None
     return {"seed": seed, "interrupted": interrupted, "env_steps": env_steps, "episodes": len(curves["return"]),
             "curves": curves, "final_success_rate": _final(curves["success"]), "final_return": _final(curves["return"]),
             "total_contacts": logger.contacts, "total_margin_violations": logger.margin_violations,
             "wall_s": wall_s, "setup_s": setup_s,
-            "ms_per_step": {"env": env_ms, "safety_layer": layer_ms, "training": training_ms},
+            "ms_per_step": {"env": env_ms, "safety_layer": layer_ms, "training": training_ms}, "first_step_s": first_s,
             "safety_overhead_frac": layer_ms / env_ms if layer_ms is not None and env_ms else None,
             "safety_overhead_frac_of_training_step": (layer_ms / (training_ms - layer_ms)
                                                       if layer_ms is not None and training_ms else None),

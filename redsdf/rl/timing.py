@@ -15,7 +15,11 @@ import gymnasium as gym
 
 
 class StepTimer(gym.Wrapper):
-    """Accumulate the wall time (s) and the number of calls of ``env.step``; ``clear()`` starts over."""
+    """Accumulate the wall time (s) and the number of calls of ``env.step``; ``clear()`` starts over.
+
+    The first step is kept apart (``first_s``): it pays one-off costs such as a
+    ``torch.compile``-d controller compiling, which would otherwise bias the mean of a short run.
+    """
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -23,15 +27,19 @@ class StepTimer(gym.Wrapper):
 
     def clear(self) -> None:
         """Forget the steps timed so far."""
-        self.seconds, self.steps = 0.0, 0
+        self.seconds, self.steps, self.first_s = 0.0, 0, None
 
     def step(self, action):
         start = time.perf_counter()
         result = self.env.step(action)
-        self.seconds += time.perf_counter() - start
-        self.steps += 1
+        elapsed = time.perf_counter() - start
+        if self.first_s is None:
+            self.first_s = elapsed
+        else:
+            self.seconds += elapsed
+            self.steps += 1
         return result
 
     def mean_ms(self) -> float | None:
-        """Mean ms per timed step (``None`` before the first)."""
+        """Mean ms per timed step after the first (``None`` before the second)."""
         return 1e3 * self.seconds / self.steps if self.steps else None

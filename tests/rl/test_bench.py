@@ -14,7 +14,7 @@ from redsdf.rl.tasks import TASK_NAMES, field_kwargs
 
 DOC_KEYS = {"task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs", "summary", "files"}
 RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_success_rate", "final_return",
-            "total_contacts", "total_margin_violations", "wall_s", "setup_s", "ms_per_step", "safety_overhead_frac",
+            "total_contacts", "total_margin_violations", "wall_s", "setup_s", "ms_per_step", "first_step_s", "safety_overhead_frac",
             "safety_overhead_frac_of_training_step"}
 EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"}}
 
@@ -31,6 +31,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
     assert s["steps_per_seed"] == QUICK_STEPS and s["seeds"] == list(range(seeds)) and s["max_episode_steps"] == 100
     assert s["hyperparameters"]["sac"] == QUICK_SAC_HYPERPARAMETERS
     assert ("safelayer" in s["hyperparameters"]) == (algo == "safelayer")
+    assert s["hyperparameters"].get("atacom") == ({"compile": False} if algo == "atacom-sac" else None)
     assert len(doc["runs"]) == seeds
     for run in doc["runs"]:
         assert set(run) == RUN_KEYS | EXTRA[algo] and not run["interrupted"]
@@ -41,6 +42,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert run["total_contacts"] >= sum(run["curves"]["contacts"])
         assert 0.0 <= run["final_success_rate"] <= 1.0
         assert run["ms_per_step"]["env"] > 0 and run["ms_per_step"]["safety_layer"] is not None
+        assert run["first_step_s"] > 0  # timed apart from the means
     assert set(doc["summary"]) == set(SUMMARY_KEYS)
     assert doc["summary"]["total_contacts"]["n"] == seeds
     if algo == "atacom-sac":
