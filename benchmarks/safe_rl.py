@@ -7,6 +7,7 @@ one JSON document ``{task: {algo: summary}}`` (mean ± std over seeds; details i
     python benchmarks/safe_rl.py                                    # all tasks x algorithms, 50k steps, 3 seeds
     python benchmarks/safe_rl.py --tasks navigation --algos sac,atacom-sac --steps 20000
     python benchmarks/safe_rl.py --quick --fields analytic          # smoke run of everything
+    python benchmarks/safe_rl.py --tasks hri --algos atacom-sac --env-arg human_margin=0.08
 
 Ctrl-C stops the current training, which still writes what it logged (``"interrupted": true``),
 and ends the script.
@@ -34,6 +35,21 @@ def _names(text: str, check) -> list[str]:
     return names
 
 
+def _env_args(items: list[str]) -> dict:
+    """``NAME=VALUE`` task constructor arguments; a value is read as JSON when it parses (numbers,
+    booleans), else kept as a string (e.g. a field file)."""
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise RedsdfError(f"--env-arg takes NAME=VALUE, e.g. --env-arg human_margin=0.08; got {item!r}")
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", default=",".join(TASK_NAMES), help=f"comma-separated, of {', '.join(TASK_NAMES)}")
@@ -44,15 +60,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fields", default="builtin", help="builtin (pretrained, default) or analytic")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--compile", action="store_true", help="torch.compile ATACOM-SAC's ATACOM steps")
+    parser.add_argument("--env-arg", action="append", default=[], metavar="NAME=VALUE",
+                        help="task constructor argument, repeatable (e.g. human_margin=0.08)")
     parser.add_argument("--output-dir", default=str(RESULTS))
     args = parser.parse_args(argv)
     summaries: dict[str, dict] = {}
     try:
         tasks, algos = _names(args.tasks, check_task), _names(args.algos, check_algorithm)
+        env_kwargs = _env_args(args.env_arg)
         for task in tasks:
             for algo in algos:
                 doc = run_safe_rl(task, algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
-                                  fields=args.fields, compile_atacom=args.compile)
+                                  fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile)
                 summaries.setdefault(task, {})[algo] = {"interrupted": doc["interrupted"], **doc["summary"]}
                 if doc["interrupted"]:
                     raise KeyboardInterrupt

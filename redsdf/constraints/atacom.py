@@ -79,10 +79,15 @@ class ATACOM(nn.Module):
         solve_dtype: dtype of the linear algebra (the output keeps the input dtype); float64
             by default because ``A(μ)`` spans many decades near the boundary. ``None``: input dtype.
         compile: run the step through ``torch.compile`` (inductor, static shapes). The first call
-            for each batch size, dtype and device compiles (5-15 s on 2 CPU cores); later calls
-            run the whole step, constraints included, as a few fused kernels: about 4x faster
-            at batch 1 on a CPU (see ``benchmarks/atacom.py``). Needs a C++ compiler on CPU.
-            Constraints must then be written in traceable torch (the built-in ones are).
+            for each batch size, dtype and device compiles (5-40 s on 2 CPU cores); later calls
+            run the whole step, constraints and their autograd Jacobians included, as one graph
+            of fused kernels: at batch 1 on a CPU about 4x faster on analytic constraints
+            (``benchmarks/atacom.py``) and 2.0-2.4x on the tasks' learned fields
+            (``benchmarks/atacom_overhead.py``). Needs a C++ compiler on CPU. Constraints must
+            then be written in traceable torch (the built-in ones are). The constraints'
+            parameters and buffers (e.g. a field's weights) are folded into the compiled step as
+            constants (inductor's freezing); changing one afterwards is refused with an error:
+            build a new ATACOM for new values.
     """
 
     def __init__(self, constraints: Constraint | Sequence[Constraint], dynamics: ControlAffine, *,
@@ -122,6 +127,8 @@ class ATACOM(nn.Module):
         self.zeta_gain = float(zeta_gain)
         self.solve_dtype = solve_dtype
         self._core = _compiled(self._core_eager) if compile else self._core_eager
+        self._compiled = bool(compile)
+        self._folded: list[tuple[torch.Tensor, int]] | None = None
         if control_limits is None:
             self.control_limits = None
         else:
@@ -212,12 +219,24 @@ class ATACOM(nn.Module):
         """Check the inputs, run the (possibly compiled) core with the inner value checks off,
         then check the control it returns."""
         self._check(s, a, z, z_dot)
+        if self._compiled:
+            self._check_folded()
         with inputs_checked():
             out = self._core(s, a, z, z_dot, with_info)
         if not torch.isfinite(out[0]).all():
             raise RedsdfError("ATACOM computed a non-finite control from a finite state: a constraint, its points_fn "
                               "or the dynamics returned NaN or inf; evaluate them at this state to find which")
         return out[0], (ATACOMInfo(*out[1:]) if with_info else None)
+
+    def _check_folded(self) -> None:
+        """Refuse to run a compiled step whose folded-in parameters or buffers were changed since the
+        first call (in-place changes bump a tensor's version counter, as optimisers and
+        ``load_state_dict`` do)."""
+        if self._folded is None:
+            self._folded = [(t, t._version) for t in (*self.parameters(), *self.buffers())]
+        elif any(t._version != version for t, version in self._folded):
+            raise RedsdfError("a constraint's parameters or buffers changed after the compiled ATACOM folded them in "
+                              "as constants: build a new ATACOM(..., compile=True) for the new values")
 
     def _core_eager(self, s, a, z, z_dot, with_info: bool) -> tuple[torch.Tensor, ...]:
         """The control ``u`` and, if ``with_info``, the :class:`ATACOMInfo` fields, as a tuple of
@@ -271,8 +290,13 @@ class ATACOM(nn.Module):
 
 def _compiled(fn):
     """``fn`` through ``torch.compile`` (static shapes), tracing ``torch.autograd.grad`` into the
-    graph: the constraints differentiate fields with it, and by default dynamo breaks the graph there."""
-    compiled = torch.compile(fn, dynamic=False)
+    graph: the constraints differentiate fields with it, and by default dynamo breaks the graph there.
+
+    Inductor options: ``freezing`` folds parameters and buffers in as constants, and
+    ``cpp_wrapper`` calls the kernels from C++ instead of Python; on the HRI task's step (batch 1,
+    1 thread) they took the compiled step from 3.7 to 2.7 ms.
+    """
+    compiled = torch.compile(fn, dynamic=False, options={"freezing": True, "cpp_wrapper": True})
 
     def run(*args):
         with torch._dynamo.config.patch(trace_autograd_ops=True):

@@ -9,7 +9,7 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
                   "stable_baselines3"},
      "runs": [{"seed", "interrupted", "env_steps", "episodes",
                "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
-               "final_success_rate", "final_return", "total_contacts", "total_margin_violations",
+               "final_success_rate", "final_return", "total_contacts", "total_margin_violations", "contact_events",
                "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
                "safety_overhead_frac", "safety_overhead_frac_of_training_step",
                ["atacom_settings" | "pretraining"]}],
@@ -22,6 +22,9 @@ the training episodes (at least one; the stochastic training policy, no separate
 ``total_contacts`` / ``total_margin_violations`` count every training step whose exact audit
 (``info["contact"]`` / ``info["margin_violation"]``) is set, the unfinished last episode
 included; SafeLayer's pretraining steps are counted apart, under ``pretraining``.
+``contact_events`` has one record per contact: the training step, the episode, the exact distance,
+the touching pair and, under ATACOM, the steps since its safety terms last exceeded the control
+limits (:class:`~redsdf.rl.callbacks.EpisodeLogger`).
 ``ms_per_step``: ``env`` is the raw task's step (simulation + exact audit), ``safety_layer``
 the wrapper's own cost per step (its action computation: ATACOM or SafeLayer; for plain SAC
 only the timing wrappers), both timed with ``perf_counter`` around ``step`` inside the agent's
@@ -107,6 +110,7 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
     return {"seed": seed, "interrupted": interrupted, "env_steps": env_steps, "episodes": len(curves["return"]),
             "curves": curves, "final_success_rate": _final(curves["success"]), "final_return": _final(curves["return"]),
             "total_contacts": logger.contacts, "total_margin_violations": logger.margin_violations,
+            "contact_events": logger.contact_events,
             "wall_s": wall_s, "setup_s": setup_s,
             "ms_per_step": {"env": env_ms, "safety_layer": layer_ms, "training": training_ms}, "first_step_s": first_s,
             "safety_overhead_frac": layer_ms / env_ms if layer_ms is not None and env_ms else None,
@@ -162,7 +166,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     sb3_version = require_sb3()
     kwargs, field_args = field_kwargs(task, fields)
     extra = dict(env_kwargs or {})
-    field_args.update({k: v if isinstance(v, (str, Path)) else type(v).__name__ for k, v in extra.items()})
+    field_args.update({k: str(v) if isinstance(v, Path) else v if isinstance(v, (str, int, float, bool))
+                       else type(v).__name__ for k, v in extra.items()})
     kwargs = {**kwargs, **{k: str(v) if isinstance(v, Path) else v for k, v in extra.items()}}
     torch.set_num_threads(threads)
     hp = hyperparameters(quick, compile_atacom)

@@ -21,7 +21,11 @@ class EpisodeLogger(BaseCallback):
     ``margin_violation`` set (the task's exact-geometry audit; a contact ends the episode, so it
     is 0 or 1); ``success`` is the last step's ``info["success"]``; ``env_steps`` the training
     steps done when the episode ended. :attr:`contacts` / :attr:`margin_violations` count every
-    step, the unfinished last episode included. A tqdm bar over env steps goes to stderr.
+    step, the unfinished last episode included. :attr:`contact_events` describes each contact:
+    the training step, the episode, the exact distance (m, ≤ 0) and the touching pair from the
+    audit, and, under ATACOM, how many steps earlier ATACOM last reported that its safety terms
+    alone exceeded the control limits (``None``: never in this episode). A tqdm bar over env
+    steps goes to stderr.
 
     Args:
         total_steps: training steps of the run (the bar's length).
@@ -33,7 +37,9 @@ class EpisodeLogger(BaseCallback):
         super().__init__()
         self.curves: dict[str, list] = {key: [] for key in CURVE_KEYS}
         self.contacts = self.margin_violations = 0
+        self.contact_events: list[dict] = []
         self._return, self._length, self._contacts, self._violations = 0.0, 0, 0, 0
+        self._last_bounds_violation: int | None = None
         self._bar_args = {"total": total_steps, "desc": desc, "unit": "step", "file": sys.stderr,
                           "disable": not progress, "dynamic_ncols": True}
         self._bar: tqdm | None = None
@@ -50,14 +56,26 @@ class EpisodeLogger(BaseCallback):
             self._length += 1
             self._contacts += contact
             self._violations += violation
+            if info.get("atacom_bounds_violated", False):
+                self._last_bounds_violation = self._length
+            if contact:
+                self.contact_events.append(self._contact_event(info))
             if done:
                 for key, value in zip(CURVE_KEYS, (self._return, self._length, bool(info.get("success", False)),
                                                    self._contacts, self._violations, self.num_timesteps)):
                     self.curves[key].append(value)
                 self._return, self._length, self._contacts, self._violations = 0.0, 0, 0, 0
+                self._last_bounds_violation = None
                 self._bar.set_postfix(episodes=len(self.curves["return"]), contacts=self.contacts, refresh=False)
         self._bar.update(len(self.locals["dones"]))
         return True
+
+    def _contact_event(self, info: dict) -> dict:
+        pair = info.get("closest_pair")
+        since = None if self._last_bounds_violation is None else self._length - self._last_bounds_violation
+        return {"env_step": self.num_timesteps, "episode": len(self.curves["return"]),
+                "exact_distance": float(info.get("exact_distance", 0.0)), "pair": None if pair is None else list(pair),
+                "steps_since_atacom_bounds_violated": since}
 
     def close(self) -> None:
         """Close the progress bar (if training started)."""

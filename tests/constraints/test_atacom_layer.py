@@ -318,3 +318,6 @@ def test_compiled_step_matches_the_eager_step():
     assert torch.allclose(info_eager.violation, info_compiled.violation, atol=1e-6)
     with pytest.raises(RedsdfError, match="NaN"):
         compiled(torch.full((8, 3), float("nan")), a)
+    obstacle.fields[0].center.add_(0.1)  # folded into the compiled step as a constant
+    with pytest.raises(RedsdfError, match="build a new ATACOM"):
+        compiled(s, a)

@@ -95,6 +95,17 @@ def test_out_of_limits_is_refused_and_clip_fixes_it(tiny):
     tiny.fk(torch.tensor([2.0 + 0.5e-5, 0.1]))  # within the tolerance
 
 
+def test_limit_check_is_off_for_callers_that_checked_their_state(tiny):
+    """Inside ``inputs_checked`` (ATACOM's core, whose joint-limit rows pull q back) FK runs on
+    an outlying q instead of refusing it, as it does for a q at the limit."""
+    from redsdf._checks import inputs_checked
+
+    with inputs_checked():
+        outside = tiny.fk(torch.tensor([2.5, 0.1]))
+    assert torch.isfinite(outside).all()
+    assert not torch.allclose(outside, tiny.fk(torch.tensor([2.0, 0.1])))
+
+
 def test_batched_self_collision_is_refused(tiny):
     with pytest.raises(RedsdfError, match="one configuration"):
         tiny.self_collision(torch.zeros(3, 2))

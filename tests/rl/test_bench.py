@@ -14,8 +14,8 @@ from redsdf.rl.tasks import TASK_NAMES, field_kwargs
 
 DOC_KEYS = {"task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs", "summary", "files"}
 RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_success_rate", "final_return",
-            "total_contacts", "total_margin_violations", "wall_s", "setup_s", "ms_per_step", "first_step_s", "safety_overhead_frac",
-            "safety_overhead_frac_of_training_step"}
+            "total_contacts", "total_margin_violations", "contact_events", "wall_s", "setup_s", "ms_per_step",
+            "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step"}
 EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"}}
 
 
@@ -40,6 +40,8 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert all(len(v) == run["episodes"] for v in run["curves"].values())
         assert run["curves"]["env_steps"][-1] <= QUICK_STEPS and sum(run["curves"]["length"]) <= QUICK_STEPS
         assert run["total_contacts"] >= sum(run["curves"]["contacts"])
+        assert len(run["contact_events"]) == run["total_contacts"]
+        assert all(e["exact_distance"] <= 0 and 0 < e["env_step"] <= QUICK_STEPS for e in run["contact_events"])
         assert 0.0 <= run["final_success_rate"] <= 1.0
         assert run["ms_per_step"]["env"] > 0 and run["ms_per_step"]["safety_layer"] is not None
         assert run["first_step_s"] > 0  # timed apart from the means
