@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from redsdf._atomic import atomic_path  # noqa: E402
+from redsdf._atomic import atomic_path, save_png  # noqa: E402
 from redsdf.constraints import ATACOMWrapper  # noqa: E402
 from redsdf.envs import TASKS, atacom_settings  # noqa: E402
 from redsdf.errors import RedsdfError  # noqa: E402
@@ -104,9 +104,7 @@ def plot(results: dict, path: Path) -> None:
     ax.set_title("ATACOM's cost per step against the environment step")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_png(fig, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import trimesh  # noqa: E402
 
-from redsdf._atomic import atomic_path  # noqa: E402
+from redsdf._atomic import atomic_path, save_png  # noqa: E402
 from redsdf.envs.points import RobotPoints  # noqa: E402
 from redsdf.kinematics import load_robot  # noqa: E402
 from redsdf.kinematics.spheres import uncovered_distance  # noqa: E402
@@ -83,9 +83,7 @@ def plot(report: dict, path: Path) -> None:
     ax.set_title("Panda link surfaces: what the collision geometry misses")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_png(fig, path, dpi=120)
 
 
 def main() -> None:

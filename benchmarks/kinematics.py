@@ -22,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
-from redsdf._atomic import atomic_path  # noqa: E402
+from redsdf._atomic import atomic_path, save_png  # noqa: E402
 from redsdf.kinematics import load_robot  # noqa: E402
 
 THREADS = 2
@@ -116,9 +116,7 @@ def _plot(rows: list[dict], path: Path) -> None:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=3)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_png(fig, path, dpi=120)
 
 
 if __name__ == "__main__":

@@ -320,8 +320,8 @@ def _add_bench_safe_rl(benchmarks) -> None:
     r.add_argument("--quick", action="store_true", help="smoke run: 100-step episodes, tiny networks, early learning start")
     r.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
     r.add_argument("--compile", action="store_true",
-                   help="atacom-sac: torch.compile each ATACOM step (about 2x faster on the arm tasks; "
-                        "the first step compiles, 10-40 s; needs a C++ compiler)")
+                   help="atacom-sac: torch.compile each ATACOM step (2.4-2.7x faster on the arm tasks; "
+                        "the first step compiles, up to 45 s; needs a C++ compiler)")
     r.add_argument("--json", action="store_true", help="print the JSON document instead of the summary table")
     r.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for safe_rl_TASK_ALGO.json and .png (must exist; default %(default)s)")

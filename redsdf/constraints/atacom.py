@@ -82,7 +82,7 @@ class ATACOM(nn.Module):
             for each batch size, dtype and device compiles (5-40 s on 2 CPU cores); later calls
             run the whole step, constraints and their autograd Jacobians included, as one graph
             of fused kernels: at batch 1 on a CPU about 4x faster on analytic constraints
-            (``benchmarks/atacom.py``) and 2.0-2.4x on the tasks' learned fields
+            (``benchmarks/atacom.py``) and 2.3-2.7x on the tasks' learned fields
             (``benchmarks/atacom_overhead.py``). Needs a C++ compiler on CPU. Constraints must
             then be written in traceable torch (the built-in ones are). The constraints'
             parameters and buffers (e.g. a field's weights) are folded into the compiled step as

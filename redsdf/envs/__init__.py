@@ -95,8 +95,8 @@ def atacom_settings(task: str, compile: bool = False) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
-    :class:`~redsdf.constraints.ATACOM`): the same controls up to float rounding, about 2x
-    faster on the arm tasks after a first step that compiles (10-40 s on 2 CPU cores).
+    :class:`~redsdf.constraints.ATACOM`): the same controls up to float rounding, 2.3-2.7x
+    faster per step after a first step that compiles (up to 45 s on 2 CPU cores).
     """
     # the shelf's arm keeps a tighter hold on the margin: at a tangent speed of 1.5 rad/s a greedy
     # push into the boards overshot the margin by up to 23 mm per step and touched once in 6,000

@@ -29,7 +29,7 @@ from typing import Callable, Iterable
 import numpy as np
 import torch
 
-from redsdf._atomic import atomic_path, check_output_path
+from redsdf._atomic import atomic_path, check_output_path, save_png
 from redsdf.data.articulated import generate_robot_dataset, human_configurations, sample_free_configurations
 from redsdf.data.dataset import write_dataset
 from redsdf.data.generate import generate_mesh_dataset
@@ -253,9 +253,7 @@ def plot_errors(errors: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], pat
         ax.set_ylabel("absolute error (mm): median, 5-95 %, floor 1e-3")
         ax.set_title(title)
         ax.legend(fontsize=8)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress: bool = True) -> dict:

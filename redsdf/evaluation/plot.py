@@ -6,7 +6,7 @@ import numpy as np
 import torch
 import trimesh
 
-from redsdf._atomic import atomic_path
+from redsdf._atomic import save_png
 from redsdf.data.labels import exact_signed_distance
 from redsdf.data.sampling import bounding_sphere
 from redsdf.evaluation.shells import predict
@@ -59,6 +59,4 @@ def plot_slice(field: torch.nn.Module, mesh: trimesh.Trimesh, path: str, normal_
         ax.set_xlabel(f"{names[u_axis]} (m)")
         ax.set_ylabel(f"{names[v_axis]} (m)")
     fig.suptitle(f"slice {names[axis]} = {centre[axis]:.3f} m")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
+    save_png(fig, path)

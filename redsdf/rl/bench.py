@@ -150,7 +150,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         progress: tqdm bars on stderr.
         callbacks: extra SB3 callbacks for every seed's training.
         compile_atacom: run ATACOM-SAC's ATACOM steps through ``torch.compile`` (same controls up
-            to rounding, about 2x faster on the arm tasks; each seed's first step compiles).
+            to rounding, 2.4-2.7x faster on the arm tasks; each seed's first step compiles).
 
     Raises:
         RedsdfError: unknown task, algorithm or fields, a bad count, a missing output folder or

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from redsdf._atomic import atomic_path
+from redsdf._atomic import save_png
 
 #: (curve key, y label, cumulative)
 PANELS = (("return", "episode return", False), ("success", "success rate", False),
@@ -52,6 +52,4 @@ def plot_learning_curves(doc: dict, path: str | Path) -> None:
              f"{' (interrupted)' if doc['interrupted'] else ''}: mean ± std over {len(runs)} seed(s), "
              f"moving average of {window} episode(s)")
     fig.suptitle(title, fontsize=10)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
+    save_png(fig, path)
