@@ -297,6 +297,8 @@ def _compiled(fn):
     1 thread) they took the compiled step from 3.7 to 2.7 ms.
     """
     compiled = torch.compile(fn, dynamic=False, options={"freezing": True, "cpp_wrapper": True})
+    if not hasattr(torch._dynamo.config, "trace_autograd_ops"):  # older torch: graph breaks there instead (untested)
+        return compiled
 
     def run(*args):
         with torch._dynamo.config.patch(trace_autograd_ops=True):
