@@ -28,7 +28,7 @@ from torch import nn
 from redsdf._checks import inputs_checked
 from redsdf.constraints.base import Constraint, ConstraintSet, check_state
 from redsdf.constraints.dynamics import ControlAffine
-from redsdf.constraints.slack import Slack
+from redsdf.constraints.slack import Slack, SlackRows
 from redsdf.constraints.tangent import TangentSystem
 from redsdf.errors import RedsdfError
 
@@ -60,6 +60,16 @@ def _as_set(constraints: Constraint | Sequence[Constraint] | None) -> Constraint
     return ConstraintSet(constraints)
 
 
+def _slack(slack: Slack | str | Sequence[Slack], constraints) -> Slack | SlackRows:
+    if isinstance(slack, str):
+        return Slack(slack)
+    if isinstance(slack, Slack):
+        return slack
+    if isinstance(constraints, Constraint):
+        raise RedsdfError("a list of slacks needs a list of constraints, one slack per constraint")
+    return SlackRows(list(slack), [c.dim for c in constraints])
+
+
 class ATACOM(nn.Module):
     """Safe controller ``forward(s, a, z=None, z_dot=None) -> u`` ``(B, U)``.
 
@@ -69,7 +79,9 @@ class ATACOM(nn.Module):
         dynamics: the control-affine system.
         equality: optional equality constraints ``l(s) = 0``.
         contraction: ``λ`` (1/s), the rate that pulls ``c`` back to zero.
-        slack: a :class:`Slack` or its kind (``"exp"``, ``"linear"``, ``"softcorner"``).
+        slack: a :class:`Slack` or its kind (``"exp"``, ``"linear"``, ``"softcorner"``), or a list
+            of :class:`Slack`, one per member of a ``constraints`` list (their rows each get their
+            own slack dynamics).
         damping: ``δ`` of the damped pseudo-inverse (units of ``J_u``).
         equality_eps: virtual slack gain of equality rows; equality constraints hold up to
             ``J_l G B_u = O(eps)`` per unit action (the contraction removes the rest).
@@ -92,7 +104,7 @@ class ATACOM(nn.Module):
 
     def __init__(self, constraints: Constraint | Sequence[Constraint], dynamics: ControlAffine, *,
                  equality: Constraint | Sequence[Constraint] | None = None, contraction: float = 1.0,
-                 slack: Slack | str = "exp", damping: float = 1e-3, equality_eps: float = 1e-6,
+                 slack: Slack | str | Sequence[Slack] = "exp", damping: float = 1e-3, equality_eps: float = 1e-6,
                  control_limits: float | Sequence[float] | torch.Tensor | None = None,
                  zeta_gain: float = 1.0, solve_dtype: torch.dtype | None = torch.float64, compile: bool = False):
         super().__init__()
@@ -120,7 +132,7 @@ class ATACOM(nn.Module):
                 raise RedsdfError(f"{name} must be positive, got {value}")
         if not damping >= 0:
             raise RedsdfError(f"damping must be >= 0, got {damping}")
-        self.slack = Slack(slack) if isinstance(slack, str) else slack
+        self.slack = _slack(slack, constraints)
         self.contraction = float(contraction)
         self.damping = float(damping)
         self.equality_eps = float(equality_eps)

@@ -13,11 +13,17 @@ of k) and speed ``v`` (unit of k per s):
 The slack is not a physical state: each step takes ``μ = max(-k, tol)``, so ``k + μ`` is the
 constraint violation (0 inside the safe set). ``A`` is clipped to ``[tol, 1/tol]`` so the
 augmented Jacobian keeps full row rank.
+
+``A`` needs only be diagonal, so each constraint may have its own slack (:class:`SlackRows`):
+a smaller ``β`` makes the controller start moving away from that constraint's boundary
+farther from it, at a lower speed (e.g. from a fast-moving human, see ``atacom_settings``).
 """
 
 from __future__ import annotations
 
 import torch
+
+from typing import Sequence
 
 from redsdf.errors import RedsdfError
 
@@ -59,3 +65,35 @@ class Slack:
 
     def __repr__(self) -> str:
         return f"Slack(kind={self.kind!r}, beta={self.beta}, speed={self.speed}, tol={self.tol})"
+
+
+class SlackRows:
+    """One :class:`Slack` per block of constraint rows, e.g. per member of a constraint list.
+
+    Args:
+        slacks: the slacks, in row order.
+        dims: the number of rows ``N_i`` of each block (``N = sum(N_i)``).
+    """
+
+    def __init__(self, slacks: Sequence[Slack], dims: Sequence[int]):
+        if not all(isinstance(s, Slack) for s in slacks):
+            raise RedsdfError("a list of slacks must hold Slack objects, one per inequality constraint")
+        if len(slacks) != len(dims):
+            raise RedsdfError(f"got {len(slacks)} slacks for {len(dims)} inequality constraints: give one per "
+                              "constraint, in the order of the constraint list")
+        self.slacks, self.dims = list(slacks), [int(d) for d in dims]
+
+    def _per_block(self, method: str, t: torch.Tensor) -> torch.Tensor:
+        blocks = torch.split(t, self.dims, dim=-1)
+        return torch.cat([getattr(s, method)(b) for s, b in zip(self.slacks, blocks)], dim=-1)
+
+    def mu(self, k: torch.Tensor) -> torch.Tensor:
+        """Slack ``μ`` ``(B, N)`` from ``k`` ``(B, N)``, each block by its own :meth:`Slack.mu`."""
+        return self._per_block("mu", k)
+
+    def gain(self, mu: torch.Tensor) -> torch.Tensor:
+        """Diagonal of ``A(μ)`` ``(B, N)``, each block by its own :meth:`Slack.gain`."""
+        return self._per_block("gain", mu)
+
+    def __repr__(self) -> str:
+        return f"SlackRows({self.slacks!r}, dims={self.dims})"

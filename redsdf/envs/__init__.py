@@ -11,7 +11,9 @@ with :class:`~redsdf.constraints.ATACOMWrapper` to act in ATACOM's safe action s
 :func:`atacom_settings` gives the wrapper settings the safety benchmark uses: the tangent speed
 of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf, 1 m/s for navigation), an
 exponential slack with β = 30 per unit of k (the default β = 1 lets the arm approach an
-obstacle at a few percent of its speed already 15 cm away) and λ = 10 / s.
+obstacle at a few percent of its speed already 15 cm away) and λ = 10 / s. On HRI the human's
+rows have their own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an
+approaching hand from 10-30 cm out instead of within a few cm of the margin.
 
 Kinematic simulation, explicit Euler, velocity control. Every task exposes on ``env.unwrapped``
 what the wrapper needs: ``state`` (NumPy (S,)), ``constraints`` (list of
@@ -91,6 +93,10 @@ for _id, _cls, _steps in TASKS.values():
 
 
 
+#: β (1/m) of the exponential slack on HRI's human rows (the other rows: 30)
+HUMAN_SLACK_BETA = 5.0
+
+
 def atacom_settings(task: str, compile: bool = False) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
@@ -103,7 +109,14 @@ def atacom_settings(task: str, compile: bool = False) -> dict[str, Any]:
     # steps (with surface points, whose gaps let the board edge reach the link); at 1.0 rad/s by
     # at most 5 mm (the overshoot grows with the step squared)
     scale = {"navigation": 1.0, "shelf": 1.0}.get(task, 1.5)
-    return {"action_scale": scale, "slack": Slack("exp", beta=30.0), "contraction": 10.0, "compile": compile}
+    slack: Slack | list[Slack] = Slack("exp", beta=30.0)
+    if task == "hri":
+        # the human's rows (the last of HRIEnv.constraints) get β = 5: with β = 30 the arm gave way
+        # to a hand only within 2-3 cm of the margin, which a hand at 1.6 m/s crosses in one step;
+        # with β = 5 it starts 10-30 cm out (3·10⁴ random-action steps: closest 44.7 mm instead
+        # of 1.2 mm, 0 steps below the margin instead of 31, the limits exceeded on 22 steps instead of 84)
+        slack = [slack, slack, Slack("exp", beta=HUMAN_SLACK_BETA)]
+    return {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
 
 
-__all__ = ["TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]
+__all__ = ["HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]

@@ -116,6 +116,45 @@ def test_moving_disc_needs_drift_compensation():
     assert worst < TOL < worst_blind
 
 
+def approaching_sphere():
+    """A point robot (single integrator) with a sphere (radius 0.3 m, margin 0.05 m) at z coming
+    at 1 m/s from 0.3 m beyond the margin, and loose bounds on x, y."""
+    sphere = FieldConstraint(Sphere((0.0, 0.0, 0.0), 0.3), lambda s, z: (s - z)[:, None], 0.05, groups=1,
+                             state_dim=3, external_dim=3)
+    s = torch.zeros(1, 3, dtype=D)
+    z, z_dot = torch.tensor([[-0.65, 0.0, 0.0]], dtype=D), torch.tensor([[1.0, 0.0, 0.0]], dtype=D)
+    return [sphere, JointLimits([-5.0] * 3, [5.0] * 3)], s, z, z_dot
+
+
+def test_each_constraint_can_have_its_own_slack():
+    """A smaller β on the moving sphere's row makes the robot give way while the sphere is still
+    far: 0.3 m beyond the margin it backs off at a third of the sphere's speed (the gain
+    ``exp(0.9) - 1 = 1.46`` against ``|J G| = 1``), and with β = 30 not at all. The bounds' rows
+    keep their own slack: one shared slack of the same β gives the same control only here,
+    where the bounds are far."""
+    constraints, s, z, z_dot = approaching_sphere()
+    a = torch.zeros(1, 3, dtype=D)
+    late = ATACOM(constraints, ControlAffine.single_integrator(3), slack=Slack("exp", beta=30.0))
+    early = ATACOM(constraints, ControlAffine.single_integrator(3),
+                   slack=[Slack("exp", beta=3.0), Slack("exp", beta=30.0)])
+    shared = ATACOM(constraints, ControlAffine.single_integrator(3), slack=Slack("exp", beta=3.0))
+    u_late, u_early = late(s, a, z, z_dot), early(s, a, z, z_dot)
+    assert 0.0 < u_late[0, 0] < 1e-6 and u_early[0, 0] == pytest.approx(1 / (1 + math.expm1(0.9) ** 2), rel=1e-3)
+    assert torch.allclose(u_early, shared(s, a, z, z_dot), atol=1e-9)
+    assert "SlackRows" in repr(early.slack) and early.slack.dims == [1, 6]
+
+
+def test_a_list_of_slacks_must_match_the_constraints():
+    constraints, *_ = approaching_sphere()
+    dyn = ControlAffine.single_integrator(3)
+    with pytest.raises(RedsdfError, match="got 1 slacks for 2 inequality constraints"):
+        ATACOM(constraints, dyn, slack=[Slack("exp", beta=3.0)])
+    with pytest.raises(RedsdfError, match="needs a list of constraints"):
+        ATACOM(constraints[0], dyn, slack=[Slack("exp", beta=3.0)])
+    with pytest.raises(RedsdfError, match="Slack objects"):
+        ATACOM(constraints, dyn, slack=["exp", "exp"])
+
+
 def random_problem(slack="exp"):
     constraints = [disc(), JointLimits([-0.8, -0.9], [0.9, 0.7]),
                    FunctionConstraint(lambda s: (s[:, :1] - s[:, 1:]) ** 3 - 0.2, 1, 2)]
