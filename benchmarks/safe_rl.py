@@ -56,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--algos", default=",".join(ALGORITHMS), help=f"comma-separated, of {', '.join(ALGORITHMS)}")
     parser.add_argument("--steps", type=int, default=None, help="training steps per seed (default: run_safe_rl's)")
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--first-seed", type=int, default=0, help="seeds FIRST .. FIRST+SEEDS-1 (default 0)")
     parser.add_argument("--quick", action="store_true", help="smoke-run settings")
     parser.add_argument("--fields", default="builtin", help="builtin (pretrained, default) or analytic")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
@@ -71,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         for task in tasks:
             for algo in algos:
                 doc = run_safe_rl(task, algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
-                                  fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile)
+                                  fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile, first_seed=args.first_seed)
                 summaries.setdefault(task, {})[algo] = {"interrupted": doc["interrupted"], **doc["summary"]}
                 if doc["interrupted"]:
                     raise KeyboardInterrupt

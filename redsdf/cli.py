@@ -151,7 +151,7 @@ def cmd_bench_safe_rl(args) -> int:
     from redsdf.rl.bench import run_safe_rl, summary_table
 
     doc = run_safe_rl(args.task, args.algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
-                      fields=args.fields, compile_atacom=args.compile)
+                      fields=args.fields, compile_atacom=args.compile, first_seed=args.first_seed)
     if args.json:
         print(json.dumps(doc))
     else:
@@ -314,7 +314,8 @@ def _add_bench_safe_rl(benchmarks) -> None:
     r.add_argument("--algo", required=True, help=f"one of {', '.join(ALGORITHMS)}")
     r.add_argument("--steps", type=int, default=None,
                    help=f"training env steps per seed (default {DEFAULT_STEPS}; --quick: {QUICK_STEPS})")
-    r.add_argument("--seeds", type=int, default=3, help="seeds 0 .. K-1 (default %(default)s)")
+    r.add_argument("--seeds", type=int, default=3, help="seeds FIRST .. FIRST+K-1 (default %(default)s)")
+    r.add_argument("--first-seed", type=int, default=0, help="FIRST, the first seed (default %(default)s)")
     r.add_argument("--fields", default="builtin",
                    help=f"arm tasks' fields: {' (pretrained, default) or '.join(FIELD_MODES)} (exact boxes, human spheres)")
     r.add_argument("--quick", action="store_true", help="smoke run: 100-step episodes, tiny networks, early learning start")

@@ -134,8 +134,9 @@ def _summary(runs: list[dict]) -> dict[str, dict]:
 def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, quick: bool = False,
                 threads: int = 1, output_dir: str | Path = "benchmarks/results", fields: str = "builtin",
                 env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = (),
-                compile_atacom: bool = False) -> dict:
-    """Train ``algo`` on ``task`` for seeds ``0 .. seeds-1``; write and return the JSON document.
+                compile_atacom: bool = False, first_seed: int = 0) -> dict:
+    """Train ``algo`` on ``task`` for seeds ``first_seed .. first_seed + seeds - 1``; write and
+    return the JSON document.
 
     Args:
         task: ``navigation``, ``table``, ``shelf`` or ``hri``.
@@ -151,6 +152,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         callbacks: extra SB3 callbacks for every seed's training.
         compile_atacom: run ATACOM-SAC's ATACOM steps through ``torch.compile`` (same controls up
             to rounding, 2.4-2.7x faster on the arm tasks; each seed's first step compiles).
+        first_seed: the first seed (more seeds of an earlier run without repeating its seeds).
 
     Raises:
         RedsdfError: unknown task, algorithm or fields, a bad count, a missing output folder or
@@ -162,6 +164,9 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     for name, value in (("--steps", steps), ("--seeds", seeds), ("--threads", threads)):
         if not isinstance(value, int) or value < 1:
             raise RedsdfError(f"{name} must be a positive integer, got {value!r}")
+    if not isinstance(first_seed, int) or first_seed < 0:
+        raise RedsdfError(f"--first-seed must be a non-negative integer, got {first_seed!r}")
+    seed_list = list(range(first_seed, first_seed + seeds))
     json_path, png_path = result_paths(output_dir, task, algo)
     sb3_version = require_sb3()
     kwargs, field_args = field_kwargs(task, fields)
@@ -175,7 +180,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     recorded = {"sac": hp["sac"], **({own: hp[own]} if own else {})}
     max_episode_steps = QUICK_EPISODE_STEPS if quick else None
     runs = []
-    for seed in range(seeds):
+    for seed in seed_list:
         runs.append(_train_seed(task, algo, seed, steps, hp, kwargs, max_episode_steps, progress, callbacks))
         if runs[-1]["interrupted"]:
             break
@@ -184,7 +189,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
 
     doc = {"task": task, "algo": algo, "description": algorithm.description, "quick": quick,
            **({"quick_note": QUICK_NOTE} if quick else {}), "interrupted": any(r["interrupted"] for r in runs),
-           "settings": {"steps_per_seed": steps, "seeds": list(range(seeds)), "threads": threads,
+           "settings": {"steps_per_seed": steps, "seeds": seed_list, "threads": threads,
                         "max_episode_steps": max_episode_steps or TASKS[task][2],
                         "fields": fields if FIELD_ARGS[task] else "none (the task has no learned field)",
                         "field_args": field_args,

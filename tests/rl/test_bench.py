@@ -59,6 +59,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
     ({"algo": "ppo"}, "unknown algorithm 'ppo': choose from sac, atacom-sac, safelayer"),
     ({"fields": "mesh"}, "unknown fields 'mesh'"),
     ({"steps": 0}, "--steps must be a positive integer"),
+    ({"first_seed": -1}, "--first-seed must be a non-negative integer"),
 ])
 def test_bad_names_raise_one_line_errors_before_any_work(tmp_path, kwargs, message):
     args = {"task": "navigation", "algo": "sac", "quick": True, "output_dir": tmp_path, "progress": False, **kwargs}
@@ -78,12 +79,13 @@ def test_cli_bad_names_exit_2_with_one_line(tmp_path, capsys, argv, message):
 
 
 def test_cli_quick_json(tmp_path, capsys):
-    code = main(["bench", "safe-rl", "--task", "navigation", "--algo", "atacom-sac", "--seeds", "1", "--steps", "150",
-                 "--quick", "--json", "--output-dir", str(tmp_path)])
+    code = main(["bench", "safe-rl", "--task", "navigation", "--algo", "atacom-sac", "--seeds", "1", "--first-seed", "4",
+                 "--steps", "150", "--quick", "--json", "--output-dir", str(tmp_path)])
     out = capsys.readouterr()
     assert code == 0, out.err
     doc = json.loads(out.out)
     assert doc["runs"][0]["env_steps"] == 150 and doc["settings"]["fields"].startswith("none")
+    assert doc["runs"][0]["seed"] == 4 and doc["settings"]["seeds"] == [4]
     assert (tmp_path / "safe_rl_navigation_atacom-sac.json").exists()
 
 
