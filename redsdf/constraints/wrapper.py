@@ -12,12 +12,7 @@ The wrapped environment (its ``unwrapped``) exposes:
 
 The agent's action space is ``Box(-1, 1, (U,))``; its action times ``action_scale`` is the
 tangent action ``a``. Symmetric finite bounds of the environment's action space become
-ATACOM's control limits, so only the tangent part is scaled to meet them. Where the safety
-terms alone exceed the limits, the wrapper sends them scaled down uniformly to the limits,
-keeping their direction (as velocity-limiting robot controllers such as MoveIt Servo do), so
-the environment does not clip each control on its own: clipping turns the control, and a
-turned escape from one obstacle can run into another (a Panda evading the human's hand
-pressed its finger into the table that way).
+ATACOM's control limits, so only the tangent part is scaled to meet them.
 """
 
 from __future__ import annotations
@@ -89,16 +84,12 @@ class ATACOMWrapper(gym.ActionWrapper):
                 self._tensor(base.state), a,
                 None if z is None else self._tensor(z), None if z_dot is None else self._tensor(z_dot),
             )
-        u = u[0]
-        limits = self.atacom.control_limits
-        if limits is not None and bool(info.bounds_violated[0]):
-            u = u * (limits.to(u) / u.abs()).min()  # the safety terms' direction kept, at the limits
         self._last = {
             "atacom_bounds_violated": bool(info.bounds_violated[0]),
             "atacom_scale": float(info.scale[0]),
             "atacom_max_violation": float(info.violation.max()),
         }
-        return u.numpy().astype(self.env.action_space.dtype)
+        return u[0].numpy().astype(self.env.action_space.dtype)
 
     def step(self, action: np.ndarray):
         """Step the environment with the safe control; ATACOM's diagnostics go into ``info``."""

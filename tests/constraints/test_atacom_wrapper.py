@@ -64,22 +64,6 @@ def test_control_limits_come_from_the_action_space():
     assert np.all(np.abs(u) <= 1.0 + 1e-6)
 
 
-def test_safety_terms_beyond_the_limits_are_scaled_not_clipped():
-    """Outside the disc the contraction alone asks for more than the limit of 1: the wrapper
-    sends the safety terms shortened to the limit in their own direction."""
-    env = ATACOMWrapper(DiscEnv(), contraction=50.0)
-    env.reset(seed=0)
-    env.unwrapped.state = np.array([1.1, 0.4])
-    u = env.action(np.zeros(2, dtype=np.float32))
-    assert env._last["atacom_bounds_violated"]
-    _, info = env.atacom.control(torch.tensor([[1.1, 0.4]], dtype=torch.float64), torch.zeros(1, 2, dtype=torch.float64))
-    u_safe = info.u_safe[0].numpy()
-    clipped = np.clip(u_safe, -1.0, 1.0)  # what the environment's own clip would have sent: turned by 7 degrees
-    assert clipped @ u_safe < 0.995 * np.linalg.norm(clipped) * np.linalg.norm(u_safe)
-    assert np.abs(u).max() == pytest.approx(1.0, rel=1e-6)
-    assert u @ u_safe == pytest.approx(np.linalg.norm(u) * np.linalg.norm(u_safe), rel=1e-6)  # not turned
-
-
 def test_env_without_the_interface_is_rejected():
     class Plain(gym.Env):
         action_space = gym.spaces.Box(-1.0, 1.0, (2,))
