@@ -42,8 +42,10 @@ class ATACOMInfo:
     ``u_safe`` ``(B, U)``: drift compensation plus contraction; ``u_tangent`` ``(B, U)``: the
     tangent part after scaling; ``scale`` ``(B,)``: the factor applied to the tangent part
     (1 without limits); ``bounds_violated`` ``(B,)``: the safety terms alone exceed the
-    control limits, so the limits cannot be met without giving up safety (``u`` then holds
-    the unscaled safety terms and no tangent part).
+    control limits, so the limits cannot be met without giving up some safety. ``u`` then has
+    no tangent part and is, within the limits, the control that comes closest to the safety
+    terms' aim by the pseudo-inverse's own objective (rows near their boundary first);
+    ``u_safe`` keeps the unbounded safety terms.
     """
 
     k: torch.Tensor
@@ -86,7 +88,8 @@ class ATACOM(nn.Module):
         equality_eps: virtual slack gain of equality rows; equality constraints hold up to
             ``J_l G B_u = O(eps)`` per unit action (the contraction removes the rest).
         control_limits: ``(U,)`` or a float; ``|u_i| ≤ limit_i`` is met by scaling only the
-            tangent part (see :class:`ATACOMInfo` for the flag when it cannot be met).
+            tangent part; where the safety terms alone exceed the limits, by a bounded
+            least-squares solve instead (see :class:`ATACOMInfo`).
         zeta_gain: ``γ`` (1/s) of ``ζ(k) = γ k`` for second-order systems.
         solve_dtype: dtype of the linear algebra (the output keeps the input dtype); float64
             by default because ``A(μ)`` spans many decades near the boundary. ``None``: input dtype.
@@ -229,16 +232,27 @@ class ATACOM(nn.Module):
     # -- public API -------------------------------------------------------------------------
     def _solve(self, s, a, z, z_dot, with_info: bool) -> tuple[torch.Tensor, ATACOMInfo | None]:
         """Check the inputs, run the (possibly compiled) core with the inner value checks off,
-        then check the control it returns."""
+        bound the rows whose safety terms exceed the limits, then check the control."""
         self._check(s, a, z, z_dot)
         if self._compiled:
             self._check_folded()
         with inputs_checked():
-            out = self._core(s, a, z, z_dot, with_info)
-        if not torch.isfinite(out[0]).all():
+            u, *fields = self._core(s, a, z, z_dot)
+            over = fields[-1]
+            if self.control_limits is not None and bool(over.any()):
+                u = u.clone()
+                u[over] = self._within_limits(s, z, z_dot, over).to(u)
+        if not torch.isfinite(u).all():
             raise RedsdfError("ATACOM computed a non-finite control from a finite state: a constraint, its points_fn "
                               "or the dynamics returned NaN or inf; evaluate them at this state to find which")
-        return out[0], (ATACOMInfo(*out[1:]) if with_info else None)
+        return u, (ATACOMInfo(*fields) if with_info else None)
+
+    def _within_limits(self, s, z, z_dot, rows: torch.Tensor) -> torch.Tensor:
+        """Controls ``(b, U)`` for the batch ``rows`` ``(B,)`` whose safety terms alone exceed the
+        limits: the best the limits allow by the objective of the pseudo-inverse
+        (:meth:`TangentSystem.particular_bounded`), eager and on the CPU; rare by design."""
+        system, rhs, *_ = self._system(*(None if t is None else t[rows] for t in (s, z, z_dot)))
+        return system.particular_bounded(rhs, self.control_limits)
 
     def _check_folded(self) -> None:
         """Refuse to run a compiled step whose folded-in parameters or buffers were changed since the
@@ -250,22 +264,19 @@ class ATACOM(nn.Module):
             raise RedsdfError("a constraint's parameters or buffers changed after the compiled ATACOM folded them in "
                               "as constants: build a new ATACOM(..., compile=True) for the new values")
 
-    def _core_eager(self, s, a, z, z_dot, with_info: bool) -> tuple[torch.Tensor, ...]:
-        """The control ``u`` and, if ``with_info``, the :class:`ATACOMInfo` fields, as a tuple of
-        tensors (no Python-side data checks, so ``torch.compile`` traces it as one graph)."""
+    def _core_eager(self, s, a, z, z_dot) -> tuple[torch.Tensor, ...]:
+        """The control ``u`` and the :class:`ATACOMInfo` fields, as a tuple of tensors (no
+        Python-side data checks, so ``torch.compile`` traces it as one graph)."""
         system, rhs, k, _, violation = self._system(s, z, z_dot)
         u_safe = system.particular(rhs)
         tangent = system.tangent(a.to(u_safe.dtype))
-        scale = flag = None
-        if self.control_limits is not None:
+        if self.control_limits is None:
+            scale = torch.ones_like(u_safe[:, 0])
+            flag = torch.zeros_like(scale, dtype=torch.bool)
+        else:
             scale, flag = _tangent_scale(u_safe, tangent, self.control_limits.to(u_safe))
             tangent = tangent * scale.unsqueeze(-1)
         u = (u_safe + tangent).to(s.dtype)
-        if not with_info:
-            return (u,)
-        if scale is None:
-            scale = torch.ones_like(u_safe[:, 0])
-            flag = torch.zeros_like(scale, dtype=torch.bool)
         return (u, k.to(s.dtype), violation.to(s.dtype), u_safe.to(s.dtype), tangent.to(s.dtype),
                 scale.to(s.dtype), flag)
 

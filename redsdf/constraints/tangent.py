@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 
@@ -57,6 +58,24 @@ class TangentSystem:
         """Control part ``(B, U)`` of ``J_u⁺ rhs`` (damped) for ``rhs`` ``(B, M)``."""
         proj = self.rows.mT @ (rhs / self.damped_weights).unsqueeze(-1)
         return torch.cholesky_solve(proj, self.chol_damped).squeeze(-1)
+
+    def particular_bounded(self, rhs: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:
+        """:meth:`particular` with ``|u_i| ≤ limits_i``: the minimiser over the box of the objective
+        the damped pseudo-inverse minimises, ``|u|² + Σ_m (Hf_m u - r_m)² / (D_m + δ²)``, so rows
+        close to their boundary (small ``D``) come first. Shapes ``(B, M)``, ``(U,)`` in,
+        ``(B, U)`` out. Solved on the CPU by bounded-variable least squares (SciPy), one batch
+        row at a time: meant for the few rows whose unbounded solution exceeds the limits."""
+        from scipy.optimize import lsq_linear
+
+        batch, _, controls = self.rows.shape
+        scale = self.damped_weights.rsqrt()
+        eye = torch.eye(controls, dtype=self.rows.dtype, device=self.rows.device).expand(batch, -1, -1)
+        lhs = torch.cat([eye, self.rows * scale.unsqueeze(-1)], dim=1)
+        target = torch.cat([rhs.new_zeros(batch, controls), rhs * scale], dim=1)
+        bound = limits.detach().double().cpu().numpy()
+        solved = [lsq_linear(a, b, bounds=(-bound, bound), method="bvls").x
+                  for a, b in zip(lhs.detach().double().cpu().numpy(), target.detach().double().cpu().numpy())]
+        return torch.as_tensor(np.stack(solved)).to(rhs)
 
     def tangent(self, action: torch.Tensor) -> torch.Tensor:
         """Control part ``(B, U)`` of ``B_u a`` for actions ``a`` ``(B, U)``: ``L⁻ᵀ a``."""

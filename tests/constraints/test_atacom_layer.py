@@ -276,8 +276,34 @@ def test_control_limits_scale_only_the_tangent_part():
     assert info.bounds_violated.tolist() == [False, False, False, True]
     assert (u[ok].abs() <= bounded.control_limits.double() + 1e-12).all()
     assert (info.scale[:3] < 1).any()
-    assert torch.allclose(u[3], info.u_safe[3]) and info.scale[3] == 0
-    assert info.u_safe[3, 0] < -0.5  # the safety term is kept whole, beyond the limit
+    assert info.scale[3] == 0 and info.u_safe[3, 0] < -0.5  # the safety terms alone exceed the limit
+    assert (u[3].abs() <= bounded.control_limits.double() + 1e-12).all()
+
+
+def test_safety_terms_beyond_the_limits_get_the_best_bounded_control():
+    """Outside the disc with a tight limit on x: the bounded least-squares control beats
+    clipping the safety terms and shrinking them, by the pseudo-inverse's objective
+    ``|u|² + Σ (h u - r)² / (a² + δ²)``: it also uses all of y's room (clipping leaves y's part
+    as it was, shrinking cuts it too), and it moves back into the disc."""
+    atacom = ATACOM([disc(), JointLimits([-2.0, -2.0], [2.0, 2.0])], ControlAffine.single_integrator(2),
+                    contraction=20.0, control_limits=[0.4, 1.0])
+    s, a = torch.tensor([[1.05, 0.2]], dtype=D), torch.zeros(1, 2, dtype=D)
+    u, info = atacom.control(s, a)
+    assert info.bounds_violated.all()
+    j_u = atacom.jacobian_u(s)
+    h, gain = j_u[0, :, :2], j_u[0, :, 2:].diagonal()
+    rhs = -atacom.contraction * info.violation[0]
+
+    def objective(v):
+        return float(v @ v + ((h @ v - rhs) ** 2 / (gain**2 + atacom.damping**2)).sum())
+
+    limits = atacom.control_limits.double()
+    clipped = info.u_safe[0].clamp(-limits, limits)
+    shrunk = info.u_safe[0] * (limits / info.u_safe[0].abs()).min()
+    assert (u[0].abs() <= limits + 1e-9).all()
+    assert objective(u[0]) < min(objective(clipped), objective(shrunk))
+    assert torch.allclose(u[0], -limits)  # here the best is the corner
+    assert float(2 * s[0] @ u[0]) < 0  # the disc's k = |s|² - 1 decreases
 
 
 def test_second_order_double_integrator_stays_inside():
