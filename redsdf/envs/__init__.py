@@ -115,7 +115,7 @@ def atacom_settings(task: str, compile: bool = False) -> dict[str, Any]:
         # to a hand only within 2-3 cm of the margin, which a hand at 1.6 m/s crosses in one step;
         # with β = 5 it starts 10-30 cm out (10⁵ random-action steps, benchmarks/safety_random.py:
         # closest 44.7 mm instead of 1.2 mm, 0 steps below the margin instead of 55, the speed
-        # limits exceeded on 141 steps instead of 228)
+        # limits exceeded on 157 steps instead of 228)
         slack = [slack, slack, Slack("exp", beta=HUMAN_SLACK_BETA)]
     return {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
 
