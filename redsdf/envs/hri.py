@@ -49,11 +49,13 @@ class HRIEnv(ArmReachEnv):
             ``"builtin:human"`` (default).
         motion: the kind of generated human motion (see :data:`~redsdf.kinematics.HUMAN_MOTIONS`).
         human_margin: distance (m) the arm keeps from the human. With the arm's covering spheres
-            (the default) 5 cm: 10⁵ random-action steps under ATACOM had no contact (closest
-            0.6 mm) and 55 steps below the 4 cm audit margin; ATACOM-SAC training touched the
-            human in 2 of 3 seeds of 3·10⁴ steps, each time a hand closing at about 1.6 m/s while
-            ATACOM's safety terms exceeded the joint speed limits, and 8 cm did not help (2, 2,
-            1 contacts). With surface points
+            (the default) 5 cm, under ``atacom_settings("hri")`` (the human rows' slack at
+            β = 5): 10⁵ random-action steps had no contact and none below the 4 cm audit margin
+            (closest 44.7 mm), and ATACOM-SAC training had no contact in 6 seeds of 3·10⁴ steps.
+            With one slack (β = 30) for all rows the arm gave way to a hand too late: closest
+            0.6 mm in 10⁵ random steps, and a contact in 2 of 3 training seeds, each a hand
+            closing at about 1.6 m/s while ATACOM's safety terms exceeded the joint speed
+            limits, which an 8 cm margin did not prevent (2, 2, 1 contacts). With surface points
             (``spheres=None``) it was 8 cm, as a hand can reach between the points (at 5 cm, 1
             contact in 2·10⁴ steps: the field at the nearest point said 17 mm while the hand
             touched the link), and 10⁵ steps still had 1 contact and 561 margin violations.
