@@ -21,9 +21,9 @@ farther from it, at a lower speed (e.g. from a fast-moving human, see ``atacom_s
 
 from __future__ import annotations
 
-import torch
-
 from typing import Sequence
+
+import torch
 
 from redsdf.errors import RedsdfError
 
