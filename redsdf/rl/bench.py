@@ -10,7 +10,7 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
      "runs": [{"seed", "interrupted", "env_steps", "episodes",
                "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
                "final_success_rate", "final_return", "total_contacts", "total_margin_violations", "contact_events",
-               "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
+               "atacom_over_limit_steps", "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
                "safety_overhead_frac", "safety_overhead_frac_of_training_step",
                ["atacom_settings" | "pretraining"]}],
      "summary": {METRIC: {"mean", "std", "n"}},
@@ -24,7 +24,8 @@ the training episodes (at least one; the stochastic training policy, no separate
 included; SafeLayer's pretraining steps are counted apart, under ``pretraining``.
 ``contact_events`` has one record per contact: the training step, the episode, the exact distance,
 the touching pair and, under ATACOM, the steps since its safety terms last exceeded the control
-limits (:class:`~redsdf.rl.callbacks.EpisodeLogger`).
+limits (:class:`~redsdf.rl.callbacks.EpisodeLogger`); ``atacom_over_limit_steps`` counts the
+training steps where they did (0 without ATACOM).
 ``ms_per_step``: ``env`` is the raw task's step (simulation + exact audit), ``safety_layer``
 the wrapper's own cost per step (its action computation: ATACOM or SafeLayer; for plain SAC
 only the timing wrappers), both timed with ``perf_counter`` around ``step`` inside the agent's
@@ -57,7 +58,8 @@ QUICK_STEPS, QUICK_EPISODE_STEPS = 300, 100
 QUICK_NOTE = (f"smoke run: {QUICK_EPISODE_STEPS}-step episodes, tiny networks and short SafeLayer pretraining "
               "(see hyperparameters); not comparable with full runs")
 FINAL_SUCCESS = "mean success over the last 10 % of training episodes (at least one), stochastic policy"
-SUMMARY_KEYS = ("final_success_rate", "final_return", "total_contacts", "total_margin_violations", "episodes",
+SUMMARY_KEYS = ("final_success_rate", "final_return", "total_contacts", "total_margin_violations",
+                "atacom_over_limit_steps", "episodes",
                 "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac", "safety_overhead_frac_of_training_step")
 
 
@@ -110,7 +112,7 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
     return {"seed": seed, "interrupted": interrupted, "env_steps": env_steps, "episodes": len(curves["return"]),
             "curves": curves, "final_success_rate": _final(curves["success"]), "final_return": _final(curves["return"]),
             "total_contacts": logger.contacts, "total_margin_violations": logger.margin_violations,
-            "contact_events": logger.contact_events,
+            "contact_events": logger.contact_events, "atacom_over_limit_steps": logger.over_limit_steps,
             "wall_s": wall_s, "setup_s": setup_s,
             "ms_per_step": {"env": env_ms, "safety_layer": layer_ms, "training": training_ms}, "first_step_s": first_s,
             "safety_overhead_frac": layer_ms / env_ms if layer_ms is not None and env_ms else None,

@@ -24,8 +24,8 @@ class EpisodeLogger(BaseCallback):
     step, the unfinished last episode included. :attr:`contact_events` describes each contact:
     the training step, the episode, the exact distance (m, ≤ 0) and the touching pair from the
     audit, and, under ATACOM, how many steps earlier ATACOM last reported that its safety terms
-    alone exceeded the control limits (``None``: never in this episode). A tqdm bar over env
-    steps goes to stderr.
+    alone exceeded the control limits (``None``: never in this episode); :attr:`over_limit_steps`
+    counts the steps where it did. A tqdm bar over env steps goes to stderr.
 
     Args:
         total_steps: training steps of the run (the bar's length).
@@ -36,7 +36,7 @@ class EpisodeLogger(BaseCallback):
     def __init__(self, total_steps: int, desc: str, progress: bool = True):
         super().__init__()
         self.curves: dict[str, list] = {key: [] for key in CURVE_KEYS}
-        self.contacts = self.margin_violations = 0
+        self.contacts = self.margin_violations = self.over_limit_steps = 0
         self.contact_events: list[dict] = []
         self._return, self._length, self._contacts, self._violations = 0.0, 0, 0, 0
         self._last_bounds_violation: int | None = None
@@ -58,6 +58,7 @@ class EpisodeLogger(BaseCallback):
             self._violations += violation
             if info.get("atacom_bounds_violated", False):
                 self._last_bounds_violation = self._length
+                self.over_limit_steps += 1
             if contact:
                 self.contact_events.append(self._contact_event(info))
             if done:
