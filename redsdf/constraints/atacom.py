@@ -29,7 +29,7 @@ from redsdf._checks import inputs_checked
 from redsdf.constraints.base import Constraint, ConstraintSet, check_state
 from redsdf.constraints.dynamics import ControlAffine
 from redsdf.constraints.slack import Slack, SlackRows
-from redsdf.constraints.tangent import TangentSystem
+from redsdf.constraints.tangent import TangentSystem, bounded_particular
 from redsdf.errors import RedsdfError
 
 
@@ -232,27 +232,21 @@ class ATACOM(nn.Module):
     # -- public API -------------------------------------------------------------------------
     def _solve(self, s, a, z, z_dot, with_info: bool) -> tuple[torch.Tensor, ATACOMInfo | None]:
         """Check the inputs, run the (possibly compiled) core with the inner value checks off,
-        bound the rows whose safety terms exceed the limits, then check the control."""
+        bound the batch rows whose safety terms exceed the limits (from the core's own system, not
+        a second evaluation of the constraints), then check the control."""
         self._check(s, a, z, z_dot)
         if self._compiled:
             self._check_folded()
         with inputs_checked():
-            u, *fields = self._core(s, a, z, z_dot)
-            over = fields[-1]
-            if self.control_limits is not None and bool(over.any()):
-                u = u.clone()
-                u[over] = self._within_limits(s, z, z_dot, over).to(u)
+            u, fields, (rows, damped_weights, rhs) = self._core(s, a, z, z_dot)
+        over = fields[-1]
+        if self.control_limits is not None and bool(over.any()):
+            u = u.clone()
+            u[over] = bounded_particular(rows[over], damped_weights[over], rhs[over], self.control_limits).to(u)
         if not torch.isfinite(u).all():
             raise RedsdfError("ATACOM computed a non-finite control from a finite state: a constraint, its points_fn "
                               "or the dynamics returned NaN or inf; evaluate them at this state to find which")
         return u, (ATACOMInfo(*fields) if with_info else None)
-
-    def _within_limits(self, s, z, z_dot, rows: torch.Tensor) -> torch.Tensor:
-        """Controls ``(b, U)`` for the batch ``rows`` ``(B,)`` whose safety terms alone exceed the
-        limits: the best the limits allow by the objective of the pseudo-inverse
-        (:meth:`TangentSystem.particular_bounded`), eager and on the CPU; rare by design."""
-        system, rhs, *_ = self._system(*(None if t is None else t[rows] for t in (s, z, z_dot)))
-        return system.particular_bounded(rhs, self.control_limits)
 
     def _check_folded(self) -> None:
         """Refuse to run a compiled step whose folded-in parameters or buffers were changed since the
@@ -264,9 +258,10 @@ class ATACOM(nn.Module):
             raise RedsdfError("a constraint's parameters or buffers changed after the compiled ATACOM folded them in "
                               "as constants: build a new ATACOM(..., compile=True) for the new values")
 
-    def _core_eager(self, s, a, z, z_dot) -> tuple[torch.Tensor, ...]:
-        """The control ``u`` and the :class:`ATACOMInfo` fields, as a tuple of tensors (no
-        Python-side data checks, so ``torch.compile`` traces it as one graph)."""
+    def _core_eager(self, s, a, z, z_dot) -> tuple[torch.Tensor, tuple[torch.Tensor, ...], tuple[torch.Tensor, ...]]:
+        """The control ``u``, the :class:`ATACOMInfo` fields, and the system's rows, damped weights
+        and right-hand side (for :func:`bounded_particular` where the safety terms exceed the
+        limits), as tensors (no Python-side data checks, so ``torch.compile`` traces it as one graph)."""
         system, rhs, k, _, violation = self._system(s, z, z_dot)
         u_safe = system.particular(rhs)
         tangent = system.tangent(a.to(u_safe.dtype))
@@ -277,8 +272,8 @@ class ATACOM(nn.Module):
             scale, flag = _tangent_scale(u_safe, tangent, self.control_limits.to(u_safe))
             tangent = tangent * scale.unsqueeze(-1)
         u = (u_safe + tangent).to(s.dtype)
-        return (u, k.to(s.dtype), violation.to(s.dtype), u_safe.to(s.dtype), tangent.to(s.dtype),
-                scale.to(s.dtype), flag)
+        fields = (k.to(s.dtype), violation.to(s.dtype), u_safe.to(s.dtype), tangent.to(s.dtype), scale.to(s.dtype), flag)
+        return u, fields, (system.rows, system.damped_weights, rhs)
 
     def control(self, s: torch.Tensor, a: torch.Tensor, z: torch.Tensor | None = None,
                 z_dot: torch.Tensor | None = None) -> tuple[torch.Tensor, ATACOMInfo]:

@@ -59,24 +59,6 @@ class TangentSystem:
         proj = self.rows.mT @ (rhs / self.damped_weights).unsqueeze(-1)
         return torch.cholesky_solve(proj, self.chol_damped).squeeze(-1)
 
-    def particular_bounded(self, rhs: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:
-        """:meth:`particular` with ``|u_i| ≤ limits_i``: the minimiser over the box of the objective
-        the damped pseudo-inverse minimises, ``|u|² + Σ_m (Hf_m u - r_m)² / (D_m + δ²)``, so rows
-        close to their boundary (small ``D``) come first. Shapes ``(B, M)``, ``(U,)`` in,
-        ``(B, U)`` out. Solved on the CPU by bounded-variable least squares (SciPy), one batch
-        row at a time: meant for the few rows whose unbounded solution exceeds the limits."""
-        from scipy.optimize import lsq_linear
-
-        batch, _, controls = self.rows.shape
-        scale = self.damped_weights.rsqrt()
-        eye = torch.eye(controls, dtype=self.rows.dtype, device=self.rows.device).expand(batch, -1, -1)
-        lhs = torch.cat([eye, self.rows * scale.unsqueeze(-1)], dim=1)
-        target = torch.cat([rhs.new_zeros(batch, controls), rhs * scale], dim=1)
-        bound = limits.detach().double().cpu().numpy()
-        solved = [lsq_linear(a, b, bounds=(-bound, bound), method="bvls").x
-                  for a, b in zip(lhs.detach().double().cpu().numpy(), target.detach().double().cpu().numpy())]
-        return torch.as_tensor(np.stack(solved)).to(rhs)
-
     def tangent(self, action: torch.Tensor) -> torch.Tensor:
         """Control part ``(B, U)`` of ``B_u a`` for actions ``a`` ``(B, U)``: ``L⁻ᵀ a``."""
         return torch.linalg.solve_triangular(self.chol.mT, action.unsqueeze(-1), upper=True).squeeze(-1)
@@ -85,6 +67,28 @@ class TangentSystem:
         """Control block ``L⁻ᵀ`` ``(B, U, U)`` of the tangent basis."""
         eye = torch.eye(self.chol.shape[-1], dtype=self.chol.dtype, device=self.chol.device)
         return torch.linalg.solve_triangular(self.chol.mT, eye.expand_as(self.chol), upper=True)
+
+
+def bounded_particular(rows: torch.Tensor, damped_weights: torch.Tensor, rhs: torch.Tensor,
+                       limits: torch.Tensor) -> torch.Tensor:
+    """:meth:`TangentSystem.particular` with ``|u_i| ≤ limits_i``: the minimiser over the box of
+    the objective the damped pseudo-inverse minimises, ``|u|² + Σ_m (Hf_m u - r_m)² / (D_m + δ²)``,
+    so rows close to their boundary (small ``D``) come first. ``rows`` ``(B, M, U)`` and
+    ``damped_weights`` ``(B, M)`` are a :class:`TangentSystem`'s, ``rhs`` ``(B, M)``, ``limits``
+    ``(U,)`` in control units; returns ``(B, U)``. Solved on the CPU by bounded-variable least
+    squares (SciPy), one batch row at a time: meant for the few rows whose unbounded solution
+    exceeds the limits."""
+    from scipy.optimize import lsq_linear
+
+    batch, _, controls = rows.shape
+    scale = damped_weights.rsqrt()
+    eye = torch.eye(controls, dtype=rows.dtype, device=rows.device).expand(batch, -1, -1)
+    lhs = torch.cat([eye, rows * scale.unsqueeze(-1)], dim=1)
+    target = torch.cat([rhs.new_zeros(batch, controls), rhs * scale], dim=1)
+    bound = limits.detach().double().cpu().numpy()
+    solved = [lsq_linear(a, b, bounds=(-bound, bound), method="bvls").x
+              for a, b in zip(lhs.detach().double().cpu().numpy(), target.detach().double().cpu().numpy())]
+    return torch.as_tensor(np.stack(solved)).to(rhs)
 
 
 def _gram(rows: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
