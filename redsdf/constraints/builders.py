@@ -7,6 +7,7 @@ from typing import Callable, Sequence
 import torch
 
 from redsdf.constraints.base import Constraint, ConstraintValue, batch_jacobians
+from redsdf.constraints.distinct import distinct_points
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField, check_points
 from redsdf.fields.primitives import Box, Capsule, Plane, Sphere, Vector
@@ -137,11 +138,16 @@ class FieldConstraint(Constraint):
         points_jacobian: optional closed-form points Jacobian, as above.
         radii: ``(G, P)`` sphere radii (m) at the points, e.g.
             :attr:`~redsdf.envs.points.RobotPoints.radii`; ``None`` for points.
+        point_ids: ``(G, P)`` integer ids of the points, e.g.
+            :attr:`~redsdf.envs.points.RobotPoints.index`: slots of a group with equal ids
+            hold the same point (padding), and the fields are evaluated once per distinct point
+            (:mod:`redsdf.constraints.distinct`); ``None`` evaluates every slot.
     """
 
     def __init__(self, field: DistanceField | Sequence[DistanceField], points_fn: StateFn, margin: float,
                  groups: int, state_dim: int, reduce: str = "min", temperature: float = 0.01,
-                 external_dim: int = 0, points_jacobian: StateFn | None = None, radii: torch.Tensor | None = None):
+                 external_dim: int = 0, points_jacobian: StateFn | None = None, radii: torch.Tensor | None = None,
+                 point_ids: torch.Tensor | None = None):
         fields = [field] if isinstance(field, DistanceField) else list(field)
         if not fields or not all(isinstance(f, DistanceField) for f in fields):
             raise RedsdfError("FieldConstraint needs a DistanceField or a non-empty list of them")
@@ -155,6 +161,7 @@ class FieldConstraint(Constraint):
             raise RedsdfError("FieldConstraint needs a callable points_fn(s) -> (B, G, P, 3)")
         super().__init__(len(fields) * groups, state_dim, external_dim)
         self.radii = check_radii(radii, groups)
+        self.distinct = distinct_points(point_ids, groups)
         self.fields = torch.nn.ModuleList(fields)
         self.points_fn = points_fn
         self.points_jacobian = points_jacobian
@@ -180,6 +187,13 @@ class FieldConstraint(Constraint):
 
     def _distances(self, x: torch.Tensor, grad: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Distances ``(F, B, G, P)`` and, if ``grad``, gradients ``(F, B, G, P, 3)``."""
+        if self.distinct is None:
+            return self._field_distances(x, grad)
+        d, g = self._field_distances(self.distinct.gather(x), grad)
+        return self.distinct.to_slots(d, 2), None if g is None else self.distinct.to_slots(g, 2)
+
+    def _field_distances(self, x: torch.Tensor, grad: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Distances ``(F, ...)`` of every field at points ``x`` ``(..., 3)`` and, if ``grad``, gradients ``(F, ..., 3)``."""
         check_points(x)
         if not grad:
             return torch.stack([f.distance(x) for f in self.fields]), None

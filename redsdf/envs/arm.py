@@ -70,7 +70,7 @@ class ArmReachEnv(gym.Env):
             JointLimits(lower + joint_margin, upper - joint_margin),
             FieldConstraint(field, lambda s: self.points(s)[0], margin, self.points.groups, self.robot.num_joints,
                             reduce="softmin", temperature=temperature, points_jacobian=self.points,
-                            radii=self.points.radii),
+                            radii=self.points.radii, point_ids=self.points.index),
         ]
         self.dynamics = ControlAffine.single_integrator(self.robot.num_joints)
         bound = (self.robot.velocity_limits.numpy() if max_joint_velocity is None

@@ -20,6 +20,7 @@ import torch
 
 from redsdf.constraints.base import Constraint, ConstraintValue
 from redsdf.constraints.builders import check_radii
+from redsdf.constraints.distinct import DistinctPoints, distinct_points
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 
@@ -49,11 +50,14 @@ class ArticulatedFieldConstraint(Constraint):
             ``T log P``, so the constraint is conservative.
         look_ahead: ``τ`` (s), 0 for none.
         radii: ``(G, P)`` sphere radii ``ρ`` (m) at the points; ``None`` for points.
+        point_ids: ``(G, P)`` integer ids (e.g. :attr:`~redsdf.envs.points.RobotPoints.index`):
+            slots of a group with equal ids hold the same point, and the field is evaluated once
+            per distinct point (:mod:`redsdf.constraints.distinct`); ``None``: every slot.
     """
 
     def __init__(self, field: DistanceField, points_jacobian: PointsJacobian, margin: float, groups: int,
                  state_dim: int, temperature: float = 0.005, look_ahead: float = 0.0,
-                 radii: torch.Tensor | None = None):
+                 radii: torch.Tensor | None = None, point_ids: torch.Tensor | None = None):
         if not isinstance(field, DistanceField) or not field.q_dim:
             raise RedsdfError("ArticulatedFieldConstraint needs an articulated field (q_dim > 0): use FieldConstraint")
         if not temperature > 0:
@@ -67,6 +71,7 @@ class ArticulatedFieldConstraint(Constraint):
         self.temperature = float(temperature)
         self.look_ahead = float(look_ahead)
         self.radii = check_radii(radii, groups)
+        self.distinct = distinct_points(point_ids, groups)
 
     def _rows(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Rows ``(B, G)`` and soft-min weights ``(B, G, P)`` of distances ``(B, G, P)``."""
@@ -74,6 +79,19 @@ class ArticulatedFieldConstraint(Constraint):
             d = d - self.radii.to(d)
         scaled = -d / self.temperature
         return self.margin + self.temperature * torch.logsumexp(scaled, dim=-1), torch.softmax(scaled, dim=-1)
+
+    def _layout(self, x: torch.Tensor) -> DistinctPoints:
+        """The distinct points of ``x``'s ``(G, P)`` slots: from ``point_ids``, else every slot."""
+        if self.distinct is None:  # laid out on first use, when P is known
+            self.distinct = DistinctPoints(torch.arange(x.shape[1] * x.shape[2]).reshape(x.shape[1:3]))
+        return self.distinct
+
+    def _distances(self, points: DistinctPoints, x: torch.Tensor, config: torch.Tensor) -> torch.Tensor:
+        """Distances ``(B, M)`` at the distinct points ``x`` ``(B, M, 3)`` of each group's configuration
+        ``config`` ``(B, G, Z)``; a kinematic field runs its forward kinematics once per group."""
+        if self.field.has_link_poses:
+            return self.field.distance_at_poses(x, self.field.link_poses(config)[:, points.group])
+        return self.field.distance(x, config[:, points.group])
 
     def value(self, s, z=None):
         if self.look_ahead > 0:
@@ -83,21 +101,22 @@ class ArticulatedFieldConstraint(Constraint):
 
     def evaluate(self, s, z=None, with_z=False):
         x, dx_ds = self.points_jacobian(s)
+        points = self._layout(x)
         config = z[:, : self.field.q_dim]
         need_z = with_z or self.look_ahead > 0
         with torch.enable_grad():
-            x_leaf = x.detach().requires_grad_(True)
+            x_leaf = points.gather(x).detach().requires_grad_(True)
             # one copy of z per group: the backward pass of sum_p w_p d_p (w held fixed) gives each
-            # point's w_p ∇x d_p and each group's sum_p w_p ∂d_p/∂z; a kinematic field runs its
-            # FK once per group, not once per point
-            z_leaf = config.detach()[:, None, None, :].expand(*x.shape[:-3], x.shape[-3], 1, config.shape[-1])
-            z_leaf = z_leaf.contiguous().requires_grad_(need_z)
+            # point's w_p ∇x d_p and each group's sum_p w_p ∂d_p/∂z
+            z_leaf = config.detach()[:, None, :].expand(-1, x.shape[1], -1).contiguous().requires_grad_(need_z)
             leaves = [x_leaf, z_leaf] if need_z else [x_leaf]
-            d = self.field.distance(x_leaf, z_leaf)
+            d = points.to_slots(self._distances(points, x_leaf, z_leaf))
             k, w = self._rows(d.detach())
             grads = torch.autograd.grad((w * d).sum(), leaves)
-        jac = -torch.einsum("bgpi,bgpis->bgs", grads[0], dx_ds)
-        grad_z = grads[1].squeeze(-2) if need_z else None  # (B, G, Z): sum_p w_p ∂d_p/∂z
+        # dk/ds = -sum_p w_p ∇x d_p · dx_p/ds, summed per group over its distinct points
+        per_point = -torch.einsum("bmi,bmis->bms", grads[0], points.gather(dx_ds))
+        jac = per_point.new_zeros(x.shape[0], x.shape[1], s.shape[-1]).index_add(1, points.group.to(x.device), per_point)
+        grad_z = grads[1] if need_z else None  # (B, G, Z): sum_p w_p ∂d_p/∂z
         if self.look_ahead == 0:
             return ConstraintValue(k, jac, -grad_z if with_z else None)
         closing = -(grad_z * z[:, None, self.field.q_dim:]).sum(-1)  # r (B, G), m/s

@@ -88,7 +88,7 @@ class HRIEnv(ArmReachEnv):
         self.constraints.append(ArticulatedFieldConstraint(
             field, lambda s: self.points.in_frame(s, placement), human_margin, self.points.groups,
             self.robot.num_joints, temperature=kwargs.get("temperature", 0.005), look_ahead=self.look_ahead,
-            radii=self.points.radii))
+            radii=self.points.radii, point_ids=self.points.index))
         self.audit.margin = min(self.margin, human_margin)
 
     def _set_motion(self, configs: torch.Tensor) -> None:

@@ -32,6 +32,8 @@ class RobotPoints:
     (:meth:`Robot.surface_points` samples by farthest points, so every prefix is spread over the
     link), and the radii are 0. Groups with fewer members repeat their first one, which changes
     neither a min nor a soft-min by more than the soft-min's ``T log`` (number of copies) bound.
+    :attr:`index` ``(G, P)`` names each slot's point, so constraints given it as ``point_ids``
+    evaluate their fields once per distinct point (:mod:`redsdf.constraints.distinct`).
 
     Args:
         robot: the :class:`~redsdf.kinematics.Robot` (its base pose places it in the world).

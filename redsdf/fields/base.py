@@ -46,6 +46,21 @@ class DistanceField(nn.Module):
     #: number of configuration variables; 0 for a rigid object
     q_dim: int = 0
 
+    @property
+    def has_link_poses(self) -> bool:
+        """Whether the field depends on q only through its links' poses (kinematic fields): then
+        ``distance(x, q) = distance_at_poses(x, link_poses(q))``, and one forward kinematics can
+        serve many points whose q is the same."""
+        return False
+
+    def link_poses(self, q: torch.Tensor) -> torch.Tensor:
+        """World-to-link transforms ``(..., L, 3, 4)`` at configurations ``q`` ``(..., Q)`` (kinematic fields)."""
+        raise RedsdfError(f"{type(self).__name__} has no link poses: only kinematic fields (has_link_poses) do")
+
+    def distance_at_poses(self, x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Signed distance ``(...)`` (m) at points ``x`` ``(..., 3)`` given :meth:`link_poses` ``(..., L, 3, 4)``."""
+        raise RedsdfError(f"{type(self).__name__} has no link poses: only kinematic fields (has_link_poses) do")
+
     def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Signed distance ``(...)`` in metres at points ``x`` ``(..., 3)``; no input checks."""
         raise NotImplementedError

@@ -39,3 +39,15 @@ class NativePrecision(DistanceField):
         dtype = self.compute_dtype or x.dtype
         d = self.field.distance(x.to(dtype), None if q is None else q.to(dtype))
         return d.to(x.dtype)
+
+    @property
+    def has_link_poses(self) -> bool:
+        return self.field.has_link_poses
+
+    def link_poses(self, q: torch.Tensor) -> torch.Tensor:
+        """The wrapped field's link poses, in its own dtype."""
+        return self.field.link_poses(q.to(self.compute_dtype or q.dtype))
+
+    def distance_at_poses(self, x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        dtype = self.compute_dtype or x.dtype
+        return self.field.distance_at_poses(x.to(dtype), poses.to(dtype)).to(x.dtype)

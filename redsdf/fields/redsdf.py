@@ -173,11 +173,20 @@ class ReDSDF(DistanceField):
         """The feature-grid tables (trained with a larger learning rate), empty without grids."""
         return [] if self.grid is None else list(self.grid.parameters())
 
+    @property
+    def has_link_poses(self) -> bool:
+        return self.links is not None
+
     def link_poses(self, q: torch.Tensor) -> torch.Tensor:
         """World-to-link transforms ``(..., L, 3, 4)`` at configurations ``q`` ``(..., Q)`` (kinematic fields)."""
         if self.links is None:
             raise RedsdfError("this field has no kinematics: only fields trained on robot datasets have link poses")
         return self.links.poses(q)
+
+    def distance_at_poses(self, x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        if self.links is None:
+            raise RedsdfError("this field has no kinematics: only fields trained on robot datasets have link poses")
+        return self._link_components(x, poses)["d"]
 
     def far_prior(self, x: torch.Tensor) -> torch.Tensor:
         """The far-field prior g(x) (...) in metres of a rigid field (kinematic fields: see
