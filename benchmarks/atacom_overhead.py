@@ -7,6 +7,8 @@ At every step the eager controller is evaluated at the same state and action (bo
 states, and the controls they give are compared. Also timed: the environment step
 without ATACOM (kinematic simulation plus the exact-geometry audit) and, on a sample of steps,
 the audit alone. The compiled controller's first call (which compiles) is reported apart.
+The floor of any compiled step, a compiled function that adds 1 to a (1, 7) tensor (the same
+inductor options as ATACOM's), is timed too: no layer built on ``torch.compile`` costs less per call.
 
 Ratios are of medians from the same run: ``eager_over_compiled``, and each controller against the
 environment step with and without its audit.
@@ -91,6 +93,19 @@ def run_task(task: str, steps: int, hold: int, seed: int) -> dict:
             "eager_over_env_step_without_audit": ms["eager"] / bare}
 
 
+def compiled_call_floor_ms(calls: int = 2000) -> float:
+    """Median ms of one call of a compiled ``x + 1`` on a (1, 7) float64 tensor, ATACOM's inductor options."""
+    add_one = torch.compile(lambda x: x + 1.0, dynamic=False, options={"freezing": True, "cpp_wrapper": True})
+    x = torch.zeros(1, 7, dtype=torch.float64)
+    add_one(x)
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        add_one(x)
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
 def plot(results: dict, path: Path) -> None:
     tasks = list(results)
     x = np.arange(len(tasks))
@@ -127,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"atacom_overhead: error: {err}", file=sys.stderr)
         return 2
     doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "threads": args.threads,
-                        "fields": "builtin (pretrained)", "torch": torch.__version__}, "tasks": results}
+                        "fields": "builtin (pretrained)", "torch": torch.__version__},
+           "compiled_call_floor_ms": compiled_call_floor_ms(), "tasks": results}
     RESULTS.mkdir(exist_ok=True)
     with atomic_path(RESULTS / "atacom_overhead.json") as tmp:
         tmp.write_text(json.dumps(doc, indent=2) + "\n")

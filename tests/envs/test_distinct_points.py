@@ -13,6 +13,8 @@ from redsdf.fields.kinematic import link_boxes
 from redsdf.fields.primitives import Sphere
 from redsdf.fields.redsdf import ReDSDF
 
+from .test_fields_and_audit import MovingSphere
+
 # 2 groups of 4 slots: group 0 holds points 0, 1, 2 and repeats 0; group 1 holds 3 and repeats it
 IDS = torch.tensor([[0, 1, 2, 0], [3, 3, 3, 3]])
 OFFSETS = torch.tensor([[0.0, 0.0, 0.0], [0.1, 0.05, 0.02], [-0.1, 0.0, 0.1], [0.05, -0.2, 0.3]], dtype=torch.float64)
@@ -35,16 +37,6 @@ class CountingSphere(DistanceField):
     def distance(self, x, q=None):
         self.calls.append(x[..., 0].numel())
         return self.sphere.distance(x)
-
-
-class MovingSphere(DistanceField):
-    """A sphere of radius 0.1 whose centre is the configuration: d(x, q) = |x - (q0, q1, 0)| - 0.1."""
-
-    q_dim = 2
-
-    def distance(self, x, q=None):
-        centre = torch.cat([q, torch.zeros_like(q[..., :1])], dim=-1)
-        return torch.linalg.vector_norm(x - centre, dim=-1) - 0.1
 
 
 class WithoutPoses(DistanceField):
