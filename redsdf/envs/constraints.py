@@ -72,6 +72,7 @@ class ArticulatedFieldConstraint(Constraint):
         self.look_ahead = float(look_ahead)
         self.radii = check_radii(radii, groups)
         self.distinct = distinct_points(point_ids, groups)
+        self._every_slot: dict[tuple[int, int], DistinctPoints] = {}
 
     def _rows(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Rows ``(B, G)`` and soft-min weights ``(B, G, P)`` of distances ``(B, G, P)``."""
@@ -82,9 +83,12 @@ class ArticulatedFieldConstraint(Constraint):
 
     def _layout(self, x: torch.Tensor) -> DistinctPoints:
         """The distinct points of ``x``'s ``(G, P)`` slots: from ``point_ids``, else every slot."""
-        if self.distinct is None:  # laid out on first use, when P is known
-            self.distinct = DistinctPoints(torch.arange(x.shape[1] * x.shape[2]).reshape(x.shape[1:3]))
-        return self.distinct
+        if self.distinct is not None:
+            return self.distinct
+        slots = tuple(x.shape[1:3])
+        if slots not in self._every_slot:  # laid out on first use, when P is known
+            self._every_slot[slots] = DistinctPoints(torch.arange(slots[0] * slots[1]).reshape(slots))
+        return self._every_slot[slots]
 
     def _distances(self, points: DistinctPoints, x: torch.Tensor, config: torch.Tensor) -> torch.Tensor:
         """Distances ``(B, M)`` at the distinct points ``x`` ``(B, M, 3)`` of each group's configuration
