@@ -177,15 +177,17 @@ class ReDSDF(DistanceField):
     def has_link_poses(self) -> bool:
         return self.links is not None
 
+    def _kinematics(self) -> LinkFrames:
+        if self.links is None:
+            raise RedsdfError("this field has no kinematics: only fields trained on robot datasets have link poses")
+        return self.links
+
     def link_poses(self, q: torch.Tensor) -> torch.Tensor:
         """World-to-link transforms ``(..., L, 3, 4)`` at configurations ``q`` ``(..., Q)`` (kinematic fields)."""
-        if self.links is None:
-            raise RedsdfError("this field has no kinematics: only fields trained on robot datasets have link poses")
-        return self.links.poses(q)
+        return self._kinematics().poses(q)
 
     def distance_at_poses(self, x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
-        if self.links is None:
-            raise RedsdfError("this field has no kinematics: only fields trained on robot datasets have link poses")
+        self._kinematics()
         return self._link_components(x, poses)["d"]
 
     def far_prior(self, x: torch.Tensor) -> torch.Tensor:
