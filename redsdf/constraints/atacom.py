@@ -44,8 +44,10 @@ class ATACOMInfo:
     (1 without limits); ``bounds_violated`` ``(B,)``: the safety terms alone exceed the
     control limits, so the limits cannot be met without giving up some safety. ``u`` then has
     no tangent part and is, within the limits, the control that comes closest to the safety
-    terms' aim by the pseudo-inverse's own objective (rows near their boundary first);
-    ``u_safe`` keeps the unbounded safety terms.
+    terms' aim by the pseudo-inverse's own objective (rows near their boundary first), with
+    every row that would approach its boundary faster than ``k̇ = -λ k`` weighted as the most
+    critical row (:func:`~redsdf.constraints.tangent.bounded_particular`); ``u_safe`` keeps
+    the unbounded safety terms.
     """
 
     k: torch.Tensor
@@ -238,11 +240,12 @@ class ATACOM(nn.Module):
         if self._compiled:
             self._check_folded()
         with inputs_checked():
-            u, fields, (rows, damped_weights, rhs) = self._core(s, a, z, z_dot)
+            u, fields, (rows, damped_weights, rhs, rate_bounds, rate_weights) = self._core(s, a, z, z_dot)
         over = fields[-1]
         if self.control_limits is not None and bool(over.any()):
             u = u.clone()
-            u[over] = bounded_particular(rows[over], damped_weights[over], rhs[over], self.control_limits).to(u)
+            u[over] = bounded_particular(rows[over], damped_weights[over], rhs[over], self.control_limits,
+                                         rate_bounds[over], rate_weights[over]).to(u)
         if not torch.isfinite(u).all():
             raise RedsdfError("ATACOM computed a non-finite control from a finite state: a constraint, its points_fn "
                               "or the dynamics returned NaN or inf; evaluate them at this state to find which")
@@ -261,8 +264,13 @@ class ATACOM(nn.Module):
     def _core_eager(self, s, a, z, z_dot) -> tuple[torch.Tensor, tuple[torch.Tensor, ...], tuple[torch.Tensor, ...]]:
         """The control ``u``, the :class:`ATACOMInfo` fields, and the system's rows, damped weights
         and right-hand side (for :func:`bounded_particular` where the safety terms exceed the
-        limits), as tensors (no Python-side data checks, so ``torch.compile`` traces it as one graph)."""
+        limits) with the inequality rows' barrier bounds ``k̇ ≤ -λ k`` (``b = -ψ - λ k``, ``(B, N)``) and
+        their weights (each the largest row weight ``(D + δ²)^-1/2`` of its batch row), as
+        tensors (no Python-side data checks, so ``torch.compile`` traces it as one graph)."""
         system, rhs, k, _, violation = self._system(s, z, z_dot)
+        n = k.shape[1]
+        rate_bounds = rhs[:, :n] + self.contraction * (violation[:, :n] - k)
+        rate_weights = system.damped_weights.rsqrt().amax(dim=1, keepdim=True).expand_as(rate_bounds)
         u_safe = system.particular(rhs)
         tangent = system.tangent(a.to(u_safe.dtype))
         if self.control_limits is None:
@@ -273,7 +281,7 @@ class ATACOM(nn.Module):
             tangent = tangent * scale.unsqueeze(-1)
         u = (u_safe + tangent).to(s.dtype)
         fields = (k.to(s.dtype), violation.to(s.dtype), u_safe.to(s.dtype), tangent.to(s.dtype), scale.to(s.dtype), flag)
-        return u, fields, (system.rows, system.damped_weights, rhs)
+        return u, fields, (system.rows, system.damped_weights, rhs, rate_bounds, rate_weights)
 
     def control(self, s: torch.Tensor, a: torch.Tensor, z: torch.Tensor | None = None,
                 z_dot: torch.Tensor | None = None) -> tuple[torch.Tensor, ATACOMInfo]:

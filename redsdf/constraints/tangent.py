@@ -70,25 +70,75 @@ class TangentSystem:
 
 
 def bounded_particular(rows: torch.Tensor, damped_weights: torch.Tensor, rhs: torch.Tensor,
-                       limits: torch.Tensor) -> torch.Tensor:
-    """:meth:`TangentSystem.particular` with ``|u_i| ≤ limits_i``: the minimiser over the box of
-    the objective the damped pseudo-inverse minimises, ``|u|² + Σ_m (Hf_m u - r_m)² / (D_m + δ²)``,
-    so rows close to their boundary (small ``D``) come first. ``rows`` ``(B, M, U)`` and
-    ``damped_weights`` ``(B, M)`` are a :class:`TangentSystem`'s, ``rhs`` ``(B, M)``, ``limits``
-    ``(U,)`` in control units; returns ``(B, U)``. Solved on the CPU by bounded-variable least
-    squares (SciPy), one batch row at a time: meant for the few rows whose unbounded solution
-    exceeds the limits."""
+                       limits: torch.Tensor, rate_bounds: torch.Tensor | None = None,
+                       rate_weights: torch.Tensor | None = None) -> torch.Tensor:
+    """:meth:`TangentSystem.particular` with ``|u_i| ≤ limits_i``, for the few batch rows whose
+    unbounded safety terms exceed the limits. Returns ``(B, U)``.
+
+    Minimises over the box the objective the damped pseudo-inverse minimises,
+    ``|u|² + Σ_m (Hf_m u - r_m)² / (D_m + δ²)``, so rows close to their boundary (small ``D``) come
+    first. ``rows`` ``(B, M, U)`` and ``damped_weights`` ``(B, M)`` are a :class:`TangentSystem`'s,
+    ``rhs`` ``(B, M)``, ``limits`` ``(U,)`` in control units.
+
+    ``rate_bounds`` ``(B, N)`` and ``rate_weights`` ``(B, N)`` (optional, ``N ≤ M``: the first
+    ``N`` rows) add the one-sided barrier condition ``Hf_m u ≤ b_m`` as the hinge term
+    ``Σ_m (w_m max(0, Hf_m u - b_m))²``. ATACOM passes ``b = -ψ - λ k`` (``k̇ ≤ -λ k``) and, for
+    every row, the batch row's largest weight ``max_m (D_m + δ²)^-1/2``. Without the hinge a
+    row still safe but close to its boundary weighs ``1 / D`` (``D = A(μ)²``), far less than a
+    violated row's ``1 / δ²``, and the bounded control may carry it across its boundary in one
+    step while it serves the violated rows; with it every row that would approach its boundary
+    faster than the barrier allows counts as much as the most critical row, and where not all
+    can be served the excess rates are shared by least squares. Solved by active sets: the rows
+    whose hinge is active at the last iterate join the least-squares problem, until an active
+    set repeats; the best iterate by the whole objective is returned.
+
+    Solved on the CPU by bounded-variable least squares (SciPy), one batch row at a time."""
     from scipy.optimize import lsq_linear
 
     batch, _, controls = rows.shape
     scale = damped_weights.rsqrt()
     eye = torch.eye(controls, dtype=rows.dtype, device=rows.device).expand(batch, -1, -1)
-    lhs = torch.cat([eye, rows * scale.unsqueeze(-1)], dim=1)
-    target = torch.cat([rhs.new_zeros(batch, controls), rhs * scale], dim=1)
+    lhs = torch.cat([eye, rows * scale.unsqueeze(-1)], dim=1).detach().double().cpu().numpy()
+    target = torch.cat([rhs.new_zeros(batch, controls), rhs * scale], dim=1).detach().double().cpu().numpy()
     bound = limits.detach().double().cpu().numpy()
-    solved = [lsq_linear(a, b, bounds=(-bound, bound), method="bvls").x
-              for a, b in zip(lhs.detach().double().cpu().numpy(), target.detach().double().cpu().numpy())]
+
+    def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return lsq_linear(a, b, bounds=(-bound, bound), method="bvls").x
+
+    if rate_bounds is None:
+        return torch.as_tensor(np.stack([solve(a, b) for a, b in zip(lhs, target)])).to(rhs)
+    n = rate_bounds.shape[1]
+    hinge_rows = rows[:, :n].detach().double().cpu().numpy()
+    hinge_bounds = rate_bounds.detach().double().cpu().numpy()
+    hinge_weight = rate_weights.detach().double().cpu().numpy()
+    solved = [_hinge_solve(solve, a, b, h, c, w)
+              for a, b, h, c, w in zip(lhs, target, hinge_rows, hinge_bounds, hinge_weight)]
     return torch.as_tensor(np.stack(solved)).to(rhs)
+
+
+def _hinge_solve(solve, lhs: np.ndarray, target: np.ndarray, hinge_rows: np.ndarray, bounds: np.ndarray,
+                 weights: np.ndarray, max_iter: int = 20) -> np.ndarray:
+    """Minimise ``|lhs u - target|² + Σ (weights max(0, hinge_rows u - bounds))²`` over the box of
+    ``solve`` by active sets: each iteration solves with the hinge rows active at the last
+    iterate as equalities, until an active set repeats; returns the best iterate."""
+    def objective(u: np.ndarray) -> float:
+        excess = np.maximum(hinge_rows @ u - bounds, 0.0)
+        return float(np.sum((lhs @ u - target) ** 2) + np.sum((weights * excess) ** 2))
+
+    u = solve(lhs, target)
+    best, best_value, seen = u, objective(u), set()
+    for _ in range(max_iter):
+        active = hinge_rows @ u > bounds
+        key = active.tobytes()
+        if not active.any() or key in seen:
+            break
+        seen.add(key)
+        w = weights[active, None]
+        u = solve(np.vstack([lhs, w * hinge_rows[active]]), np.concatenate([target, w[:, 0] * bounds[active]]))
+        value = objective(u)
+        if value < best_value:
+            best, best_value = u, value
+    return best
 
 
 def _gram(rows: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
