@@ -6,12 +6,15 @@ Imports Stable-Baselines3 at module level: import it only where an agent is trai
 from __future__ import annotations
 
 import sys
+from collections import deque
 
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
 #: per-episode columns of :attr:`EpisodeLogger.curves`
 CURVE_KEYS = ("return", "length", "success", "contacts", "margin_violations", "env_steps")
+#: steps before (and with) a contact kept in its event's ``trace``
+TRACE_STEPS = 20
 
 
 class EpisodeLogger(BaseCallback):
@@ -24,8 +27,11 @@ class EpisodeLogger(BaseCallback):
     step, the unfinished last episode included. :attr:`contact_events` describes each contact:
     the training step, the episode, the exact distance (m, ≤ 0) and the touching pair from the
     audit, and, under ATACOM, how many steps earlier ATACOM last reported that its safety terms
-    alone exceeded the control limits (``None``: never in this episode); :attr:`over_limit_steps`
-    counts the steps where it did. A tqdm bar over env steps goes to stderr.
+    alone exceeded the control limits (``None``: never in this episode), and ``trace``: the
+    episode's last :data:`TRACE_STEPS` steps up to the contact, each ``[exact distance (m),
+    closest obstacle, ATACOM's largest violation k + μ, safety terms over the limits]`` (the
+    ATACOM entries ``None`` without ATACOM); :attr:`over_limit_steps` counts the steps where
+    the safety terms exceeded the limits. A tqdm bar over env steps goes to stderr.
 
     Args:
         total_steps: training steps of the run (the bar's length).
@@ -40,6 +46,7 @@ class EpisodeLogger(BaseCallback):
         self.contact_events: list[dict] = []
         self._return, self._length, self._contacts, self._violations = 0.0, 0, 0, 0
         self._last_bounds_violation: int | None = None
+        self._trace: deque = deque(maxlen=TRACE_STEPS)
         self._bar_args = {"total": total_steps, "desc": desc, "unit": "step", "file": sys.stderr,
                           "disable": not progress, "dynamic_ncols": True}
         self._bar: tqdm | None = None
@@ -56,6 +63,9 @@ class EpisodeLogger(BaseCallback):
             self._length += 1
             self._contacts += contact
             self._violations += violation
+            pair = info.get("closest_pair")
+            self._trace.append([float(info.get("exact_distance", float("nan"))), None if pair is None else pair[1],
+                                info.get("atacom_max_violation"), info.get("atacom_bounds_violated")])
             if info.get("atacom_bounds_violated", False):
                 self._last_bounds_violation = self._length
                 self.over_limit_steps += 1
@@ -67,6 +77,7 @@ class EpisodeLogger(BaseCallback):
                     self.curves[key].append(value)
                 self._return, self._length, self._contacts, self._violations = 0.0, 0, 0, 0
                 self._last_bounds_violation = None
+                self._trace.clear()
                 self._bar.set_postfix(episodes=len(self.curves["return"]), contacts=self.contacts, refresh=False)
         self._bar.update(len(self.locals["dones"]))
         return True
@@ -76,7 +87,7 @@ class EpisodeLogger(BaseCallback):
         since = None if self._last_bounds_violation is None else self._length - self._last_bounds_violation
         return {"env_step": self.num_timesteps, "episode": len(self.curves["return"]),
                 "exact_distance": float(info.get("exact_distance", 0.0)), "pair": None if pair is None else list(pair),
-                "steps_since_atacom_bounds_violated": since}
+                "steps_since_atacom_bounds_violated": since, "trace": list(self._trace)}
 
     def close(self) -> None:
         """Close the progress bar (if training started)."""
