@@ -43,11 +43,11 @@ class ATACOMInfo:
     tangent part after scaling; ``scale`` ``(B,)``: the factor applied to the tangent part
     (1 without limits); ``bounds_violated`` ``(B,)``: the safety terms alone exceed the
     control limits, so the limits cannot be met without giving up some safety. ``u`` then has
-    no tangent part and is, within the limits, the control that comes closest to the safety
-    terms' aim by the pseudo-inverse's own objective (rows near their boundary first), with
-    every row that would approach its boundary faster than ``k̇ = -λ k`` weighted as the most
-    critical row (:func:`~redsdf.constraints.tangent.bounded_particular`); ``u_safe`` keeps
-    the unbounded safety terms.
+    no tangent part and is, within the limits, the smallest control that keeps the barrier
+    condition ``k̇ ≤ -λ k`` on every inequality row as far as the limits allow, the excess
+    shared by least squares, each row weighted as the most critical one (equality rows keep
+    the pseudo-inverse's terms; :func:`~redsdf.constraints.tangent.bounded_particular`);
+    ``u_safe`` keeps the unbounded safety terms.
     """
 
     k: torch.Tensor
@@ -270,7 +270,7 @@ class ATACOM(nn.Module):
         system, rhs, k, _, violation = self._system(s, z, z_dot)
         n = k.shape[1]
         rate_bounds = rhs[:, :n] + self.contraction * (violation[:, :n] - k)
-        rate_weights = system.damped_weights.rsqrt().amax(dim=1, keepdim=True).expand_as(rate_bounds)
+        rate_weights = system.damped_weights.amin(dim=1, keepdim=True).rsqrt().expand_as(rate_bounds)
         u_safe = system.particular(rhs)
         tangent = system.tangent(a.to(u_safe.dtype))
         if self.control_limits is None:

@@ -72,34 +72,39 @@ class TangentSystem:
 def bounded_particular(rows: torch.Tensor, damped_weights: torch.Tensor, rhs: torch.Tensor,
                        limits: torch.Tensor, rate_bounds: torch.Tensor | None = None,
                        rate_weights: torch.Tensor | None = None) -> torch.Tensor:
-    """:meth:`TangentSystem.particular` with ``|u_i| ≤ limits_i``, for the few batch rows whose
-    unbounded safety terms exceed the limits. Returns ``(B, U)``.
+    """A control within ``|u_i| ≤ limits_i`` for the few batch rows whose unbounded safety terms
+    (:meth:`TangentSystem.particular`) exceed the limits. Returns ``(B, U)``.
 
-    Minimises over the box the objective the damped pseudo-inverse minimises,
-    ``|u|² + Σ_m (Hf_m u - r_m)² / (D_m + δ²)``, so rows close to their boundary (small ``D``) come
-    first. ``rows`` ``(B, M, U)`` and ``damped_weights`` ``(B, M)`` are a :class:`TangentSystem`'s,
-    ``rhs`` ``(B, M)``, ``limits`` ``(U,)`` in control units.
+    ``rows`` ``(B, M, U)`` and ``damped_weights`` ``(B, M)`` are a :class:`TangentSystem`'s,
+    ``rhs`` ``(B, M)``, ``limits`` ``(U,)`` in control units. Without ``rate_bounds`` it minimises
+    over the box the objective the damped pseudo-inverse minimises,
+    ``|u|² + Σ_m (Hf_m u - r_m)² / (D_m + δ²)``, so rows close to their boundary (small ``D``)
+    come first.
 
-    ``rate_bounds`` ``(B, N)`` and ``rate_weights`` ``(B, N)`` (optional, ``N ≤ M``: the first
-    ``N`` rows) add the one-sided barrier condition ``Hf_m u ≤ b_m`` as the hinge term
-    ``Σ_m (w_m max(0, Hf_m u - b_m))²``. ATACOM passes ``b = -ψ - λ k`` (``k̇ ≤ -λ k``) and, for
-    every row, the batch row's largest weight ``max_m (D_m + δ²)^-1/2``. Without the hinge a
-    row still safe but close to its boundary weighs ``1 / D`` (``D = A(μ)²``), far less than a
-    violated row's ``1 / δ²``, and the bounded control may carry it across its boundary in one
-    step while it serves the violated rows; with it every row that would approach its boundary
-    faster than the barrier allows counts as much as the most critical row, and where not all
-    can be served the excess rates are shared by least squares. Solved by active sets: the rows
-    whose hinge is active at the last iterate join the least-squares problem, until an active
-    set repeats; the best iterate by the whole objective is returned.
+    ``rate_bounds`` ``b`` ``(B, N)`` and ``rate_weights`` ``w`` ``(B, N)`` (``N ≤ M``: the first
+    ``N`` rows, the inequality rows) turn those rows' terms into one-sided ones,
+    ``(w_m max(0, Hf_m u - b_m))²``: a barrier condition ``Hf_m u ≤ b_m`` kept as far as the box
+    allows, with the excess shared by least squares where not every row can be served (the
+    remaining rows, equality ones, keep their terms). ATACOM passes ``b = -ψ - λ k`` (the
+    condition ``k̇ ≤ -λ k``) and, for every row, the batch row's largest weight
+    ``max_m (D_m + δ²)^-1/2``. The pseudo-inverse's objective instead weighs a row that is safe
+    but close to its boundary by ``1 / D``, far less than a violated row's ``1 / δ²``, so its
+    bounded control carries such rows across their boundary while it serves the violated rows,
+    and it also spends the box on holding safe rows at ``k̇ = 0`` (at 653 over-limit states of
+    the HRI task it took 50 safe rows across their boundary in one step; this takes 11).
+    Solved by active sets: the rows whose hinge is active at the last iterate join the
+    least-squares problem, until an active set repeats; the best iterate by the whole objective
+    is returned.
 
     Solved on the CPU by bounded-variable least squares (SciPy), one batch row at a time."""
     from scipy.optimize import lsq_linear
 
     batch, _, controls = rows.shape
-    scale = damped_weights.rsqrt()
+    n = 0 if rate_bounds is None else rate_bounds.shape[1]
+    scale = damped_weights[:, n:].rsqrt()
     eye = torch.eye(controls, dtype=rows.dtype, device=rows.device).expand(batch, -1, -1)
-    lhs = torch.cat([eye, rows * scale.unsqueeze(-1)], dim=1).detach().double().cpu().numpy()
-    target = torch.cat([rhs.new_zeros(batch, controls), rhs * scale], dim=1).detach().double().cpu().numpy()
+    lhs = torch.cat([eye, rows[:, n:] * scale.unsqueeze(-1)], dim=1).detach().double().cpu().numpy()
+    target = torch.cat([rhs.new_zeros(batch, controls), rhs[:, n:] * scale], dim=1).detach().double().cpu().numpy()
     bound = limits.detach().double().cpu().numpy()
 
     def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -107,12 +112,11 @@ def bounded_particular(rows: torch.Tensor, damped_weights: torch.Tensor, rhs: to
 
     if rate_bounds is None:
         return torch.as_tensor(np.stack([solve(a, b) for a, b in zip(lhs, target)])).to(rhs)
-    n = rate_bounds.shape[1]
     hinge_rows = rows[:, :n].detach().double().cpu().numpy()
     hinge_bounds = rate_bounds.detach().double().cpu().numpy()
-    hinge_weight = rate_weights.detach().double().cpu().numpy()
+    hinge_weights = rate_weights.detach().double().cpu().numpy()
     solved = [_hinge_solve(solve, a, b, h, c, w)
-              for a, b, h, c, w in zip(lhs, target, hinge_rows, hinge_bounds, hinge_weight)]
+              for a, b, h, c, w in zip(lhs, target, hinge_rows, hinge_bounds, hinge_weights)]
     return torch.as_tensor(np.stack(solved)).to(rhs)
 
 
