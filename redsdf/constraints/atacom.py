@@ -33,6 +33,10 @@ from redsdf.constraints.tangent import TangentSystem, bounded_particular
 from redsdf.errors import RedsdfError
 
 
+#: the controls ATACOM can return where the safety terms alone exceed the control limits
+OVER_LIMIT_CONTROLS = ("barrier", "pseudo-inverse")
+
+
 @dataclass
 class ATACOMInfo:
     """Diagnostics of one batched ATACOM step (all in the input dtype).
@@ -90,9 +94,14 @@ class ATACOM(nn.Module):
         equality_eps: virtual slack gain of equality rows; equality constraints hold up to
             ``J_l G B_u = O(eps)`` per unit action (the contraction removes the rest).
         control_limits: ``(U,)`` or a float; ``|u_i| ≤ limit_i`` is met by scaling only the
-            tangent part; where the safety terms alone exceed the limits, by a bounded
-            least-squares solve instead (see :class:`ATACOMInfo`).
+            tangent part; where the safety terms alone exceed the limits, by the ``over_limit``
+            control instead (see :class:`ATACOMInfo`).
         zeta_gain: ``γ`` (1/s) of ``ζ(k) = γ k`` for second-order systems.
+        over_limit: the control where the safety terms alone exceed ``control_limits``:
+            ``"barrier"`` (default) keeps ``k̇ ≤ -λ k`` on every inequality row as far as the
+            limits allow; ``"pseudo-inverse"`` minimises the damped pseudo-inverse's own
+            objective over the limits (kept to compare; see
+            :func:`~redsdf.constraints.tangent.bounded_particular`).
         solve_dtype: dtype of the linear algebra (the output keeps the input dtype); float64
             by default because ``A(μ)`` spans many decades near the boundary. ``None``: input dtype.
         compile: run the step through ``torch.compile`` (inductor, static shapes). The first call
@@ -111,7 +120,8 @@ class ATACOM(nn.Module):
                  equality: Constraint | Sequence[Constraint] | None = None, contraction: float = 1.0,
                  slack: Slack | str | Sequence[Slack] = "exp", damping: float = 1e-3, equality_eps: float = 1e-6,
                  control_limits: float | Sequence[float] | torch.Tensor | None = None,
-                 zeta_gain: float = 1.0, solve_dtype: torch.dtype | None = torch.float64, compile: bool = False):
+                 zeta_gain: float = 1.0, over_limit: str = "barrier", solve_dtype: torch.dtype | None = torch.float64,
+                 compile: bool = False):
         super().__init__()
         if not isinstance(dynamics, ControlAffine):
             raise RedsdfError("dynamics must be a ControlAffine: build it with ControlAffine(f, G, ...) or a helper")
@@ -137,6 +147,9 @@ class ATACOM(nn.Module):
                 raise RedsdfError(f"{name} must be positive, got {value}")
         if not damping >= 0:
             raise RedsdfError(f"damping must be >= 0, got {damping}")
+        if over_limit not in OVER_LIMIT_CONTROLS:
+            raise RedsdfError(f"over_limit must be one of {', '.join(OVER_LIMIT_CONTROLS)}, got {over_limit!r}")
+        self.over_limit = over_limit
         self.slack = _slack(slack, constraints)
         self.contraction = float(contraction)
         self.damping = float(damping)
@@ -244,8 +257,8 @@ class ATACOM(nn.Module):
         over = fields[-1]
         if self.control_limits is not None and bool(over.any()):
             u = u.clone()
-            u[over] = bounded_particular(rows[over], damped_weights[over], rhs[over], self.control_limits,
-                                         rate_bounds[over], rate_weights[over]).to(u)
+            barrier = (rate_bounds[over], rate_weights[over]) if self.over_limit == "barrier" else (None, None)
+            u[over] = bounded_particular(rows[over], damped_weights[over], rhs[over], self.control_limits, *barrier).to(u)
         if not torch.isfinite(u).all():
             raise RedsdfError("ATACOM computed a non-finite control from a finite state: a constraint, its points_fn "
                               "or the dynamics returned NaN or inf; evaluate them at this state to find which")

@@ -105,6 +105,13 @@ class ArmReachEnv(gym.Env):
         """Extra observation entries of the scene (none here)."""
         return np.zeros(0)
 
+    def scene_snapshot(self) -> dict[str, Any]:
+        """The scene's own state for :meth:`restore` (none here)."""
+        return {}
+
+    def restore_scene(self, snapshot: dict[str, Any]) -> None:
+        """Put the scene back as :meth:`scene_snapshot` found it (nothing here)."""
+
     def observation_dim(self) -> int:
         """Length of the observation: q (7), TCP position (3), target (3), then the scene's entries."""
         return self.robot.num_joints + 6 + len(self.scene_observation())
@@ -147,6 +154,19 @@ class ArmReachEnv(gym.Env):
             result, tcp = self._check()
         self._distance = float(np.linalg.norm(tcp - self.target))
         return self._observation(tcp), {**result.as_info(), "distance_to_target": self._distance}
+
+    def snapshot(self) -> dict[str, Any]:
+        """This moment of the episode (the arm's configuration, the target, the scene) for
+        :meth:`restore`, e.g. to try several controls from the same state. The arrays are copies,
+        except the scene's read-only ones."""
+        return {"state": self.state.copy(), "target": self.target.copy(), "distance": self._distance,
+                "scene": self.scene_snapshot()}
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        """Go back to a :meth:`snapshot` of this environment (after a first :meth:`reset`)."""
+        self.state, self.target = snapshot["state"].copy(), snapshot["target"].copy()
+        self._distance = snapshot["distance"]
+        self.restore_scene(snapshot["scene"])
 
     def step(self, action: np.ndarray):
         u = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)

@@ -131,6 +131,13 @@ class HRIEnv(ArmReachEnv):
         seed = int(self.np_random.integers(2**31))
         self._set_motion(human_motion(self.motion, self.horizon + 1, seed=seed, fps=1.0 / self.dt, robot=self.human))
 
+    def scene_snapshot(self) -> dict:
+        """The episode's motion (kept, not copied: it is replaced, never changed in place) and time."""
+        return {"configs": self._configs, "poses": self._poses, "time": self._time}
+
+    def restore_scene(self, snapshot: dict) -> None:
+        self._configs, self._poses, self._time = snapshot["configs"], snapshot["poses"], snapshot["time"]
+
     def advance_scene(self) -> None:
         self._time += 1
 

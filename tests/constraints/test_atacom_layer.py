@@ -281,10 +281,10 @@ def test_control_limits_scale_only_the_tangent_part():
 
 
 def test_safety_terms_beyond_the_limits_get_the_best_bounded_control():
-    """Outside the disc with a tight limit on x: the bounded least-squares control beats
-    clipping the safety terms and shrinking them, by the pseudo-inverse's objective
-    ``|u|² + Σ (h u - r)² / (a² + δ²)``: it also uses all of y's room (clipping leaves y's part
-    as it was, shrinking cuts it too), and it moves back into the disc."""
+    """Outside the disc with a tight limit on x: the bounded control beats clipping the safety
+    terms and shrinking them by its objective, ``|u|² + w² Σ max(0, h u - b)²`` with the barrier
+    bounds ``b = -λ k`` and ``w`` the largest row weight: it also uses all of y's room (clipping
+    leaves y's part as it was, shrinking cuts it too), and it moves back into the disc."""
     atacom = ATACOM([disc(), JointLimits([-2.0, -2.0], [2.0, 2.0])], ControlAffine.single_integrator(2),
                     contraction=20.0, control_limits=[0.4, 1.0])
     s, a = torch.tensor([[1.05, 0.2]], dtype=D), torch.zeros(1, 2, dtype=D)
@@ -292,10 +292,11 @@ def test_safety_terms_beyond_the_limits_get_the_best_bounded_control():
     assert info.bounds_violated.all()
     j_u = atacom.jacobian_u(s)
     h, gain = j_u[0, :, :2], j_u[0, :, 2:].diagonal()
-    rhs = -atacom.contraction * info.violation[0]
+    bounds = -atacom.contraction * info.k[0]
+    weight2 = 1.0 / float((gain**2 + atacom.damping**2).min())
 
     def objective(v):
-        return float(v @ v + ((h @ v - rhs) ** 2 / (gain**2 + atacom.damping**2)).sum())
+        return float(v @ v + weight2 * ((h @ v - bounds).clamp(min=0.0) ** 2).sum())
 
     limits = atacom.control_limits.double()
     clipped = info.u_safe[0].clamp(-limits, limits)
@@ -304,6 +305,30 @@ def test_safety_terms_beyond_the_limits_get_the_best_bounded_control():
     assert objective(u[0]) < min(objective(clipped), objective(shrunk))
     assert torch.allclose(u[0], -limits)  # here the best is the corner
     assert float(2 * s[0] @ u[0]) < 0  # the disc's k = |s|² - 1 decreases
+
+
+def test_bounded_control_does_not_push_a_safe_row_across_its_boundary():
+    """A drift carries the state into a slanted wall faster than the limits can undo, and the
+    way out also leads towards a floor 1 cm away. The pseudo-inverse's own objective weighs the
+    floor's row by 1 / A(μ)² (little, at β = 30) against the wall's (much, at β = 5), so its
+    bounded control drives at the floor at 0.55 /s and crosses it within 0.02 s; the barrier
+    objective shares the excess rates instead and approaches the floor at 0.16 /s."""
+    wall = FunctionConstraint(lambda s: s[:, :1] + 0.5 * s[:, 1:] - 1.0, 1, 2)
+    floor = FunctionConstraint(lambda s: -s[:, 1:], 1, 2)
+    drift = ControlAffine(lambda s: torch.tensor([1.3, 0.0], dtype=s.dtype).expand_as(s), None, 2, 2)
+    atacom = ATACOM([wall, floor], drift, slack=[Slack("exp", beta=5.0), Slack("exp", beta=30.0)],
+                    contraction=10.0, control_limits=[1.0, 1.0])
+    s, a = torch.tensor([[0.985, 0.01]], dtype=D), torch.zeros(1, 2, dtype=D)
+    u, info = atacom.control(s, a)
+    assert info.bounds_violated.all() and (info.k < 0).all()  # both rows safe, 1 cm from their boundary
+    assert torch.allclose(u[0, 0], torch.tensor(-1.0, dtype=D))  # all of x's room goes into leaving the wall
+    floor_rate = -float(u[0, 1])
+    assert 0 < floor_rate < 0.2  # the floor's k = -0.01 stays negative for more than 0.05 s
+    wall_rate = 1.3 + float(u[0, 0] + 0.5 * u[0, 1])
+    assert wall_rate < 0.3  # the wall is approached more slowly than the drift alone would (1.3 /s)
+    pseudo_inverse = ATACOM([wall, floor], drift, slack=[Slack("exp", beta=5.0), Slack("exp", beta=30.0)],
+                            contraction=10.0, control_limits=[1.0, 1.0], over_limit="pseudo-inverse")
+    assert -float(pseudo_inverse(s, a)[0, 1]) * 0.02 > 0.01  # it crosses the floor within one 0.02 s step
 
 
 def test_second_order_double_integrator_stays_inside():
@@ -348,6 +373,8 @@ def test_bad_input_raises_clear_errors():
         ATACOM(disc(), ControlAffine.single_integrator(2), slack="cubic")
     with pytest.raises(RedsdfError, match="control_limits"):
         ATACOM(disc(), ControlAffine.single_integrator(2), control_limits=[1.0, 2.0, 3.0])
+    with pytest.raises(RedsdfError, match="over_limit must be one of barrier, pseudo-inverse"):
+        ATACOM(disc(), ControlAffine.single_integrator(2), control_limits=1.0, over_limit="clip")
     with pytest.raises(RedsdfError, match="identity"):
         ControlAffine(None, None, 3, 2)
     bad_g = ATACOM(disc(), ControlAffine(None, lambda s: torch.zeros(s.shape[0], 2, 3), 2, 2))

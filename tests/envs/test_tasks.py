@@ -53,6 +53,23 @@ def test_hri_exposes_the_human_as_external_state(analytic_kwargs):
     np.testing.assert_allclose(env.robot.velocity_limits.numpy(), env.action_space.high, rtol=1e-6)
 
 
+def test_hri_restores_a_snapshot_and_replays_the_same_step(analytic_kwargs):
+    env = gym.make("redsdf/HRI-v0", **analytic_kwargs["hri"]).unwrapped
+    env.reset(seed=2)
+    for _ in range(15):
+        env.step(np.full(7, 0.3, dtype=np.float32))
+    snapshot = env.snapshot()
+    action = np.linspace(-1.0, 1.0, 7).astype(np.float32)
+    first = env.step(action)
+    for _ in range(5):
+        env.step(np.zeros(7, dtype=np.float32))
+    env.reset(seed=3)  # a new target and a new human motion
+    env.restore(snapshot)
+    again = env.step(action)
+    np.testing.assert_array_equal(first[0], again[0])
+    assert first[1] == again[1] and first[4] == again[4]  # reward, and info with the exact audit
+
+
 def test_hri_look_ahead_puts_the_human_velocity_into_the_external_state(analytic_kwargs):
     env = gym.make("redsdf/HRI-v0", look_ahead=0.15, **analytic_kwargs["hri"]).unwrapped
     env.reset(seed=1)
