@@ -47,11 +47,12 @@ class ATACOMInfo:
     tangent part after scaling; ``scale`` ``(B,)``: the factor applied to the tangent part
     (1 without limits); ``bounds_violated`` ``(B,)``: the safety terms alone exceed the
     control limits, so the limits cannot be met without giving up some safety. ``u`` then has
-    no tangent part and is, within the limits, the smallest control that keeps the barrier
-    condition ``k̇ ≤ -λ k`` on every inequality row as far as the limits allow, the excess
-    shared by least squares, each row weighted as the most critical one (equality rows keep
-    the pseudo-inverse's terms; :func:`~redsdf.constraints.tangent.bounded_particular`);
-    ``u_safe`` keeps the unbounded safety terms.
+    no tangent part and is (``over_limit="barrier"``), within the limits, the smallest control
+    that keeps the barrier condition ``k̇ ≤ -λ k`` on every inequality row as far as the limits
+    allow, the excess shared by least squares, each row weighted as the most critical one
+    (equality rows keep the pseudo-inverse's terms;
+    :func:`~redsdf.constraints.tangent.bounded_particular`); ``u_safe`` keeps the unbounded
+    safety terms.
     """
 
     k: torch.Tensor
