@@ -5,7 +5,8 @@ A policy that drives the arm's tool centre point at each target as a trained age
 damped least-squares joint velocity towards it, plus Gaussian noise, as the agent's action)
 runs ``--steps`` steps per seed through :class:`~redsdf.constraints.ATACOMWrapper` with
 :func:`redsdf.envs.atacom_settings`. Every state where ATACOM's safety terms exceed the limits
-is kept (:meth:`~redsdf.envs.arm.ArmReachEnv.snapshot`). From each kept state, both
+is kept (:meth:`~redsdf.envs.arm.ArmReachEnv.snapshot`); ``--collect-with`` chooses which of
+the two controls drives this run, as each leads to different states. From each kept state, both
 ``over_limit`` controls of :class:`~redsdf.constraints.ATACOM` take one step: ``"barrier"``
 (the default: ``k̇ ≤ -λ k`` on every row as far as the limits allow) and ``"pseudo-inverse"``
 (the pseudo-inverse's own objective within the limits). Counted after the step: the steps
@@ -14,6 +15,7 @@ rows that were safe before the step and violated after it, the mean of the large
 where positive (m), and the exact audit's closest distance and margin violations.
 
     python benchmarks/over_limit_control.py                  # HRI, 2 seeds x 20000 steps, 1 thread
+    python benchmarks/over_limit_control.py --collect-with pseudo-inverse --output benchmarks/results/over_limit_control_pinv.json
     python benchmarks/over_limit_control.py --steps 2000 --seeds 1
 
 Prints one JSON document and writes ``benchmarks/results/over_limit_control.{json,png}``.
@@ -61,10 +63,11 @@ def reaching_action(env: ArmReachEnv, action_scale: float, rng: np.random.Genera
     return np.clip(velocity / action_scale + POLICY_NOISE * rng.standard_normal(len(velocity)), -1.0, 1.0)
 
 
-def collect(task: str, steps: int, seed: int, compile: bool) -> tuple[list[tuple[dict, np.ndarray]], dict]:
-    """Run the reaching policy under the default ATACOM; keep (snapshot, action) of every
-    over-limit step, and count the run's own contacts, margin violations and over-limit steps."""
-    env = ATACOMWrapper(gym.make(TASKS[task][0]), **atacom_settings(task, compile))
+def collect(task: str, steps: int, seed: int, compile: bool, over_limit: str) -> tuple[list[tuple[dict, np.ndarray]], dict]:
+    """Run the reaching policy under ATACOM with the ``over_limit`` control; keep (snapshot,
+    action) of every over-limit step, and count the run's own contacts, margin violations and
+    over-limit steps."""
+    env = ATACOMWrapper(gym.make(TASKS[task][0]), over_limit=over_limit, **atacom_settings(task, compile))
     base = env.unwrapped
     if not isinstance(base, ArmReachEnv):
         raise RedsdfError(f"task {task!r} is not an arm task: choose table, shelf or hri")
@@ -150,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--compile", action="store_true", help="torch.compile the collecting run's ATACOM")
+    parser.add_argument("--collect-with", choices=OVER_LIMIT_CONTROLS, default="barrier",
+                        help="the over-limit control of the collecting run (default barrier)")
     parser.add_argument("--output", default=str(RESULTS / "over_limit_control.json"))
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -159,14 +164,14 @@ def main(argv: list[str] | None = None) -> int:
         started = time.perf_counter()
         kept, runs = [], []
         for seed in range(args.seeds):
-            states, counts = collect(args.task, args.steps, seed, args.compile)
+            states, counts = collect(args.task, args.steps, seed, args.compile, args.collect_with)
             kept += states
             runs.append({"seed": seed, **counts})
         result = compare(args.task, kept)
     except RedsdfError as err:
         print(f"over_limit_control: error: {err}", file=sys.stderr)
         return 2
-    doc = {"task": args.task, "threads": args.threads, "policy": {"gain_per_s": POLICY_GAIN, "noise_std": POLICY_NOISE},
+    doc = {"task": args.task, "threads": args.threads, "collected_with": args.collect_with, "policy": {"gain_per_s": POLICY_GAIN, "noise_std": POLICY_NOISE},
            "collecting_runs": runs, "kept_states": len(kept), **result, "wall_s": time.perf_counter() - started}
     output = Path(args.output)
     with atomic_path(output) as tmp:

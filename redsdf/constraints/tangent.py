@@ -90,8 +90,9 @@ def bounded_particular(rows: torch.Tensor, damped_weights: torch.Tensor, rhs: to
     ``max_m (D_m + δ²)^-1/2``. The pseudo-inverse's objective instead weighs a row that is safe
     but close to its boundary by ``1 / D``, far less than a violated row's ``1 / δ²``, so its
     bounded control carries such rows across their boundary while it serves the violated rows,
-    and it also spends the box on holding safe rows at ``k̇ = 0`` (at 653 over-limit states of
-    the HRI task it took 50 safe rows across their boundary in one step; this takes 11).
+    and it also spends the box on holding safe rows at ``k̇ = 0``. From the 931 over-limit
+    states of a reaching policy on HRI it took 70 safe rows across their boundary in one step,
+    this 18 (``benchmarks/over_limit_control.py --collect-with pseudo-inverse``).
     Solved by active sets: the rows whose hinge is active at the last iterate join the
     least-squares problem, until an active set repeats; the best iterate by the whole objective
     is returned.
