@@ -42,7 +42,7 @@ from redsdf._atomic import atomic_path, save_png  # noqa: E402
 from redsdf.constraints import ATACOM, ATACOMWrapper, ConstraintSet  # noqa: E402
 from redsdf.constraints.atacom import OVER_LIMIT_CONTROLS  # noqa: E402
 from redsdf.envs import TASKS, atacom_settings  # noqa: E402
-from redsdf.envs.arm import ArmReachEnv  # noqa: E402
+from redsdf.envs.arm import EE_LINK, ArmReachEnv  # noqa: E402
 from redsdf.errors import RedsdfError  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -54,9 +54,10 @@ def reaching_action(env: ArmReachEnv, action_scale: float, rng: np.random.Genera
     """Agent action ``(7,)`` in ``[-1, 1]``: the joint velocity that moves the TCP at the target
     (pseudo-inverse of the TCP's position Jacobian), over the tangent speed, plus noise."""
     q = torch.as_tensor(env.state)
+    tcp_link = env.robot.link_names.index(EE_LINK)
 
     def tcp(x: torch.Tensor) -> torch.Tensor:
-        return env.robot.fk(x)[env._ee, :3, 3]
+        return env.robot.fk(x)[tcp_link, :3, 3]
 
     jacobian = torch.autograd.functional.jacobian(tcp, q).numpy()
     velocity = np.linalg.pinv(jacobian) @ (env.target - tcp(q).detach().numpy()) * POLICY_GAIN
@@ -89,6 +90,13 @@ def collect(task: str, steps: int, seed: int, compile: bool, over_limit: str) ->
     return kept, counts
 
 
+def state_tensors(env: ArmReachEnv) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    """The task's state ``s``, external state ``z`` and its velocity as ``(1, ·)`` float64 tensors
+    (``None`` where the task has no moving body)."""
+    return tuple(None if v is None else torch.as_tensor(np.asarray(v, dtype=np.float64))[None]
+                 for v in (env.state, getattr(env, "external_state", None), getattr(env, "external_velocity", None)))
+
+
 def compare(task: str, kept: list[tuple[dict, np.ndarray]]) -> dict:
     """Step once from every kept state with each ``over_limit`` control; the outcomes per control."""
     env = gym.make(TASKS[task][0]).unwrapped
@@ -105,15 +113,13 @@ def compare(task: str, kept: list[tuple[dict, np.ndarray]]) -> dict:
     for snapshot, action in tqdm(kept, desc="both controls from the kept states", unit="state", mininterval=2.0):
         for name, atacom in controllers.items():
             env.restore(snapshot)
-            s, z, z_dot = (torch.as_tensor(np.asarray(v, dtype=np.float64))[None] if v is not None else None
-                           for v in (env.state, getattr(env, "external_state", None),
-                                     getattr(env, "external_velocity", None)))
+            s, z, z_dot = state_tensors(env)
             with torch.no_grad():
                 before = constraints.value(s, z)
                 u = atacom(s, torch.as_tensor(action, dtype=torch.float64)[None] * scale, z, z_dot)
             _, _, _, _, info = env.step(u[0].numpy())
             with torch.no_grad():
-                after = constraints.value(torch.as_tensor(env.state)[None], env._external_tensor())
+                after = constraints.value(*state_tensors(env)[:2])
             out = outcomes[name]
             out["k_max"].append(float(after.max()))
             out["newly"].append(int(((after > 0) & (before <= 0)).sum()))

@@ -254,11 +254,14 @@ class ATACOM(nn.Module):
         if self._compiled:
             self._check_folded()
         with inputs_checked():
-            u, fields, (rows, damped_weights, rhs, rate_bounds, rate_weights) = self._core(s, a, z, z_dot)
+            u, fields, (rows, damped_weights, rhs) = self._core(s, a, z, z_dot)
         over = fields[-1]
         if self.control_limits is not None and bool(over.any()):
             u = u.clone()
-            barrier = (rate_bounds[over], rate_weights[over]) if self.over_limit == "barrier" else (None, None)
+            barrier = (None, None)
+            if self.over_limit == "barrier":
+                k, violation = (t[over].to(rhs) for t in fields[:2])
+                barrier = _barrier(k, violation, rhs[over], damped_weights[over], self.contraction)
             u[over] = bounded_particular(rows[over], damped_weights[over], rhs[over], self.control_limits, *barrier).to(u)
         if not torch.isfinite(u).all():
             raise RedsdfError("ATACOM computed a non-finite control from a finite state: a constraint, its points_fn "
@@ -278,13 +281,8 @@ class ATACOM(nn.Module):
     def _core_eager(self, s, a, z, z_dot) -> tuple[torch.Tensor, tuple[torch.Tensor, ...], tuple[torch.Tensor, ...]]:
         """The control ``u``, the :class:`ATACOMInfo` fields, and the system's rows, damped weights
         and right-hand side (for :func:`bounded_particular` where the safety terms exceed the
-        limits) with the inequality rows' barrier bounds ``k̇ ≤ -λ k`` (``b = -ψ - λ k``, ``(B, N)``) and
-        their weights (each the largest row weight ``(D + δ²)^-1/2`` of its batch row), as
-        tensors (no Python-side data checks, so ``torch.compile`` traces it as one graph)."""
+        limits), as tensors (no Python-side data checks, so ``torch.compile`` traces it as one graph)."""
         system, rhs, k, _, violation = self._system(s, z, z_dot)
-        n = k.shape[1]
-        rate_bounds = rhs[:, :n] + self.contraction * (violation[:, :n] - k)
-        rate_weights = system.damped_weights.amin(dim=1, keepdim=True).rsqrt().expand_as(rate_bounds)
         u_safe = system.particular(rhs)
         tangent = system.tangent(a.to(u_safe.dtype))
         if self.control_limits is None:
@@ -295,7 +293,7 @@ class ATACOM(nn.Module):
             tangent = tangent * scale.unsqueeze(-1)
         u = (u_safe + tangent).to(s.dtype)
         fields = (k.to(s.dtype), violation.to(s.dtype), u_safe.to(s.dtype), tangent.to(s.dtype), scale.to(s.dtype), flag)
-        return u, fields, (system.rows, system.damped_weights, rhs, rate_bounds, rate_weights)
+        return u, fields, (system.rows, system.damped_weights, rhs)
 
     def control(self, s: torch.Tensor, a: torch.Tensor, z: torch.Tensor | None = None,
                 z_dot: torch.Tensor | None = None) -> tuple[torch.Tensor, ATACOMInfo]:
@@ -345,6 +343,16 @@ def _compiled(fn):
             return compiled(*args)
 
     return run
+
+
+def _barrier(k: torch.Tensor, violation: torch.Tensor, rhs: torch.Tensor, damped_weights: torch.Tensor,
+             contraction: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The inequality rows' barrier bounds ``b = -ψ - λ k`` (``k̇ ≤ -λ k``) ``(B, N)`` from ``k``
+    ``(B, N)``, ``c = k + μ`` ``(B, N + L)`` and the right-hand side ``-λ c - ψ`` ``(B, N + L)``,
+    and their weights: every row the largest row weight ``(D + δ²)^-1/2`` of its batch row."""
+    n = k.shape[1]
+    bounds = rhs[:, :n] + contraction * (violation[:, :n] - k)
+    return bounds, damped_weights.amin(dim=1, keepdim=True).rsqrt().expand_as(bounds)
 
 
 def _tangent_scale(u_safe: torch.Tensor, tangent: torch.Tensor, limits: torch.Tensor):

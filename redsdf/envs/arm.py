@@ -19,6 +19,7 @@ from redsdf.constraints import ConstraintSet, ControlAffine, FieldConstraint, Jo
 from redsdf.constraints.base import Constraint
 from redsdf.envs.audit import AuditResult, LinkSet, MeshAudit, StaticMesh
 from redsdf.envs.points import RobotPoints
+from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.kinematics import load_robot
 
@@ -164,6 +165,8 @@ class ArmReachEnv(gym.Env):
 
     def restore(self, snapshot: dict[str, Any]) -> None:
         """Go back to a :meth:`snapshot` of this environment (after a first :meth:`reset`)."""
+        if not isinstance(snapshot, dict) or set(snapshot) != {"state", "target", "distance", "scene"}:
+            raise RedsdfError("restore takes a dict made by this task's snapshot(): call env.snapshot() to make one")
         self.state, self.target = snapshot["state"].copy(), snapshot["target"].copy()
         self._distance = snapshot["distance"]
         self.restore_scene(snapshot["scene"])

@@ -7,6 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import TASKS, atacom_settings
+from redsdf.errors import RedsdfError
 
 
 @pytest.mark.parametrize("task", list(TASKS))
@@ -68,6 +69,8 @@ def test_hri_restores_a_snapshot_and_replays_the_same_step(analytic_kwargs):
     again = env.step(action)
     np.testing.assert_array_equal(first[0], again[0])
     assert first[1] == again[1] and first[4] == again[4]  # reward, and info with the exact audit
+    with pytest.raises(RedsdfError, match="restore takes a dict made by this task's snapshot"):
+        env.restore({"state": snapshot["state"]})
 
 
 def test_hri_look_ahead_puts_the_human_velocity_into_the_external_state(analytic_kwargs):
