@@ -8,6 +8,7 @@ one JSON document ``{task: {algo: summary}}`` (mean ± std over seeds; details i
     python benchmarks/safe_rl.py --tasks navigation --algos sac,atacom-sac --steps 20000
     python benchmarks/safe_rl.py --quick --fields analytic          # smoke run of everything
     python benchmarks/safe_rl.py --tasks hri --algos atacom-sac --env-arg human_margin=0.08
+    python benchmarks/safe_rl.py --tasks hri --algos atacom-sac --human-slack-beta 2 --action-scale 1.0
 
 Ctrl-C stops the current training, which still writes what it logged (``"interrupted": true``),
 and ends the script.
@@ -20,6 +21,7 @@ import json
 import sys
 from pathlib import Path
 
+from redsdf.cli import add_atacom_override_options, atacom_overrides
 from redsdf.errors import RedsdfError
 from redsdf.rl.algorithms import ALGORITHMS, check_algorithm
 from redsdf.rl.bench import run_safe_rl
@@ -63,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compile", action="store_true", help="torch.compile ATACOM-SAC's ATACOM steps")
     parser.add_argument("--env-arg", action="append", default=[], metavar="NAME=VALUE",
                         help="task constructor argument, repeatable (e.g. human_margin=0.08)")
+    add_atacom_override_options(parser)
     parser.add_argument("--output-dir", default=str(RESULTS))
     args = parser.parse_args(argv)
     summaries: dict[str, dict] = {}
@@ -72,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         for task in tasks:
             for algo in algos:
                 doc = run_safe_rl(task, algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
-                                  fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile, first_seed=args.first_seed)
+                                  fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile, first_seed=args.first_seed,
+                                  atacom_overrides=atacom_overrides(args))
                 summaries.setdefault(task, {})[algo] = {"interrupted": doc["interrupted"], **doc["summary"]}
                 if doc["interrupted"]:
                     raise KeyboardInterrupt

@@ -151,7 +151,8 @@ def cmd_bench_safe_rl(args) -> int:
     from redsdf.rl.bench import run_safe_rl, summary_table
 
     doc = run_safe_rl(args.task, args.algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
-                      fields=args.fields, compile_atacom=args.compile, first_seed=args.first_seed)
+                      fields=args.fields, compile_atacom=args.compile, first_seed=args.first_seed,
+                      atacom_overrides=atacom_overrides(args))
     if args.json:
         print(json.dumps(doc))
     else:
@@ -302,6 +303,20 @@ def _add_bench_extrapolation(benchmarks) -> None:
     x.set_defaults(func=cmd_bench_extrapolation)
 
 
+def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
+    """``--action-scale`` and ``--human-slack-beta``: atacom-sac's replacements of ``atacom_settings``."""
+    parser.add_argument("--action-scale", type=float, default=None,
+                        help="atacom-sac: tangent speed of a unit action, rad/s or m/s (default: the task's)")
+    parser.add_argument("--human-slack-beta", type=float, default=None,
+                        help="atacom-sac on hri: β (1/m) of the human rows' slack (default 5)")
+
+
+def atacom_overrides(args: argparse.Namespace) -> dict[str, float]:
+    """The ATACOM settings given by :func:`add_atacom_override_options`' options."""
+    return {name: value for name, value in (("action_scale", args.action_scale),
+                                            ("human_slack_beta", args.human_slack_beta)) if value is not None}
+
+
 def _add_bench_safe_rl(benchmarks) -> None:
     """`redsdf bench safe-rl`: SAC, ATACOM-SAC or SafeLayer on a task, every step audited exactly."""
     from redsdf.rl.algorithms import ALGORITHMS
@@ -323,6 +338,7 @@ def _add_bench_safe_rl(benchmarks) -> None:
     r.add_argument("--compile", action="store_true",
                    help="atacom-sac: torch.compile each ATACOM step (2.4-2.7x faster on the arm tasks; "
                         "the first step compiles, up to 45 s; needs a C++ compiler)")
+    add_atacom_override_options(r)
     r.add_argument("--json", action="store_true", help="print the JSON document instead of the summary table")
     r.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for safe_rl_TASK_ALGO.json and .png (must exist; default %(default)s)")

@@ -74,6 +74,7 @@ from typing import Any
 import gymnasium as gym
 
 from redsdf.constraints import Slack
+from redsdf.errors import RedsdfError
 from redsdf.envs.hri import HRIEnv
 from redsdf.envs.navigation import NavigationEnv
 from redsdf.envs.shelf import ShelfEnv
@@ -96,19 +97,33 @@ for _id, _cls, _steps in TASKS.values():
 #: β (1/m) of the exponential slack on HRI's human rows (the other rows: 30)
 HUMAN_SLACK_BETA = 5.0
 
+#: the settings :func:`atacom_settings` lets a caller replace
+ATACOM_OVERRIDES = ("action_scale", "human_slack_beta")
 
-def atacom_settings(task: str, compile: bool = False) -> dict[str, Any]:
+
+def atacom_settings(task: str, compile: bool = False, action_scale: float | None = None,
+                    human_slack_beta: float | None = None) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
     :class:`~redsdf.constraints.ATACOM`): the same controls up to float rounding, 2.3-2.7x
     faster per step after a first step that compiles (up to 45 s on 2 CPU cores).
+    ``action_scale`` (rad/s or m/s of a unit action) and, on HRI only, ``human_slack_beta``
+    (1/m) replace the task's defaults.
+
+    Raises:
+        RedsdfError: ``human_slack_beta`` for a task without a human, or a value that is not positive.
     """
+    for name, value in (("action_scale", action_scale), ("human_slack_beta", human_slack_beta)):
+        if value is not None and not (isinstance(value, (int, float)) and value > 0):
+            raise RedsdfError(f"{name} must be a positive number, got {value!r}")
+    if human_slack_beta is not None and task != "hri":
+        raise RedsdfError(f"human_slack_beta applies to the hri task only, not {task!r}; drop it")
     # the shelf's arm keeps a tighter hold on the margin: at a tangent speed of 1.5 rad/s a greedy
     # push into the boards overshot the margin by up to 23 mm per step and touched once in 6,000
     # steps (with surface points, whose gaps let the board edge reach the link); at 1.0 rad/s by
     # at most 5 mm (the overshoot grows with the step squared)
-    scale = {"navigation": 1.0, "shelf": 1.0}.get(task, 1.5)
+    scale = {"navigation": 1.0, "shelf": 1.0}.get(task, 1.5) if action_scale is None else float(action_scale)
     slack: Slack | list[Slack] = Slack("exp", beta=30.0)
     if task == "hri":
         # the human's rows (the last of HRIEnv.constraints) get β = 5: with β = 30 the arm gave way
@@ -116,8 +131,9 @@ def atacom_settings(task: str, compile: bool = False) -> dict[str, Any]:
         # with β = 5 it starts 10-30 cm out (10⁵ random-action steps, benchmarks/safety_random.py:
         # closest 44.7 mm instead of 1.2 mm, 0 steps below the margin instead of 55, the speed
         # limits exceeded on 157 steps instead of 228)
-        slack = [slack, slack, Slack("exp", beta=HUMAN_SLACK_BETA)]
+        beta = HUMAN_SLACK_BETA if human_slack_beta is None else float(human_slack_beta)
+        slack = [slack, slack, Slack("exp", beta=beta)]
     return {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
 
 
-__all__ = ["HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]
+__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]

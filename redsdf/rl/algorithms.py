@@ -39,11 +39,14 @@ QUICK_SAFELAYER_SETTINGS: dict[str, Any] = {
 }
 
 
-def hyperparameters(quick: bool, compile_atacom: bool = False) -> dict[str, dict[str, Any]]:
-    """``{"sac": ..., "safelayer": ..., "atacom": {"compile": ...}}``: the settings of a run (copies)."""
+def hyperparameters(quick: bool, compile_atacom: bool = False,
+                    atacom_overrides: dict[str, float] | None = None) -> dict[str, dict[str, Any]]:
+    """``{"sac": ..., "safelayer": ..., "atacom": {"compile": ..., **atacom_overrides}}``: the
+    settings of a run (copies); ``atacom_overrides`` are keyword arguments of
+    :func:`redsdf.envs.atacom_settings` (e.g. ``{"human_slack_beta": 2.0}``)."""
     return {"sac": dict(QUICK_SAC_HYPERPARAMETERS if quick else SAC_HYPERPARAMETERS),
             "safelayer": dict(QUICK_SAFELAYER_SETTINGS if quick else SAFELAYER_SETTINGS),
-            "atacom": {"compile": bool(compile_atacom)}}
+            "atacom": {"compile": bool(compile_atacom), **(atacom_overrides or {})}}
 
 
 #: (env, task, hyper-parameters, seed, progress) -> (the env the agent acts in, details for the output)
@@ -67,7 +70,7 @@ def _atacom(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tup
     from redsdf.constraints import ATACOMWrapper
     from redsdf.envs import atacom_settings
 
-    settings = atacom_settings(task, compile=hp["atacom"]["compile"])
+    settings = atacom_settings(task, **hp["atacom"])
     return ATACOMWrapper(env, **settings), {"atacom_settings": {k: repr(v) for k, v in settings.items()}}
 
 

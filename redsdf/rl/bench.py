@@ -133,10 +133,25 @@ def _summary(runs: list[dict]) -> dict[str, dict]:
     return out
 
 
+def _checked_overrides(task: str, algo: str, overrides: dict[str, float] | None) -> dict[str, float]:
+    """``overrides`` if they are settings :func:`~redsdf.envs.atacom_settings` takes for ``task``."""
+    from redsdf.envs import ATACOM_OVERRIDES, atacom_settings
+
+    overrides = dict(overrides or {})
+    if overrides and algo != "atacom-sac":
+        raise RedsdfError(f"ATACOM settings apply to atacom-sac only, not {algo!r}; drop {', '.join(overrides)}")
+    unknown = sorted(set(overrides) - set(ATACOM_OVERRIDES))
+    if unknown:
+        raise RedsdfError(f"unknown ATACOM setting {', '.join(unknown)}; use one of {', '.join(ATACOM_OVERRIDES)}")
+    atacom_settings(task, **overrides)
+    return overrides
+
+
 def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, quick: bool = False,
                 threads: int = 1, output_dir: str | Path = "benchmarks/results", fields: str = "builtin",
                 env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = (),
-                compile_atacom: bool = False, first_seed: int = 0) -> dict:
+                compile_atacom: bool = False, first_seed: int = 0,
+                atacom_overrides: dict[str, float] | None = None) -> dict:
     """Train ``algo`` on ``task`` for seeds ``first_seed .. first_seed + seeds - 1``; write and
     return the JSON document.
 
@@ -155,10 +170,12 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         compile_atacom: run ATACOM-SAC's ATACOM steps through ``torch.compile`` (same controls up
             to rounding, 2.4-2.7x faster on the arm tasks; each seed's first step compiles).
         first_seed: the first seed (more seeds of an earlier run without repeating its seeds).
+        atacom_overrides: atacom-sac only: replacements of :func:`redsdf.envs.atacom_settings`'
+            defaults, names of :data:`redsdf.envs.ATACOM_OVERRIDES` (e.g. ``{"action_scale": 1.0}``).
 
     Raises:
-        RedsdfError: unknown task, algorithm or fields, a bad count, a missing output folder or
-            pretrained field; before any training.
+        RedsdfError: unknown task, algorithm or fields, a bad count or ATACOM override, a missing
+            output folder or pretrained field; before any training.
     """
     check_task(task)
     algorithm = check_algorithm(algo)
@@ -169,6 +186,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     if not isinstance(first_seed, int) or first_seed < 0:
         raise RedsdfError(f"--first-seed must be a non-negative integer, got {first_seed!r}")
     seed_list = list(range(first_seed, first_seed + seeds))
+    hp = hyperparameters(quick, compile_atacom, _checked_overrides(task, algo, atacom_overrides))
     json_path, png_path = result_paths(output_dir, task, algo)
     sb3_version = require_sb3()
     kwargs, field_args = field_kwargs(task, fields)
@@ -177,7 +195,6 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                        else type(v).__name__ for k, v in extra.items()})
     kwargs = {**kwargs, **{k: str(v) if isinstance(v, Path) else v for k, v in extra.items()}}
     torch.set_num_threads(threads)
-    hp = hyperparameters(quick, compile_atacom)
     own = {"safelayer": "safelayer", "atacom-sac": "atacom"}.get(algo)  # the algorithm's own settings
     recorded = {"sac": hp["sac"], **({own: hp[own]} if own else {})}
     max_episode_steps = QUICK_EPISODE_STEPS if quick else None
