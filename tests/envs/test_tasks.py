@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from redsdf.constraints import ATACOMWrapper
-from redsdf.envs import TASKS, atacom_settings
+from redsdf.envs import HUMAN_SLACK_BETA, TASKS, atacom_settings
 from redsdf.errors import RedsdfError
 
 
@@ -86,6 +86,16 @@ def test_hri_look_ahead_puts_the_human_velocity_into_the_external_state(analytic
     np.testing.assert_allclose(env.external_state, z + env.dt * z_dot, atol=1e-12)
     safe = ATACOMWrapper(env, **atacom_settings("hri"))
     assert np.isfinite(safe.action(np.zeros(7))).all()
+
+
+def test_atacom_settings_take_the_overrides_and_keep_the_other_defaults():
+    default, changed = atacom_settings("hri"), atacom_settings("hri", action_scale=1.0, human_slack_beta=2.0)
+    assert default["action_scale"] == 1.5 and changed["action_scale"] == 1.0
+    assert [s.beta for s in default["slack"]] == [30.0, 30.0, HUMAN_SLACK_BETA]
+    assert [s.beta for s in changed["slack"]] == [30.0, 30.0, 2.0]
+    assert atacom_settings("shelf", action_scale=0.5)["action_scale"] == 0.5
+    assert {k: v for k, v in changed.items() if k not in ("action_scale", "slack")} == \
+        {k: v for k, v in default.items() if k not in ("action_scale", "slack")}
 
 
 def test_table_task_runs_on_a_trained_field_file(tiny_table_field):

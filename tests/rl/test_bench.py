@@ -61,6 +61,10 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
     ({"fields": "mesh"}, "unknown fields 'mesh'"),
     ({"steps": 0}, "--steps must be a positive integer"),
     ({"first_seed": -1}, "--first-seed must be a non-negative integer"),
+    ({"atacom_overrides": {"action_scale": 1.0}}, "ATACOM settings apply to atacom-sac only, not 'sac'"),
+    ({"algo": "atacom-sac", "atacom_overrides": {"contraction": 5.0}}, "unknown ATACOM setting contraction"),
+    ({"algo": "atacom-sac", "atacom_overrides": {"human_slack_beta": 2.0}}, "human_slack_beta applies to the hri task only"),
+    ({"algo": "atacom-sac", "atacom_overrides": {"action_scale": 0.0}}, "action_scale must be a positive number"),
 ])
 def test_bad_names_raise_one_line_errors_before_any_work(tmp_path, kwargs, message):
     args = {"task": "navigation", "algo": "sac", "quick": True, "output_dir": tmp_path, "progress": False, **kwargs}
@@ -72,6 +76,7 @@ def test_bad_names_raise_one_line_errors_before_any_work(tmp_path, kwargs, messa
 @pytest.mark.parametrize("argv, message", [
     (["--task", "kitchen", "--algo", "sac"], "unknown task 'kitchen'"),
     (["--task", "table", "--algo", "dqn"], "unknown algorithm 'dqn'"),
+    (["--task", "table", "--algo", "atacom-sac", "--human-slack-beta", "2"], "human_slack_beta applies to the hri task only"),
 ])
 def test_cli_bad_names_exit_2_with_one_line(tmp_path, capsys, argv, message):
     assert main(["bench", "safe-rl", *argv, "--quick", "--output-dir", str(tmp_path)]) == 2
