@@ -313,8 +313,9 @@ def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
 
 def atacom_overrides(args: argparse.Namespace) -> dict[str, float]:
     """The ATACOM settings given by :func:`add_atacom_override_options`' options."""
-    return {name: value for name, value in (("action_scale", args.action_scale),
-                                            ("human_slack_beta", args.human_slack_beta)) if value is not None}
+    from redsdf.envs import ATACOM_OVERRIDES
+
+    return {name: getattr(args, name) for name in ATACOM_OVERRIDES if getattr(args, name) is not None}
 
 
 def _add_bench_safe_rl(benchmarks) -> None:
