@@ -51,7 +51,8 @@ class HRIEnv(ArmReachEnv):
         human_margin: distance (m) the arm keeps from the human. With the arm's covering spheres
             (the default) 5 cm, under ``atacom_settings("hri")`` (the human rows' slack at
             β = 5): 10⁵ random-action steps had no contact and none below the 4 cm audit margin
-            (closest 44.7 mm), and ATACOM-SAC training had no contact in 8 seeds of 3·10⁴ steps.
+            (closest 44.7 mm), and ATACOM-SAC training had no contact in 8 seeds of 3·10⁴ steps
+            (1 in 8 with the barrier over-limit control that came after, a descending hand).
             With one slack (β = 30) for all rows the arm gave way to a hand too late: closest
             0.6 mm in 10⁵ random steps, and a contact in 2 of 3 training seeds, each a hand
             closing at about 1.6 m/s while ATACOM's safety terms exceeded the joint speed
