@@ -304,14 +304,17 @@ def _add_bench_extrapolation(benchmarks) -> None:
 
 
 def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
-    """``--action-scale`` and ``--human-slack-beta``: atacom-sac's replacements of ``atacom_settings``."""
+    """``--action-scale``, ``--human-slack-beta`` and ``--shield``: atacom-sac's replacements of ``atacom_settings``."""
     parser.add_argument("--action-scale", type=float, default=None,
                         help="atacom-sac: tangent speed of a unit action, rad/s or m/s (default: the task's)")
     parser.add_argument("--human-slack-beta", type=float, default=None,
                         help="atacom-sac on hri: β (1/m) of the human rows' slack (default: HUMAN_SLACK_BETA, atacom_settings('hri')'s)")
+    parser.add_argument("--shield", action="store_true", default=None,
+                        help="atacom-sac on hri: a backup shield that checks each control against the human's "
+                             "predicted motion (constant velocity, 0.6 s) and steps aside in time")
 
 
-def atacom_overrides(args: argparse.Namespace) -> dict[str, float]:
+def atacom_overrides(args: argparse.Namespace) -> dict[str, float | bool]:
     """The ATACOM settings given by :func:`add_atacom_override_options`' options."""
     from redsdf.envs import ATACOM_OVERRIDES
 

@@ -102,6 +102,12 @@ class Constraint(nn.Module):
         """Constraint values ``(B, N)`` at states ``s`` ``(B, S)``; no input checks."""
         raise NotImplementedError
 
+    def screened_value(self, s: torch.Tensor, z: torch.Tensor | None = None, cutoff: float = 0.2) -> torch.Tensor:
+        """:meth:`value` for clearance checks: field constraints may screen points farther than
+        ``cutoff`` (m) from their objects with the fields' far-field bounds
+        (:meth:`~redsdf.fields.DistanceField.screened_distance`); exact by default."""
+        return self.value(s, z)
+
     def check_input(self, s: torch.Tensor, z: torch.Tensor | None) -> None:
         """Raise :class:`RedsdfError` on a wrong shape, NaN, or a missing / unexpected ``z``."""
         check_state(s, self.state_dim)

@@ -185,18 +185,22 @@ class FieldConstraint(Constraint):
             )
         return x
 
-    def _distances(self, x: torch.Tensor, grad: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Distances ``(F, B, G, P)`` and, if ``grad``, gradients ``(F, B, G, P, 3)``."""
+    def _distances(self, x: torch.Tensor, grad: bool,
+                   cutoff: float | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Distances ``(F, B, G, P)`` (screened beyond ``cutoff``, if given, without ``grad``) and,
+        if ``grad``, gradients ``(F, B, G, P, 3)``."""
         if self.distinct is None:
-            return self._field_distances(x, grad)
-        d, g = self._field_distances(self.distinct.gather(x), grad)
+            return self._field_distances(x, grad, cutoff)
+        d, g = self._field_distances(self.distinct.gather(x), grad, cutoff)
         return self.distinct.to_slots(d, 2), None if g is None else self.distinct.to_slots(g, 2)
 
-    def _field_distances(self, x: torch.Tensor, grad: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def _field_distances(self, x: torch.Tensor, grad: bool,
+                         cutoff: float | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Distances ``(F, ...)`` of every field at points ``x`` ``(..., 3)`` and, if ``grad``, gradients ``(F, ..., 3)``."""
         check_points(x)
         if not grad:
-            return torch.stack([f.distance(x) for f in self.fields]), None
+            return torch.stack([f.distance(x) if cutoff is None else f.screened_distance(x, cutoff=cutoff)
+                                for f in self.fields]), None
         d = [None] * len(self.fields)
         g = [None] * len(self.fields)
         if self._joint:
@@ -228,6 +232,10 @@ class FieldConstraint(Constraint):
 
     def value(self, s, z=None):
         d, _ = self._distances(self._points(s, z), grad=False)
+        return self._rows(self._reduce(d)[0])
+
+    def screened_value(self, s, z=None, cutoff=0.2):
+        d, _ = self._distances(self._points(s, z), grad=False, cutoff=cutoff)
         return self._rows(self._reduce(d)[0])
 
     def _points_and_jacobians(self, s, z, with_z):

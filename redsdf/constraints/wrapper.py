@@ -12,7 +12,9 @@ The wrapped environment (its ``unwrapped``) exposes:
 
 The agent's action space is ``Box(-1, 1, (U,))``; its action times ``action_scale`` is the
 tangent action ``a``. Symmetric finite bounds of the environment's action space become
-ATACOM's control limits, so only the tangent part is scaled to meet them.
+ATACOM's control limits, so only the tangent part is scaled to meet them. A
+:class:`~redsdf.constraints.shield.BackupShield` may check each control against the coming
+motion of a moving obstacle and replace it by a backup.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 import torch
 
 from redsdf.constraints.atacom import ATACOM
+from redsdf.constraints.shield import BackupShield
 from redsdf.errors import RedsdfError
 
 
@@ -32,7 +35,8 @@ class ATACOMWrapper(gym.ActionWrapper):
 
     ``step``'s info gains ``"atacom_bounds_violated"`` (bool: the safety terms alone exceed the
     control limits), ``"atacom_scale"`` (the factor on the tangent part) and
-    ``"atacom_max_violation"`` (largest ``k + μ``, 0 on the manifold).
+    ``"atacom_max_violation"`` (largest ``k + μ``, 0 on the manifold), and with a shield
+    ``"shield_backup"`` (bool: the shield sent its backup instead of ATACOM's control).
 
     Args:
         env: the environment, exposing the attributes listed in the module docstring.
@@ -40,10 +44,12 @@ class ATACOMWrapper(gym.ActionWrapper):
             constraints and dynamics with ``atacom_kwargs``.
         action_scale: tangent speed for an agent action of norm 1 (control units).
         dtype: torch dtype of the computation.
+        shield: a :class:`~redsdf.constraints.shield.BackupShield` over ATACOM's control (it
+            needs finite control limits), or ``None``.
     """
 
     def __init__(self, env: gym.Env, atacom: ATACOM | None = None, action_scale: float = 1.0,
-                 dtype: torch.dtype = torch.float64, **atacom_kwargs: Any):
+                 dtype: torch.dtype = torch.float64, shield: BackupShield | None = None, **atacom_kwargs: Any):
         super().__init__(env)
         base = env.unwrapped
         for name in ("state", "constraints", "dynamics"):
@@ -64,7 +70,11 @@ class ATACOMWrapper(gym.ActionWrapper):
                     raise RedsdfError("ATACOMWrapper needs symmetric control bounds: pass control_limits yourself")
                 atacom_kwargs["control_limits"] = torch.as_tensor(space.high, dtype=torch.float64)
             atacom = ATACOM(base.constraints, base.dynamics, **atacom_kwargs)
+        if shield is not None and not np.isfinite(space.high).all():
+            raise RedsdfError("a BackupShield samples its backups within the control limits: give the "
+                              "environment a finite action space")
         self.atacom = atacom
+        self.shield = shield
         self.action_scale = float(action_scale)
         self.dtype = dtype
         self.action_space = gym.spaces.Box(-1.0, 1.0, (atacom.action_dim,), dtype=np.float32)
@@ -89,7 +99,22 @@ class ATACOMWrapper(gym.ActionWrapper):
             "atacom_scale": float(info.scale[0]),
             "atacom_max_violation": float(info.violation.max()),
         }
-        return u[0].numpy().astype(self.env.action_space.dtype)
+        control = u[0]
+        if self.shield is not None:
+            control, self._last["shield_backup"] = self.shield(
+                self.env, control, torch.as_tensor(self.env.action_space.high, dtype=torch.float64))
+        return control.numpy().astype(self.env.action_space.dtype)
+
+    def reset(self, **kwargs):
+        """Reset the environment (and the shield's memory of the last external state)."""
+        if self.shield is not None:
+            self.shield.reset()
+        return self.env.reset(**kwargs)
+
+    @property
+    def diagnostics(self) -> dict[str, Any]:
+        """ATACOM's (and the shield's) diagnostics of the last :meth:`action`, as ``step`` adds them to ``info``."""
+        return dict(self._last)
 
     def step(self, action: np.ndarray):
         """Step the environment with the safe control; ATACOM's diagnostics go into ``info``."""

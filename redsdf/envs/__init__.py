@@ -13,7 +13,8 @@ of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf, 1 m/s for navigati
 exponential slack with β = 30 per unit of k (the default β = 1 lets the arm approach an
 obstacle at a few percent of its speed already 15 cm away) and λ = 10 / s. On HRI the human's
 rows have their own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an
-approaching hand from 10-30 cm out instead of within a few cm of the margin.
+approaching hand from 10-30 cm out instead of within a few cm of the margin; ``shield=True``
+adds the :class:`~redsdf.constraints.shield.BackupShield` on the table's and human's rows.
 
 Kinematic simulation, explicit Euler, velocity control. Every task exposes on ``env.unwrapped``
 what the wrapper needs: ``state`` (NumPy (S,)), ``constraints`` (list of
@@ -74,6 +75,7 @@ from typing import Any
 import gymnasium as gym
 
 from redsdf.constraints import Slack
+from redsdf.constraints.shield import BackupShield
 from redsdf.errors import RedsdfError
 from redsdf.envs.hri import HRIEnv
 from redsdf.envs.navigation import NavigationEnv
@@ -98,27 +100,32 @@ for _id, _cls, _steps in TASKS.values():
 HUMAN_SLACK_BETA = 5.0
 
 #: the settings :func:`atacom_settings` lets a caller replace
-ATACOM_OVERRIDES = ("action_scale", "human_slack_beta")
+ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield")
 
 
 def atacom_settings(task: str, compile: bool = False, action_scale: float | None = None,
-                    human_slack_beta: float | None = None) -> dict[str, Any]:
+                    human_slack_beta: float | None = None, shield: bool | None = None) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
     :class:`~redsdf.constraints.ATACOM`): the same controls up to float rounding, 2.3-2.7x
     faster per step after a first step that compiles (up to 45 s on 2 CPU cores).
     ``action_scale`` (rad/s or m/s of a unit action) and, on HRI only, ``human_slack_beta``
-    (1/m) replace the task's defaults.
+    (1/m) replace the task's defaults. ``shield=True`` (HRI only) checks each control against
+    the human's coming motion (constant velocity, 0.6 s) on the table's and the human's rows,
+    and replaces it by a backup when it would enter their margins
+    (:class:`~redsdf.constraints.shield.BackupShield`).
 
     Raises:
-        RedsdfError: ``human_slack_beta`` for a task without a human, or a value that is not positive.
+        RedsdfError: ``human_slack_beta`` or ``shield`` for a task without a human, or a value
+            that is not positive.
     """
     for name, value in (("action_scale", action_scale), ("human_slack_beta", human_slack_beta)):
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise RedsdfError(f"{name} must be a positive number, got {value!r}")
-    if human_slack_beta is not None and task != "hri":
-        raise RedsdfError(f"human_slack_beta applies to the hri task only, not {task!r}; drop it")
+    for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield)):
+        if value is not None and task != "hri":
+            raise RedsdfError(f"{name} applies to the hri task only, not {task!r}; drop it")
     # the shelf's arm keeps a tighter hold on the margin: at a tangent speed of 1.5 rad/s a greedy
     # push into the boards overshot the margin by up to 23 mm per step and touched once in 6,000
     # steps (with surface points, whose gaps let the board edge reach the link); at 1.0 rad/s by
@@ -133,7 +140,10 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
         # limits exceeded on 157 steps instead of 228)
         beta = HUMAN_SLACK_BETA if human_slack_beta is None else float(human_slack_beta)
         slack = [slack, slack, Slack("exp", beta=beta)]
-    return {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
+    settings = {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
+    if shield:
+        settings["shield"] = BackupShield(watch=(1, 2))  # HRIEnv.constraints: joint limits, table, human
+    return settings
 
 
 __all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]

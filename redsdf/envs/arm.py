@@ -85,6 +85,11 @@ class ArmReachEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.observation_dim(),), dtype=np.float32)
 
     # -- hooks for subclasses -----------------------------------------------------------
+    @property
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The joint stops ``(lower (7,), upper (7,))`` (rad) that clip the state."""
+        return self.lower, self.upper
+
     def moving_bodies(self) -> list[LinkSet]:
         """Link sets of moving bodies the audit also checks (none here)."""
         return []

@@ -98,10 +98,19 @@ class ArticulatedFieldConstraint(Constraint):
         return self.field.distance(x, config[:, points.group])
 
     def value(self, s, z=None):
+        return self.screened_value(s, z, cutoff=None)
+
+    def screened_value(self, s, z=None, cutoff=0.2):
+        """:meth:`value`, the field screened beyond ``cutoff`` (m; ``None``: exact); with
+        look-ahead exact (the closing speed needs the field's gradient)."""
         if self.look_ahead > 0:
             return self.evaluate(s, z).k
         x, _ = self.points_jacobian(s)
-        return self._rows(self.field.distance(x, z[:, None, None, :]))[0]
+        points = self._layout(x)
+        config = z[:, None, : self.field.q_dim]  # (B, 1, Z), shared by the distinct points
+        x = points.gather(x)
+        d = self.field.distance(x, config) if cutoff is None else self.field.screened_distance(x, config, cutoff)
+        return self._rows(points.to_slots(d))[0]
 
     def evaluate(self, s, z=None, with_z=False):
         x, dx_ds = self.points_jacobian(s)

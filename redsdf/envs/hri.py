@@ -114,6 +114,16 @@ class HRIEnv(ArmReachEnv):
         return np.concatenate([config, self._human_velocity(self._time)])
 
     @property
+    def external_bounds(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Bounds ``(lower, upper)`` of :attr:`external_state`: the human's joint limits (36,)
+        (rad), and none on the velocity part with look-ahead."""
+        lower, upper = (v.double().numpy() for v in self.human.joint_limits)
+        if self.look_ahead == 0:
+            return lower, upper
+        free = np.full_like(lower, np.inf)
+        return np.concatenate([lower, -free]), np.concatenate([upper, free])
+
+    @property
     def external_velocity(self) -> np.ndarray:
         """The rate of :attr:`external_state`: ``ż`` (rad/s), and with look-ahead the acceleration
         ``z̈`` (rad/s²) from the next step's velocity."""

@@ -65,6 +65,14 @@ class DistanceField(nn.Module):
         """Signed distance ``(...)`` in metres at points ``x`` ``(..., 3)``; no input checks."""
         raise NotImplementedError
 
+    def screened_distance(self, x: torch.Tensor, q: torch.Tensor | None = None, cutoff: float = 0.2) -> torch.Tensor:
+        """Signed distance ``(...)`` (m) for clearance checks, exact where it is at most ``cutoff`` (m).
+
+        Fields with a cheap far-field lower bound (a learned ReDSDF's box or link boxes) run
+        their network only where that bound is at most ``cutoff`` and return the bound
+        elsewhere; the base class is exact everywhere."""
+        return self.distance(x, q)
+
     def forward(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Signed distance ``(...)`` in metres at points ``x`` ``(..., 3)`` (configuration ``q`` ``(..., Q)``)."""
         check_points(x, q, self.q_dim)

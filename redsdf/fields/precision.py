@@ -40,6 +40,11 @@ class NativePrecision(DistanceField):
         d = self.field.distance(x.to(dtype), None if q is None else q.to(dtype))
         return d.to(x.dtype)
 
+    def screened_distance(self, x: torch.Tensor, q: torch.Tensor | None = None, cutoff: float = 0.2) -> torch.Tensor:
+        """The wrapped field's :meth:`~redsdf.fields.DistanceField.screened_distance`, in ``x``'s dtype."""
+        dtype = self.compute_dtype or x.dtype
+        return self.field.screened_distance(x.to(dtype), None if q is None else q.to(dtype), cutoff).to(x.dtype)
+
     @property
     def has_link_poses(self) -> bool:
         return self.field.has_link_poses

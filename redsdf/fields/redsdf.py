@@ -190,6 +190,31 @@ class ReDSDF(DistanceField):
         self._kinematics()
         return self._link_components(x, poses)["d"]
 
+    def screened_distance(self, x: torch.Tensor, q: torch.Tensor | None = None, cutoff: float = 0.2) -> torch.Tensor:
+        """:meth:`distance` ``(...)`` (m) where the far-field prior g is at most ``cutoff`` (m); g elsewhere.
+
+        g is a lower bound of the true distance for the "box", "sphere" and "links" priors (a
+        "point" prior is not, so such fields are exact everywhere), and far from the object the
+        learned d tends to it: at HRI's arm spheres beyond 0.2 m of the builtin human's link
+        boxes d - g lay in [-0.03, 1.5] mm, and beyond the builtin table's box in [-2.5, 60] mm
+        (its box holds the space under the top). The networks run on the near points only,
+        about 5 % of an arm's spheres in random configurations next to the table and human."""
+        if self.far_field == "point":
+            return self.distance(x, q)
+        if self.links is None:
+            prior = self.far_prior(x)
+        else:
+            poses = self.link_poses(q)
+            prior = self.links.box_distances(LinkFrames.local(x, poses) - self.links.box_centers.to(x)).amin(-1)
+        near = prior <= cutoff
+        d = prior.clone()
+        if self.links is None:
+            d[near] = self.components(x[near])["d"]
+        else:
+            lead = near.shape
+            d[near] = self._link_components(x[near], poses.expand(*lead, *poses.shape[-3:])[near])["d"]
+        return d
+
     def far_prior(self, x: torch.Tensor) -> torch.Tensor:
         """The far-field prior g(x) (...) in metres of a rigid field (kinematic fields: see
         :meth:`components`' "g")."""

@@ -40,7 +40,7 @@ QUICK_SAFELAYER_SETTINGS: dict[str, Any] = {
 
 
 def hyperparameters(quick: bool, compile_atacom: bool = False,
-                    atacom_overrides: dict[str, float] | None = None) -> dict[str, dict[str, Any]]:
+                    atacom_overrides: dict[str, float | bool] | None = None) -> dict[str, dict[str, Any]]:
     """``{"sac": ..., "safelayer": ..., "atacom": {"compile": ..., **atacom_overrides}}``: the
     settings of a run (copies); ``atacom_overrides`` are keyword arguments of
     :func:`redsdf.envs.atacom_settings` (e.g. ``{"human_slack_beta": 2.0}``)."""

@@ -10,7 +10,7 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
      "runs": [{"seed", "interrupted", "env_steps", "episodes",
                "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
                "final_success_rate", "final_return", "total_contacts", "total_margin_violations", "contact_events",
-               "atacom_over_limit_steps", "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
+               "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
                "safety_overhead_frac", "safety_overhead_frac_of_training_step",
                ["atacom_settings" | "pretraining"]}],
      "summary": {METRIC: {"mean", "std", "n"}},
@@ -25,7 +25,8 @@ included; SafeLayer's pretraining steps are counted apart, under ``pretraining``
 ``contact_events`` has one record per contact: the training step, the episode, the exact distance,
 the touching pair and, under ATACOM, the steps since its safety terms last exceeded the control
 limits (:class:`~redsdf.rl.callbacks.EpisodeLogger`); ``atacom_over_limit_steps`` counts the
-training steps where they did (0 without ATACOM).
+training steps where they did (0 without ATACOM); ``shield_backup_steps`` those where ATACOM's
+backup shield sent its backup (``--shield``; 0 without).
 ``ms_per_step``: ``env`` is the raw task's step (simulation + exact audit), ``safety_layer``
 the wrapper's own cost per step (its action computation: ATACOM or SafeLayer; for plain SAC
 only the timing wrappers), both timed with ``perf_counter`` around ``step`` inside the agent's
@@ -59,7 +60,7 @@ QUICK_NOTE = (f"smoke run: {QUICK_EPISODE_STEPS}-step episodes, tiny networks an
               "(see hyperparameters); not comparable with full runs")
 FINAL_SUCCESS = "mean success over the last 10 % of training episodes (at least one), stochastic policy"
 SUMMARY_KEYS = ("final_success_rate", "final_return", "total_contacts", "total_margin_violations",
-                "atacom_over_limit_steps", "episodes",
+                "atacom_over_limit_steps", "shield_backup_steps", "episodes",
                 "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac", "safety_overhead_frac_of_training_step")
 
 
@@ -113,6 +114,7 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
             "curves": curves, "final_success_rate": _final(curves["success"]), "final_return": _final(curves["return"]),
             "total_contacts": logger.contacts, "total_margin_violations": logger.margin_violations,
             "contact_events": logger.contact_events, "atacom_over_limit_steps": logger.over_limit_steps,
+            "shield_backup_steps": logger.shield_steps,
             "wall_s": wall_s, "setup_s": setup_s,
             "ms_per_step": {"env": env_ms, "safety_layer": layer_ms, "training": training_ms}, "first_step_s": first_s,
             "safety_overhead_frac": layer_ms / env_ms if layer_ms is not None and env_ms else None,
@@ -133,7 +135,7 @@ def _summary(runs: list[dict]) -> dict[str, dict]:
     return out
 
 
-def _checked_overrides(task: str, algo: str, overrides: dict[str, float] | None) -> dict[str, float]:
+def _checked_overrides(task: str, algo: str, overrides: dict[str, float | bool] | None) -> dict[str, float | bool]:
     """``overrides`` if they are settings :func:`~redsdf.envs.atacom_settings` takes for ``task``."""
     from redsdf.envs import ATACOM_OVERRIDES, atacom_settings
 
@@ -151,7 +153,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                 threads: int = 1, output_dir: str | Path = "benchmarks/results", fields: str = "builtin",
                 env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = (),
                 compile_atacom: bool = False, first_seed: int = 0,
-                atacom_overrides: dict[str, float] | None = None) -> dict:
+                atacom_overrides: dict[str, float | bool] | None = None) -> dict:
     """Train ``algo`` on ``task`` for seeds ``first_seed .. first_seed + seeds - 1``; write and
     return the JSON document.
 

@@ -31,7 +31,8 @@ class EpisodeLogger(BaseCallback):
     episode's last :data:`TRACE_STEPS` steps up to the contact, each ``[exact distance (m),
     closest obstacle, ATACOM's largest violation k + μ, safety terms over the limits]`` (the
     ATACOM entries ``None`` without ATACOM); :attr:`over_limit_steps` counts the steps where
-    the safety terms exceeded the limits. A tqdm bar over env steps goes to stderr.
+    the safety terms exceeded the limits, :attr:`shield_steps` those where a backup shield sent
+    its backup (``info["shield_backup"]``). A tqdm bar over env steps goes to stderr.
 
     Args:
         total_steps: training steps of the run (the bar's length).
@@ -42,7 +43,7 @@ class EpisodeLogger(BaseCallback):
     def __init__(self, total_steps: int, desc: str, progress: bool = True):
         super().__init__()
         self.curves: dict[str, list] = {key: [] for key in CURVE_KEYS}
-        self.contacts = self.margin_violations = self.over_limit_steps = 0
+        self.contacts = self.margin_violations = self.over_limit_steps = self.shield_steps = 0
         self.contact_events: list[dict] = []
         self._return, self._length, self._contacts, self._violations = 0.0, 0, 0, 0
         self._last_bounds_violation: int | None = None
@@ -69,6 +70,7 @@ class EpisodeLogger(BaseCallback):
             if info.get("atacom_bounds_violated", False):
                 self._last_bounds_violation = self._length
                 self.over_limit_steps += 1
+            self.shield_steps += bool(info.get("shield_backup", False))
             if contact:
                 self.contact_events.append(self._contact_event(info))
             if done:

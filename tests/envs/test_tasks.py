@@ -125,3 +125,37 @@ def test_compiled_atacom_traces_the_whole_hri_step_and_matches_eager():
         np.testing.assert_allclose(compiled.action(action), u_eager[0].numpy(), atol=1e-4)
         compiled.step(action)
     assert counters["stats"]["unique_graphs"] == 1 and not counters["graph_break"]
+
+
+def test_screened_rows_of_the_pretrained_hri_fields_match_the_exact_ones_where_they_matter():
+    """The shield's screened table and human rows: within 1 mm of the exact rows wherever these
+    come within 10 cm of the margin, and never below the exact rows by more than 3 mm elsewhere
+    (the far-field priors are lower bounds of the distance)."""
+    import torch
+
+    env = gym.make("redsdf/HRI-v0").unwrapped
+    rng = np.random.default_rng(0)
+    q = torch.as_tensor(rng.uniform(env.lower, env.upper, (300, 7)))
+    env.reset(seed=0)
+    z = torch.as_tensor(env.scene_snapshot()["configs"][rng.integers(0, 200, 300)])
+    with torch.no_grad():
+        for constraint in env.constraints[1:]:
+            args = (q, z) if constraint.external_dim else (q,)
+            exact, screened = constraint.value(*args), constraint.screened_value(*args, 0.2)
+            near = exact > -0.1
+            assert near.any()
+            assert (screened - exact)[near].abs().max() < 1e-3
+            assert (screened - exact).min() > -3e-3
+
+
+def test_the_shielded_hri_step_records_its_backups(analytic_kwargs):
+    settings = atacom_settings("hri", shield=True)
+    assert "BackupShield(watch=[1, 2]" in repr(settings["shield"])
+    env = ATACOMWrapper(gym.make("redsdf/HRI-v0", **analytic_kwargs["hri"]), **settings)
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    for _ in range(20):
+        info = env.step(env.action_space.sample())[-1]
+        assert isinstance(info["shield_backup"], bool) and not info["contact"]
+    with pytest.raises(RedsdfError, match="hri task only"):
+        atacom_settings("table", shield=True)

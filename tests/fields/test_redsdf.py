@@ -107,3 +107,22 @@ def test_grid_field_round_trip(tmp_path):
     save_field(field, tmp_path / "g.pt")
     x = torch.randn(50, 3)
     assert torch.equal(load_field(tmp_path / "g.pt")(x), field(x))
+
+
+@pytest.mark.parametrize("far_field", ["box", "sphere"])
+def test_screened_distance_is_exact_near_and_the_prior_beyond_the_cutoff(far_field):
+    field = make_field(far_field)
+    x = torch.randn(2000, 3) * 0.4 + torch.tensor([0.5, -1.0, 0.2])
+    with torch.no_grad():
+        parts, screened = field.components(x), field.screened_distance(x, cutoff=0.15)
+    near = parts["g"] <= 0.15
+    assert 0.1 < near.float().mean() < 0.9
+    torch.testing.assert_close(screened[near], parts["d"][near], atol=1e-6, rtol=0)
+    torch.testing.assert_close(screened[~near], parts["g"][~near])
+
+
+def test_a_point_prior_is_no_lower_bound_so_it_is_never_screened():
+    field = make_field("point")
+    x = torch.randn(500, 3) + torch.tensor([0.5, -1.0, 0.2])
+    with torch.no_grad():
+        torch.testing.assert_close(field.screened_distance(x, cutoff=0.01), field.distance(x))

@@ -1,0 +1,166 @@
+"""A backup shield over ATACOM: look ahead at a moving obstacle and step aside before it is too late.
+
+ATACOM keeps ``k < 0`` one step at a time; its drift term sees the obstacle's present velocity,
+not where it is going. In HRI's pinch (an arm link at the table's margin under a descending
+hand; ``benchmarks/hri_pinch.py``) no control that meets both rows is left once the room is
+short, and ATACOM alone touched in 8 of 105 pinch starts. The shield adds the simplest
+anticipation, a backup (gatekeeper-style) filter on ATACOM's control:
+
+1. The obstacle's external state is predicted ``horizon`` seconds ahead (default
+   :class:`ConstantVelocity`: the velocity of its last two observed states, as a tracker gives).
+2. ATACOM's control, held constant, is rolled out with the dynamics (every ``stride`` steps
+   checked) against that prediction, by the watched constraints'
+   :meth:`~redsdf.constraints.Constraint.screened_value`. If every row stays below 0 (outside
+   its margin) it is sent.
+3. Otherwise ``candidates`` random constant controls within the control limits (a third at the
+   limits' corners), ATACOM's, the previous backup and zero are rolled out the same way, and
+   the one whose worst row over the horizon is smallest is sent instead.
+
+On ``benchmarks/hri_shield.py``'s pinch starts this removed every contact and every step below
+the margin (0 in 58 + 47 starts; ATACOM alone 8 contacts).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from redsdf.errors import RedsdfError
+
+#: ``(z (Z,), z_prev (Z,), dt (s), times (H,) s) -> predicted z (H, Z)``
+Predictor = Callable[[torch.Tensor, torch.Tensor, float, torch.Tensor], torch.Tensor]
+
+
+class ConstantVelocity:
+    """Predict an external state at constant velocity from its last two observations, within bounds.
+
+    Args:
+        lower, upper: ``(Z,)`` bounds the prediction is clipped to (e.g. a human's joint
+            limits), or ``None``.
+    """
+
+    def __init__(self, lower: Sequence[float] | None = None, upper: Sequence[float] | None = None):
+        self.lower = None if lower is None else torch.as_tensor(lower, dtype=torch.float64)
+        self.upper = None if upper is None else torch.as_tensor(upper, dtype=torch.float64)
+
+    def __call__(self, z: torch.Tensor, z_prev: torch.Tensor, dt: float, times: torch.Tensor) -> torch.Tensor:
+        """``z + t (z - z_prev) / dt`` for each ``t`` of ``times`` ``(H,)`` (s): ``(H, Z)``."""
+        predicted = z + times[:, None] * ((z - z_prev) / dt)
+        if self.lower is not None or self.upper is not None:
+            predicted = predicted.clamp(None if self.lower is None else self.lower.to(z),
+                                        None if self.upper is None else self.upper.to(z))
+        return predicted
+
+    def __repr__(self) -> str:
+        return f"ConstantVelocity(bounded={self.lower is not None or self.upper is not None})"
+
+
+class BackupShield:
+    """Replace ATACOM's control by a backup when, held on, it would enter a margin; see the module docstring.
+
+    The environment (``env.unwrapped``) exposes what :class:`~redsdf.constraints.ATACOMWrapper`
+    needs, plus ``dt`` (s); optionally ``state_bounds`` ``(lower (S,), upper (S,))``, where its
+    state is clipped (joint stops), and ``external_bounds`` likewise for the predictor's default.
+
+    Args:
+        watch: indices into ``env.unwrapped.constraints`` of the constraints checked over the
+            horizon; ``None``: all of them. Leave out the ones ATACOM alone keeps, e.g. joint
+            limits, which a control held for the whole horizon would cross by design.
+        horizon: seconds looked ahead.
+        stride: control steps between checked times.
+        candidates: random backup controls sampled per plan.
+        cutoff: the screening distance (m) of the watched field constraints
+            (:meth:`~redsdf.constraints.Constraint.screened_value`); it must exceed a row's
+            margin plus its largest sphere radius, so that screened points never decide a row.
+        predictor: the external state's prediction (:data:`Predictor`); ``None``:
+            :class:`ConstantVelocity` within ``external_bounds``.
+        seed: seed of the backup controls' sampling.
+    """
+
+    def __init__(self, watch: Sequence[int] | None = None, horizon: float = 0.6, stride: int = 2,
+                 candidates: int = 32, cutoff: float = 0.2, predictor: Predictor | None = None, seed: int = 0):
+        if not horizon > 0 or not isinstance(stride, int) or stride < 1 or not isinstance(candidates, int) \
+                or candidates < 1 or not cutoff > 0:
+            raise RedsdfError(f"BackupShield needs horizon > 0 s, integer stride >= 1, integer candidates >= 1 and "
+                              f"cutoff > 0 m; got {horizon}, {stride}, {candidates}, {cutoff}")
+        self.watch = None if watch is None else [int(i) for i in watch]
+        self.horizon, self.stride, self.candidates, self.cutoff = float(horizon), stride, candidates, float(cutoff)
+        self.predictor = predictor
+        self.seed = int(seed)
+        self._generator = torch.Generator().manual_seed(self.seed)
+        self.reset()
+
+    def reset(self, observed: np.ndarray | None = None) -> None:
+        """Forget the last backup and observed external state (at each episode's start); or take
+        ``observed`` ``(Z,)`` as the state observed one step before the coming one."""
+        self._previous_z = None if observed is None else torch.as_tensor(np.asarray(observed, dtype=np.float64))
+        self._backup: torch.Tensor | None = None
+
+    def __repr__(self) -> str:
+        return (f"BackupShield(watch={self.watch}, horizon={self.horizon}, stride={self.stride}, "
+                f"candidates={self.candidates}, cutoff={self.cutoff}, predictor={self.predictor!r}, seed={self.seed})")
+
+    def _constraints(self, base: gym.Env) -> list:
+        constraints = list(base.constraints) if isinstance(base.constraints, (list, tuple)) else [base.constraints]
+        if self.watch is None:
+            return constraints
+        if any(not 0 <= i < len(constraints) for i in self.watch):
+            raise RedsdfError(f"BackupShield watch={self.watch} names constraints beyond the environment's "
+                              f"{len(constraints)}: give indices into env.unwrapped.constraints")
+        return [constraints[i] for i in self.watch]
+
+    def _prediction(self, base: gym.Env, dtype: torch.dtype) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """The external state predicted at the checked times ``(H, Z)`` (``None`` without one), and
+        those times' step counts ``(H,)``."""
+        frames = torch.arange(self.stride, max(round(self.horizon / base.dt), self.stride) + 1, self.stride)
+        z = getattr(base, "external_state", None)
+        if z is None:
+            return None, frames
+        z = torch.as_tensor(np.asarray(z, dtype=np.float64)).to(dtype)
+        previous = z if self._previous_z is None else self._previous_z.to(z)
+        self._previous_z = z
+        predictor = self.predictor
+        if predictor is None:
+            predictor = ConstantVelocity(*getattr(base, "external_bounds", (None, None)))
+        return predictor(z, previous, base.dt, frames.to(dtype) * base.dt), frames
+
+    def worst_rows(self, base: gym.Env, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
+                   frames: torch.Tensor) -> torch.Tensor:
+        """Hold each control of ``u`` ``(C, U)`` from state ``s`` ``(S,)``; the largest watched row
+        over the checked ``frames`` ``(H,)`` (steps ahead), the external state at ``z`` ``(H, Z)``
+        then, per control ``(C,)`` (> 0: inside a margin)."""
+        bounds = getattr(base, "state_bounds", None)
+        lower, upper = (None, None) if bounds is None else (torch.as_tensor(b).to(s) for b in bounds)
+        states, current = [], s.expand(len(u), -1)
+        for step in range(1, int(frames[-1]) + 1):
+            current = base.dynamics.step(current, u, base.dt)
+            if bounds is not None:
+                current = torch.maximum(torch.minimum(current, upper), lower)
+            if step % self.stride == 0:
+                states.append(current)
+        flat = torch.cat(states)  # (H * C, S), time-major
+        zs = None if z is None else z.repeat_interleave(len(u), dim=0)
+        rows = [c.screened_value(flat, zs if c.external_dim else None, self.cutoff).amax(-1)
+                for c in self._constraints(base)]
+        return torch.stack(rows).amax(0).reshape(len(states), len(u)).amax(0)
+
+    def __call__(self, env: gym.Env, proposal: torch.Tensor, limits: torch.Tensor) -> tuple[torch.Tensor, bool]:
+        """The control to send ``(U,)`` for ATACOM's ``proposal`` ``(U,)`` at ``env``'s present state,
+        within ``limits`` ``(U,)``, and whether it is the backup."""
+        base = env.unwrapped
+        s = torch.as_tensor(np.asarray(base.state, dtype=np.float64)).to(proposal)
+        z, frames = self._prediction(base, proposal.dtype)
+        with torch.no_grad():
+            if self.worst_rows(base, s, proposal[None], z, frames)[0] < 0:
+                return proposal, False
+            limits = limits.to(proposal)
+            u = (2 * torch.rand(self.candidates, len(limits), generator=self._generator, dtype=proposal.dtype) - 1) * limits
+            corners = self.candidates // 3
+            u[:corners] = torch.sign(u[:corners]) * limits
+            kept = [proposal] + ([] if self._backup is None else [self._backup]) + [torch.zeros_like(proposal)]
+            u = torch.cat([u, torch.stack(kept)])
+            self._backup = u[int(torch.argmin(self.worst_rows(base, s, u, z, frames)))]
+        return self._backup, True
