@@ -12,11 +12,13 @@ with that benchmark's rows:
    velocity, estimated causally from the last two frames (``(z_t - z_{t-1}) / dt``, what a
    tracker gives; ATACOM's own drift term uses the coming step's), clipped to the joint limits.
 3. The proposal, held constant, is rolled out against that prediction (every ``--stride``
-   frames), and checked by the learned table and human fields at the arm's covering spheres
-   (screened beyond ``--cutoff``). If every row stays outside its margin, it is sent.
+   frames), and checked by the learned human field (``--trigger table-and-human``: and the
+   table's) at the arm's covering spheres (screened beyond ``--cutoff``). If every row stays
+   outside its margin, it is sent.
 4. Otherwise ``--candidates`` constant joint velocities within the speed limits (a third at the
    limits' corners), the proposal, the previous backup and standing still are rolled out the
-   same way, and the one whose worst row over the horizon is smallest is sent instead.
+   same way, and the one whose worst table or human row over the horizon is smallest is sent
+   instead.
 
 Counted as in ``hri_pinch.py`` (exact contacts and their pairs, steps below the margin, the
 closest exact distance per start), plus the steps where the backup replaced ATACOM's control
@@ -97,6 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--horizon", type=float, default=0.6, help="seconds predicted ahead (default 0.6)")
     parser.add_argument("--stride", type=int, default=2, help="frames between checked times (default 2)")
     parser.add_argument("--candidates", type=int, default=32, help="backup velocities sampled per plan (default 32)")
+    parser.add_argument("--trigger", choices=("human", "table-and-human"), default="human",
+                        help="the rows whose predicted entry calls for a backup (default human, as "
+                             "atacom_settings('hri', shield=True))")
     parser.add_argument("--cutoff", type=float, default=0.2,
                         help="screening distance (m) of the fields over the horizon (default 0.2)")
     parser.add_argument("--pinch", default=None,
@@ -106,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     started = time.perf_counter()
     try:
-        backup = BackupShield(watch=(1, 2), horizon=args.horizon, stride=args.stride, candidates=args.candidates,
+        trigger = {"human": (2,), "table-and-human": (1, 2)}[args.trigger]
+        backup = BackupShield(watch=(1, 2), trigger=trigger, horizon=args.horizon, stride=args.stride, candidates=args.candidates,
                               cutoff=args.cutoff)
         pinch = None if args.pinch is None else pinch_defaults(Path(args.pinch), args)
         _, starts = pinch_starts(args)

@@ -102,9 +102,10 @@ class Constraint(nn.Module):
         """Constraint values ``(B, N)`` at states ``s`` ``(B, S)``; no input checks."""
         raise NotImplementedError
 
-    def screened_value(self, s: torch.Tensor, z: torch.Tensor | None = None, cutoff: float = 0.2) -> torch.Tensor:
+    def screened_value(self, s: torch.Tensor, z: torch.Tensor | None = None,
+                       cutoff: float | None = 0.2) -> torch.Tensor:
         """:meth:`value` for clearance checks: field constraints may screen points farther than
-        ``cutoff`` (m) from their objects with the fields' far-field bounds
+        ``cutoff`` (m; ``None``: none) from their objects with the fields' far-field bounds
         (:meth:`~redsdf.fields.DistanceField.screened_distance`); exact by default."""
         return self.value(s, z)
 

@@ -231,8 +231,7 @@ class FieldConstraint(Constraint):
         return self.margin - dred.movedim(0, 1).reshape(dred.shape[1], -1)
 
     def value(self, s, z=None):
-        d, _ = self._distances(self._points(s, z), grad=False)
-        return self._rows(self._reduce(d)[0])
+        return self.screened_value(s, z, cutoff=None)
 
     def screened_value(self, s, z=None, cutoff=0.2):
         d, _ = self._distances(self._points(s, z), grad=False, cutoff=cutoff)

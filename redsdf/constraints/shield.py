@@ -9,12 +9,18 @@ anticipation, a backup (gatekeeper-style) filter on ATACOM's control:
 1. The obstacle's external state is predicted ``horizon`` seconds ahead (default
    :class:`ConstantVelocity`: the velocity of its last two observed states, as a tracker gives).
 2. ATACOM's control, held constant, is rolled out with the dynamics (every ``stride`` steps
-   checked) against that prediction, by the watched constraints'
+   checked) against that prediction, by the ``trigger`` constraints'
    :meth:`~redsdf.constraints.Constraint.screened_value`. If every row stays below 0 (outside
    its margin) it is sent.
 3. Otherwise ``candidates`` random constant controls within the control limits (a third at the
    limits' corners), ATACOM's, the previous backup and zero are rolled out the same way, and
-   the one whose worst row over the horizon is smallest is sent instead.
+   the one whose worst row of the ``watch`` constraints over the horizon is smallest is sent
+   instead.
+
+Triggering on the moving obstacle's rows alone matters in training: a control held for 0.6 s
+towards a static obstacle enters its margin by design (ATACOM slows it down in time), and on
+HRI a shield that also triggered on the table's rows sent its backup on 16-17 % of the steps of
+10⁵-step ATACOM-SAC training, for 10-12 % success against 61-65 % without it.
 
 On ``benchmarks/hri_shield.py``'s pinch starts this removed every contact and every step below
 the margin (0 in 58 + 47 starts; ATACOM alone 8 contacts).
@@ -66,9 +72,11 @@ class BackupShield:
     state is clipped (joint stops), and ``external_bounds`` likewise for the predictor's default.
 
     Args:
-        watch: indices into ``env.unwrapped.constraints`` of the constraints checked over the
-            horizon; ``None``: all of them. Leave out the ones ATACOM alone keeps, e.g. joint
+        watch: indices into ``env.unwrapped.constraints`` of the constraints a backup is
+            chosen by; ``None``: all of them. Leave out the ones ATACOM alone keeps, e.g. joint
             limits, which a control held for the whole horizon would cross by design.
+        trigger: indices of the constraints whose predicted entry into a margin calls for a
+            backup (e.g. the moving obstacle's); ``None``: those of ``watch``.
         horizon: seconds looked ahead.
         stride: control steps between checked times.
         candidates: random backup controls sampled per plan.
@@ -80,13 +88,15 @@ class BackupShield:
         seed: seed of the backup controls' sampling.
     """
 
-    def __init__(self, watch: Sequence[int] | None = None, horizon: float = 0.6, stride: int = 2,
+    def __init__(self, watch: Sequence[int] | None = None, trigger: Sequence[int] | None = None,
+                 horizon: float = 0.6, stride: int = 2,
                  candidates: int = 32, cutoff: float = 0.2, predictor: Predictor | None = None, seed: int = 0):
         if not horizon > 0 or not isinstance(stride, int) or stride < 1 or not isinstance(candidates, int) \
                 or candidates < 1 or not cutoff > 0:
             raise RedsdfError(f"BackupShield needs horizon > 0 s, integer stride >= 1, integer candidates >= 1 and "
                               f"cutoff > 0 m; got {horizon}, {stride}, {candidates}, {cutoff}")
         self.watch = None if watch is None else [int(i) for i in watch]
+        self.trigger = self.watch if trigger is None else [int(i) for i in trigger]
         self.horizon, self.stride, self.candidates, self.cutoff = float(horizon), stride, candidates, float(cutoff)
         self.predictor = predictor
         self.seed = int(seed)
@@ -100,17 +110,18 @@ class BackupShield:
         self._backup: torch.Tensor | None = None
 
     def __repr__(self) -> str:
-        return (f"BackupShield(watch={self.watch}, horizon={self.horizon}, stride={self.stride}, "
+        return (f"BackupShield(watch={self.watch}, trigger={self.trigger}, horizon={self.horizon}, stride={self.stride}, "
                 f"candidates={self.candidates}, cutoff={self.cutoff}, predictor={self.predictor!r}, seed={self.seed})")
 
-    def _constraints(self, base: gym.Env) -> list:
+    @staticmethod
+    def _constraints(base: gym.Env, indices: list[int] | None) -> list:
         constraints = list(base.constraints) if isinstance(base.constraints, (list, tuple)) else [base.constraints]
-        if self.watch is None:
+        if indices is None:
             return constraints
-        if any(not 0 <= i < len(constraints) for i in self.watch):
-            raise RedsdfError(f"BackupShield watch={self.watch} names constraints beyond the environment's "
+        if any(not 0 <= i < len(constraints) for i in indices):
+            raise RedsdfError(f"BackupShield constraint indices {indices} go beyond the environment's "
                               f"{len(constraints)}: give indices into env.unwrapped.constraints")
-        return [constraints[i] for i in self.watch]
+        return [constraints[i] for i in indices]
 
     def _prediction(self, base: gym.Env, dtype: torch.dtype) -> tuple[torch.Tensor | None, torch.Tensor]:
         """The external state predicted at the checked times ``(H, Z)`` (``None`` without one), and
@@ -128,10 +139,10 @@ class BackupShield:
         return predictor(z, previous, base.dt, frames.to(dtype) * base.dt), frames
 
     def worst_rows(self, base: gym.Env, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
-                   frames: torch.Tensor) -> torch.Tensor:
-        """Hold each control of ``u`` ``(C, U)`` from state ``s`` ``(S,)``; the largest watched row
-        over the checked ``frames`` ``(H,)`` (steps ahead), the external state at ``z`` ``(H, Z)``
-        then, per control ``(C,)`` (> 0: inside a margin)."""
+                   frames: torch.Tensor, indices: list[int] | None) -> torch.Tensor:
+        """Hold each control of ``u`` ``(C, U)`` from state ``s`` ``(S,)``; the largest row of the
+        constraints ``indices`` (``None``: all) over the checked ``frames`` ``(H,)`` (steps ahead),
+        the external state at ``z`` ``(H, Z)`` then, per control ``(C,)`` (> 0: inside a margin)."""
         bounds = getattr(base, "state_bounds", None)
         lower, upper = (None, None) if bounds is None else (torch.as_tensor(b).to(s) for b in bounds)
         states, current = [], s.expand(len(u), -1)
@@ -144,7 +155,7 @@ class BackupShield:
         flat = torch.cat(states)  # (H * C, S), time-major
         zs = None if z is None else z.repeat_interleave(len(u), dim=0)
         rows = [c.screened_value(flat, zs if c.external_dim else None, self.cutoff).amax(-1)
-                for c in self._constraints(base)]
+                for c in self._constraints(base, indices)]
         return torch.stack(rows).amax(0).reshape(len(states), len(u)).amax(0)
 
     def __call__(self, env: gym.Env, proposal: torch.Tensor, limits: torch.Tensor) -> tuple[torch.Tensor, bool]:
@@ -154,7 +165,7 @@ class BackupShield:
         s = torch.as_tensor(np.asarray(base.state, dtype=np.float64)).to(proposal)
         z, frames = self._prediction(base, proposal.dtype)
         with torch.no_grad():
-            if self.worst_rows(base, s, proposal[None], z, frames)[0] < 0:
+            if self.worst_rows(base, s, proposal[None], z, frames, self.trigger)[0] < 0:
                 return proposal, False
             limits = limits.to(proposal)
             u = (2 * torch.rand(self.candidates, len(limits), generator=self._generator, dtype=proposal.dtype) - 1) * limits
@@ -162,5 +173,5 @@ class BackupShield:
             u[:corners] = torch.sign(u[:corners]) * limits
             kept = [proposal] + ([] if self._backup is None else [self._backup]) + [torch.zeros_like(proposal)]
             u = torch.cat([u, torch.stack(kept)])
-            self._backup = u[int(torch.argmin(self.worst_rows(base, s, u, z, frames)))]
+            self._backup = u[int(torch.argmin(self.worst_rows(base, s, u, z, frames, self.watch)))]
         return self._backup, True

@@ -112,8 +112,8 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     faster per step after a first step that compiles (up to 45 s on 2 CPU cores).
     ``action_scale`` (rad/s or m/s of a unit action) and, on HRI only, ``human_slack_beta``
     (1/m) replace the task's defaults. ``shield=True`` (HRI only) checks each control against
-    the human's coming motion (constant velocity, 0.6 s) on the table's and the human's rows,
-    and replaces it by a backup when it would enter their margins
+    the human's coming motion (constant velocity, 0.6 s) on the human's rows, and where it would
+    enter their margins replaces it by a backup that keeps clear of the human and the table
     (:class:`~redsdf.constraints.shield.BackupShield`).
 
     Raises:
@@ -142,7 +142,9 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
         slack = [slack, slack, Slack("exp", beta=beta)]
     settings = {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
     if shield:
-        settings["shield"] = BackupShield(watch=(1, 2))  # HRIEnv.constraints: joint limits, table, human
+        # HRIEnv.constraints: joint limits, table, human; the human's coming motion calls for a
+        # backup, which keeps clear of the table too
+        settings["shield"] = BackupShield(watch=(1, 2), trigger=(2,))
     return settings
 
 

@@ -94,7 +94,7 @@ def test_worst_rows_are_the_largest_k_over_the_checked_times():
     t = frames.double() * base.dt
     z = torch.stack([0.6 - 1.3 * t, torch.zeros_like(t)], -1)  # the disc from x = 0.6 m at 1.3 m/s
     u = torch.tensor([[0.0, 0.0], [0.0, 1.0], [-1.0, 0.0]], dtype=torch.float64)
-    worst = shield.worst_rows(base, torch.zeros(2, dtype=torch.float64), u, z, frames)
+    worst = shield.worst_rows(base, torch.zeros(2, dtype=torch.float64), u, z, frames, None)
     robot = t[:, None, None] * u[None]  # (H, C, 2): the robot's straight moves
     gap = torch.linalg.vector_norm(robot - z[:, None], dim=-1) - DISC_RADIUS
     assert torch.allclose(worst, (MARGIN - gap).amax(0), atol=1e-9)

@@ -150,7 +150,7 @@ def test_screened_rows_of_the_pretrained_hri_fields_match_the_exact_ones_where_t
 
 def test_the_shielded_hri_step_records_its_backups(analytic_kwargs):
     settings = atacom_settings("hri", shield=True)
-    assert "BackupShield(watch=[1, 2]" in repr(settings["shield"])
+    assert "BackupShield(watch=[1, 2], trigger=[2]" in repr(settings["shield"])
     env = ATACOMWrapper(gym.make("redsdf/HRI-v0", **analytic_kwargs["hri"]), **settings)
     env.action_space.seed(0)
     env.reset(seed=0)
