@@ -24,7 +24,7 @@ Counted as in ``hri_pinch.py`` (exact contacts and their pairs, steps below the 
 closest exact distance per start), plus the steps where the backup replaced ATACOM's control
 and the time a step's control (ATACOM's step, the check and any plan) took.
 
-    python benchmarks/hri_shield.py --pinch benchmarks/results/hri_pinch.json   # about 6 minutes, 1 thread
+    python benchmarks/hri_shield.py --pinch benchmarks/results/hri_pinch.json   # about 5 minutes, 1 thread
     python benchmarks/hri_shield.py --seed 7 --episode 130 --t0 115 --t1 155 \\
         --pinch benchmarks/results/hri_pinch_seed7.json --output benchmarks/results/hri_shield_seed7.json
 
