@@ -14,7 +14,7 @@ from redsdf.rl.tasks import TASK_NAMES, field_kwargs
 
 DOC_KEYS = {"task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs", "summary", "files"}
 RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_success_rate", "final_return",
-            "total_contacts", "total_margin_violations", "contact_events", "atacom_over_limit_steps", "wall_s", "setup_s", "ms_per_step",
+            "total_contacts", "total_margin_violations", "contact_events", "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s", "ms_per_step",
             "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step"}
 EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"}}
 
@@ -42,6 +42,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert run["total_contacts"] >= sum(run["curves"]["contacts"])
         assert len(run["contact_events"]) == run["total_contacts"]
         assert 0 <= run["atacom_over_limit_steps"] <= QUICK_STEPS and (algo == "atacom-sac" or run["atacom_over_limit_steps"] == 0)
+        assert run["shield_backup_steps"] == 0  # no shield without --shield
         assert all(e["exact_distance"] <= 0 and 0 < e["env_step"] <= QUICK_STEPS for e in run["contact_events"])
         assert 0.0 <= run["final_success_rate"] <= 1.0
         assert run["ms_per_step"]["env"] > 0 and run["ms_per_step"]["safety_layer"] is not None

@@ -8,7 +8,8 @@ def feed(logger: EpisodeLogger, distances: list[float], contact_at_end: bool) ->
     for i, distance in enumerate(distances):
         last = i == len(distances) - 1
         info = {"exact_distance": distance, "closest_pair": ("panda_link5", "table"), "contact": last and contact_at_end,
-                "margin_violation": distance < 0.04, "atacom_max_violation": 0.0, "atacom_bounds_violated": i % 7 == 0}
+                "margin_violation": distance < 0.04, "atacom_max_violation": 0.0, "atacom_bounds_violated": i % 7 == 0,
+                "shield_backup": i % 5 == 0}
         logger.locals = {"infos": [info], "dones": [last], "rewards": [1.0]}
         logger.num_timesteps += 1
         logger._on_step()
@@ -25,6 +26,7 @@ def test_contact_events_keep_the_episode_steps_before_the_contact():
 
     assert logger.curves["length"] == [25, 3, 2] and logger.curves["contacts"] == [1, 1, 0]
     assert logger.contacts == 2 and len(logger.contact_events) == 2
+    assert logger.shield_steps == 5 + 1 + 1  # steps 0, 5, ..., 20 of the first episode, step 0 of the others
     long, short = logger.contact_events
     assert long["env_step"] == 25 and long["episode"] == 0 and long["pair"] == ["panda_link5", "table"]
     assert len(long["trace"]) == TRACE_STEPS
