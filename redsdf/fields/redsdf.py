@@ -195,10 +195,11 @@ class ReDSDF(DistanceField):
 
         g is a lower bound of the true distance for the "box", "sphere" and "links" priors (a
         "point" prior is not, so such fields are exact everywhere), and far from the object the
-        learned d tends to it: at HRI's arm spheres beyond 0.2 m of the builtin human's link
-        boxes d - g lay in [-0.03, 1.5] mm, and beyond the builtin table's box in [-2.5, 60] mm
-        (its box holds the space under the top). The networks run on the near points only,
-        about 5 % of an arm's spheres in random configurations next to the table and human."""
+        learned d tends to it: at HRI's arm spheres in random configurations (a one-off check,
+        not a benchmark) beyond 0.2 m of the builtin human's link boxes d - g lay in
+        [-0.03, 1.5] mm, and beyond the builtin table's box in [-2.5, 60] mm (its box holds the
+        space under the top); about 5 % of the spheres were near enough for the networks.
+        ``tests/envs/test_tasks.py`` checks the screened HRI rows against the exact ones."""
         if self.far_field == "point":
             return self.distance(x, q)
         if self.links is None:
