@@ -16,9 +16,11 @@ with that benchmark's rows:
    table's) at the arm's covering spheres (screened beyond ``--cutoff``). If every row stays
    outside its margin, it is sent.
 4. Otherwise ``--candidates`` constant joint velocities within the speed limits (a third at the
-   limits' corners), the proposal, the previous backup and standing still are rolled out the
-   same way, and the one whose worst table or human row over the horizon is smallest is sent
-   instead.
+   limits' corners, a third near the proposal), the proposal, half of it, the previous backup
+   and standing still are rolled out the same way against the table's and human's rows. With
+   ``--choice safest`` the one whose worst row over the horizon is smallest is sent instead;
+   with ``--choice nearest`` the one nearest the proposal among those that stay outside every
+   margin (the safest if none does).
 
 Counted as in ``hri_pinch.py`` (exact contacts and their pairs, steps below the margin, the
 closest exact distance per start), plus the steps where the backup replaced ATACOM's control
@@ -102,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trigger", choices=("human", "table-and-human"), default="human",
                         help="the rows whose predicted entry calls for a backup (default human, as "
                              "atacom_settings('hri', shield=True))")
+    parser.add_argument("--choice", choices=BackupShield.CHOICES, default="safest",
+                        help="which backup is sent (default safest, as atacom_settings('hri', shield=True))")
     parser.add_argument("--cutoff", type=float, default=0.2,
                         help="screening distance (m) of the fields over the horizon (default 0.2)")
     parser.add_argument("--pinch", default=None,
@@ -113,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         trigger = {"human": (2,), "table-and-human": (1, 2)}[args.trigger]
         backup = BackupShield(watch=(1, 2), trigger=trigger, horizon=args.horizon, stride=args.stride, candidates=args.candidates,
-                              cutoff=args.cutoff)
+                              cutoff=args.cutoff, choice=args.choice)
         pinch = None if args.pinch is None else pinch_defaults(Path(args.pinch), args)
         _, starts = pinch_starts(args)
         steps = args.t1 - args.t0 + 10

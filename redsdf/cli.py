@@ -304,7 +304,8 @@ def _add_bench_extrapolation(benchmarks) -> None:
 
 
 def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
-    """``--action-scale``, ``--human-slack-beta`` and ``--shield``: atacom-sac's replacements of ``atacom_settings``."""
+    """``--action-scale``, ``--human-slack-beta``, ``--shield`` and ``--shield-choice``: atacom-sac's
+    replacements of ``atacom_settings``."""
     parser.add_argument("--action-scale", type=float, default=None,
                         help="atacom-sac: tangent speed of a unit action, rad/s or m/s (default: the task's)")
     parser.add_argument("--human-slack-beta", type=float, default=None,
@@ -312,6 +313,9 @@ def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shield", action="store_true", default=None,
                         help="atacom-sac on hri: a backup shield that checks each control against the human's "
                              "predicted motion (constant velocity, 0.6 s) and steps aside in time")
+    parser.add_argument("--shield-choice", default=None,
+                        help="atacom-sac on hri with --shield: which safe backup is sent, nearest (to ATACOM's "
+                             "control) or safest (default: BackupShield's)")
 
 
 def atacom_overrides(args: argparse.Namespace) -> dict[str, float | bool]:

@@ -13,9 +13,11 @@ anticipation, a backup (gatekeeper-style) filter on ATACOM's control:
    :meth:`~redsdf.constraints.Constraint.screened_value`. If every row stays below 0 (outside
    its margin) it is sent.
 3. Otherwise ``candidates`` random constant controls within the control limits (a third at the
-   limits' corners), ATACOM's, the previous backup and zero are rolled out the same way, and
-   the one whose worst row of the ``watch`` constraints over the horizon is smallest is sent
-   instead.
+   limits' corners, a third anywhere, a third near ATACOM's control), ATACOM's, half of it,
+   the previous backup and zero are rolled out the same way against the ``watch`` constraints.
+   ``choice="nearest"`` sends the one nearest to ATACOM's control (in units of the limits)
+   among those whose worst row over the horizon stays below 0; ``choice="safest"``, or when
+   none does, the one whose worst row is smallest.
 
 Triggering on the moving obstacle's rows alone matters in training: a control held for 0.6 s
 towards a static obstacle enters its margin by design (ATACOM slows it down in time), and on
@@ -76,7 +78,7 @@ class BackupShield:
             chosen by; ``None``: all of them. Leave out the ones ATACOM alone keeps, e.g. joint
             limits, which a control held for the whole horizon would cross by design.
         trigger: indices of the constraints whose predicted entry into a margin calls for a
-            backup (e.g. the moving obstacle's); ``None``: those of ``watch``.
+            backup (e.g. the moving obstacle's), among ``watch``'s; ``None``: those of ``watch``.
         horizon: seconds looked ahead.
         stride: control steps between checked times.
         candidates: random backup controls sampled per plan.
@@ -86,17 +88,28 @@ class BackupShield:
         predictor: the external state's prediction (:data:`Predictor`); ``None``:
             :class:`ConstantVelocity` within ``external_bounds``.
         seed: seed of the backup controls' sampling.
+        choice: ``"nearest"``: the safe backup nearest to ATACOM's control, which keeps what it
+            can of the agent's action; ``"safest"``: the one farthest from every margin.
     """
+
+    CHOICES = ("nearest", "safest")
 
     def __init__(self, watch: Sequence[int] | None = None, trigger: Sequence[int] | None = None,
                  horizon: float = 0.6, stride: int = 2,
-                 candidates: int = 32, cutoff: float = 0.2, predictor: Predictor | None = None, seed: int = 0):
+                 candidates: int = 32, cutoff: float = 0.2, predictor: Predictor | None = None, seed: int = 0,
+                 choice: str = "safest"):
         if not horizon > 0 or not isinstance(stride, int) or stride < 1 or not isinstance(candidates, int) \
                 or candidates < 1 or not cutoff > 0:
             raise RedsdfError(f"BackupShield needs horizon > 0 s, integer stride >= 1, integer candidates >= 1 and "
                               f"cutoff > 0 m; got {horizon}, {stride}, {candidates}, {cutoff}")
+        if choice not in self.CHOICES:
+            raise RedsdfError(f"BackupShield choice {choice!r} is unknown: use one of {', '.join(self.CHOICES)}")
+        self.choice = choice
         self.watch = None if watch is None else [int(i) for i in watch]
         self.trigger = self.watch if trigger is None else [int(i) for i in trigger]
+        if self.watch is not None and (self.trigger is None or not set(self.trigger) <= set(self.watch)):
+            raise RedsdfError(f"BackupShield trigger {trigger} must be among watch {watch}: a backup is chosen by "
+                              f"the watched rows, so they must include the ones that call for it")
         self.horizon, self.stride, self.candidates, self.cutoff = float(horizon), stride, candidates, float(cutoff)
         self.predictor = predictor
         self.seed = int(seed)
@@ -111,7 +124,8 @@ class BackupShield:
 
     def __repr__(self) -> str:
         return (f"BackupShield(watch={self.watch}, trigger={self.trigger}, horizon={self.horizon}, stride={self.stride}, "
-                f"candidates={self.candidates}, cutoff={self.cutoff}, predictor={self.predictor!r}, seed={self.seed})")
+                f"candidates={self.candidates}, cutoff={self.cutoff}, predictor={self.predictor!r}, seed={self.seed}, "
+                f"choice={self.choice!r})")
 
     @staticmethod
     def _constraints(base: gym.Env, indices: list[int] | None) -> list:
@@ -167,11 +181,24 @@ class BackupShield:
         with torch.no_grad():
             if self.worst_rows(base, s, proposal[None], z, frames, self.trigger)[0] < 0:
                 return proposal, False
-            limits = limits.to(proposal)
-            u = (2 * torch.rand(self.candidates, len(limits), generator=self._generator, dtype=proposal.dtype) - 1) * limits
-            corners = self.candidates // 3
-            u[:corners] = torch.sign(u[:corners]) * limits
-            kept = [proposal] + ([] if self._backup is None else [self._backup]) + [torch.zeros_like(proposal)]
-            u = torch.cat([u, torch.stack(kept)])
-            self._backup = u[int(torch.argmin(self.worst_rows(base, s, u, z, frames, self.watch)))]
+            u = self._candidates(proposal, limits.to(proposal))
+            worst = self.worst_rows(base, s, u, z, frames, self.watch)
+            self._backup = u[self._chosen(u, worst, proposal, limits.to(proposal))]
         return self._backup, True
+
+    def _candidates(self, proposal: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:
+        """The backup controls to roll out ``(C, U)`` for ATACOM's ``proposal`` ``(U,)``, within ``limits`` ``(U,)``."""
+        third = self.candidates // 3
+        u = (2 * torch.rand(self.candidates, len(limits), generator=self._generator, dtype=proposal.dtype) - 1) * limits
+        u[:third] = torch.sign(u[:third]) * limits
+        u[2 * third:] = torch.maximum(torch.minimum(proposal + 0.5 * u[2 * third:], limits), -limits)
+        kept = [proposal, 0.5 * proposal] + ([] if self._backup is None else [self._backup]) + [torch.zeros_like(proposal)]
+        return torch.cat([u, torch.stack(kept)])
+
+    def _chosen(self, u: torch.Tensor, worst: torch.Tensor, proposal: torch.Tensor, limits: torch.Tensor) -> int:
+        """The index of the control sent among ``u`` ``(C, U)`` with worst rows ``worst`` ``(C,)``."""
+        safe = worst < 0
+        if self.choice == "safest" or not bool(safe.any()):
+            return int(torch.argmin(worst))
+        distance = torch.linalg.vector_norm((u - proposal) / limits, dim=-1)
+        return int(torch.argmin(torch.where(safe, distance, torch.inf)))

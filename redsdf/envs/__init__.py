@@ -14,7 +14,8 @@ exponential slack with β = 30 per unit of k (the default β = 1 lets the arm ap
 obstacle at a few percent of its speed already 15 cm away) and λ = 10 / s. On HRI the human's
 rows have their own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an
 approaching hand from 10-30 cm out instead of within a few cm of the margin; ``shield=True``
-adds the :class:`~redsdf.constraints.shield.BackupShield` on the table's and human's rows.
+adds the :class:`~redsdf.constraints.shield.BackupShield`, triggered by the human's rows, its
+backups chosen by the table's and the human's.
 
 Kinematic simulation, explicit Euler, velocity control. Every task exposes on ``env.unwrapped``
 what the wrapper needs: ``state`` (NumPy (S,)), ``constraints`` (list of
@@ -100,11 +101,12 @@ for _id, _cls, _steps in TASKS.values():
 HUMAN_SLACK_BETA = 5.0
 
 #: the settings :func:`atacom_settings` lets a caller replace
-ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield")
+ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield", "shield_choice")
 
 
 def atacom_settings(task: str, compile: bool = False, action_scale: float | None = None,
-                    human_slack_beta: float | None = None, shield: bool | None = None) -> dict[str, Any]:
+                    human_slack_beta: float | None = None, shield: bool | None = None,
+                    shield_choice: str | None = None) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
@@ -114,12 +116,15 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     (1/m) replace the task's defaults. ``shield=True`` (HRI only) checks each control against
     the human's coming motion (constant velocity, 0.6 s) on the human's rows, and where it would
     enter their margins replaces it by a backup that keeps clear of the human and the table
-    (:class:`~redsdf.constraints.shield.BackupShield`).
+    (:class:`~redsdf.constraints.shield.BackupShield`); ``shield_choice`` replaces its
+    ``choice`` of backup ("nearest" or "safest").
 
     Raises:
-        RedsdfError: ``human_slack_beta`` or ``shield`` for a task without a human, or a value
-            that is not positive.
+        RedsdfError: ``human_slack_beta`` or ``shield`` for a task without a human, a value
+            that is not positive, or ``shield_choice`` without ``shield``.
     """
+    if shield_choice is not None and not shield:
+        raise RedsdfError(f"shield_choice {shield_choice!r} needs the shield: add shield=True (--shield)")
     for name, value in (("action_scale", action_scale), ("human_slack_beta", human_slack_beta)):
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise RedsdfError(f"{name} must be a positive number, got {value!r}")
@@ -144,7 +149,8 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     if shield:
         # HRIEnv.constraints: joint limits, table, human; the human's coming motion calls for a
         # backup, which keeps clear of the table too
-        settings["shield"] = BackupShield(watch=(1, 2), trigger=(2,))
+        choice = {} if shield_choice is None else {"choice": shield_choice}
+        settings["shield"] = BackupShield(watch=(1, 2), trigger=(2,), **choice)
     return settings
 
 

@@ -67,9 +67,10 @@ def test_constant_velocity_extrapolates_the_last_two_states_within_bounds():
     assert torch.allclose(out, torch.tensor([[0.3, 0.3], [0.7, 0.3], [1.0, 0.3]], dtype=torch.float64))
 
 
-def test_the_shield_steps_aside_where_atacom_alone_is_run_down():
+@pytest.mark.parametrize("choice", BackupShield.CHOICES)
+def test_the_shield_steps_aside_where_atacom_alone_is_run_down(choice):
     alone, _ = closest_gap(ATACOMWrapper(ComingDisc(), contraction=10.0))
-    shielded, backups = closest_gap(ATACOMWrapper(ComingDisc(), contraction=10.0, shield=BackupShield()))
+    shielded, backups = closest_gap(ATACOMWrapper(ComingDisc(), contraction=10.0, shield=BackupShield(choice=choice)))
     # ATACOM alone backs away at its 1 m/s limit from a disc at 1.3 m/s; the shield sees it coming
     # 0.6 s ahead and leaves its path sideways
     assert alone < 0.0
@@ -101,9 +102,34 @@ def test_worst_rows_are_the_largest_k_over_the_checked_times():
     assert worst[0] > 0.1 and worst[1] < worst[0]  # standing still, the disc runs through the robot
 
 
+def test_the_nearest_backup_is_safe_and_keeps_closer_to_the_proposal_than_the_safest():
+    base = ComingDisc()
+    base.reset(seed=0)
+    base.time = 20  # the disc 0.68 m away at 1.3 m/s
+    proposal, limits = torch.tensor([0.5, 0.1], dtype=torch.float64), torch.ones(2, dtype=torch.float64)
+    sent = {}
+    for choice in BackupShield.CHOICES:
+        shield = BackupShield(choice=choice, seed=3)
+        shield.reset(observed=base.external_state - base.velocity * base.dt)
+        sent[choice], backup = shield(base, proposal, limits)
+        assert backup
+    shield.reset(observed=base.external_state - base.velocity * base.dt)
+    z, frames = shield._prediction(base, torch.float64)  # the disc coming, as the shields saw it
+    worst = shield.worst_rows(base, torch.zeros(2, dtype=torch.float64), torch.stack(list(sent.values())), z,
+                              frames, None)
+    assert (worst < 0).all()
+    distance = {choice: float(torch.linalg.vector_norm(u - proposal)) for choice, u in sent.items()}
+    assert distance["nearest"] < distance["safest"]
+    assert worst[0] > worst[1]  # nearer to the disc's path, less room
+
+
 def test_bad_settings_and_environments_fail_in_one_line():
     with pytest.raises(RedsdfError, match="horizon > 0"):
         BackupShield(horizon=0.0)
+    with pytest.raises(RedsdfError, match="choice 'closest' is unknown"):
+        BackupShield(choice="closest")
+    with pytest.raises(RedsdfError, match="must be among watch"):
+        BackupShield(watch=[0], trigger=[1])
     env = ATACOMWrapper(ComingDisc(), shield=BackupShield(watch=[3]))
     env.reset(seed=0)
     with pytest.raises(RedsdfError, match="beyond the environment's 1"):

@@ -159,3 +159,8 @@ def test_the_shielded_hri_step_records_its_backups(analytic_kwargs):
         assert isinstance(info["shield_backup"], bool) and not info["contact"]
     with pytest.raises(RedsdfError, match="hri task only"):
         atacom_settings("table", shield=True)
+    assert atacom_settings("hri", shield=True, shield_choice="nearest")["shield"].choice == "nearest"
+    with pytest.raises(RedsdfError, match="needs the shield"):
+        atacom_settings("hri", shield_choice="nearest")
+    with pytest.raises(RedsdfError, match="choice 'near' is unknown"):
+        atacom_settings("hri", shield=True, shield_choice="near")
