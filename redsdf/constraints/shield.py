@@ -137,20 +137,27 @@ class BackupShield:
                               f"{len(constraints)}: give indices into env.unwrapped.constraints")
         return [constraints[i] for i in indices]
 
-    def _prediction(self, base: gym.Env, dtype: torch.dtype) -> tuple[torch.Tensor | None, torch.Tensor]:
-        """The external state predicted at the checked times ``(H, Z)`` (``None`` without one), and
-        those times' step counts ``(H,)``."""
+    def predict(self, base: gym.Env, z: torch.Tensor | None,
+                previous: torch.Tensor | None) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """The external state predicted at the checked times ``(H, Z)`` from its present ``z``
+        ``(Z,)`` and the one observed a step before, ``previous`` (``None``: at rest), or
+        ``None`` without an external state; and those times' step counts ``(H,)``."""
         frames = torch.arange(self.stride, max(round(self.horizon / base.dt), self.stride) + 1, self.stride)
-        z = getattr(base, "external_state", None)
         if z is None:
             return None, frames
-        z = torch.as_tensor(np.asarray(z, dtype=np.float64)).to(dtype)
-        previous = z if self._previous_z is None else self._previous_z.to(z)
-        self._previous_z = z
         predictor = self.predictor
         if predictor is None:
             predictor = ConstantVelocity(*getattr(base, "external_bounds", (None, None)))
-        return predictor(z, previous, base.dt, frames.to(dtype) * base.dt), frames
+        previous = z if previous is None else previous.to(z)
+        return predictor(z, previous, base.dt, frames.to(z.dtype) * base.dt), frames
+
+    def _observe(self, base: gym.Env, dtype: torch.dtype) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """The present external state ``(Z,)`` (``None`` without one) and the last observed one,
+        which it replaces."""
+        z = getattr(base, "external_state", None)
+        z = None if z is None else torch.as_tensor(np.asarray(z, dtype=np.float64)).to(dtype)
+        previous, self._previous_z = self._previous_z, z
+        return z, previous
 
     def worst_rows(self, base: gym.Env, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
                    frames: torch.Tensor, indices: list[int] | None) -> torch.Tensor:
@@ -177,7 +184,7 @@ class BackupShield:
         within ``limits`` ``(U,)``, and whether it is the backup."""
         base = env.unwrapped
         s = torch.as_tensor(np.asarray(base.state, dtype=np.float64)).to(proposal)
-        z, frames = self._prediction(base, proposal.dtype)
+        z, frames = self.predict(base, *self._observe(base, proposal.dtype))
         with torch.no_grad():
             if self.worst_rows(base, s, proposal[None], z, frames, self.trigger)[0] < 0:
                 return proposal, False

@@ -113,8 +113,8 @@ def test_the_nearest_backup_is_safe_and_keeps_closer_to_the_proposal_than_the_sa
         shield.reset(observed=base.external_state - base.velocity * base.dt)
         sent[choice], backup = shield(base, proposal, limits)
         assert backup
-    shield.reset(observed=base.external_state - base.velocity * base.dt)
-    z, frames = shield._prediction(base, torch.float64)  # the disc coming, as the shields saw it
+    now = torch.as_tensor(base.external_state)
+    z, frames = shield.predict(base, now, now - torch.as_tensor(base.velocity) * base.dt)  # as the shields saw it
     worst = shield.worst_rows(base, torch.zeros(2, dtype=torch.float64), torch.stack(list(sent.values())), z,
                               frames, None)
     assert (worst < 0).all()
