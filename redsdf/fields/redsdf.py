@@ -204,16 +204,16 @@ class ReDSDF(DistanceField):
             return self.distance(x, q)
         if self.links is None:
             prior = self.far_prior(x)
-        else:
-            poses = self.link_poses(q)
-            prior = self.links.box_distances(LinkFrames.local(x, poses) - self.links.box_centers.to(x)).amin(-1)
+            near = prior <= cutoff
+            d = prior.clone()
+            q_near = None if q is None else q.to(x).expand(*near.shape, q.shape[-1])[near]
+            d[near] = self.components(x[near], q_near)["d"]
+            return d
+        offset = self._box_offsets(x, self.link_poses(q))
+        prior = self.links.box_distances(offset).amin(-1)
         near = prior <= cutoff
         d = prior.clone()
-        if self.links is None:
-            d[near] = self.components(x[near])["d"]
-        else:
-            lead = near.shape
-            d[near] = self._link_components(x[near], poses.expand(*lead, *poses.shape[-3:])[near])["d"]
+        d[near] = self._offset_components(offset[near])["d"]
         return d
 
     def far_prior(self, x: torch.Tensor) -> torch.Tensor:
@@ -264,11 +264,18 @@ class ReDSDF(DistanceField):
         d = (1.0 - sigma) * f + sigma * g
         return {"d": d, "f": f, "g": g, "sigma": sigma, "alpha": alpha, "rho": rho}
 
+    def _box_offsets(self, x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """``x`` (..., 3) from each link box's centre, in the link's frame (..., L, 3) (m)."""
+        return LinkFrames.local(x, poses) - self.links.box_centers.to(x)
+
     def _link_components(self, x: torch.Tensor, poses: torch.Tensor) -> dict[str, torch.Tensor]:
         """:meth:`components` of a kinematic field: per-link ReDSDFs, the nearest one wins."""
+        return self._offset_components(self._box_offsets(x, poses))
+
+    def _offset_components(self, offset: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`components` of a kinematic field from the points' :meth:`_box_offsets` (..., L, 3)."""
         frames = self.links
-        offset = LinkFrames.local(x, poses) - frames.box_centers.to(x)  # (..., L, 3) from each box centre
-        radii = frames.link_radii.to(x)
+        radii = frames.link_radii.to(offset)
         lead, n_links = offset.shape[:-2], offset.shape[-2]
         # the links' networks act on (L, N, features), each on its link's clipped input
         h = self.features(self._clip(offset / radii[:, None]).reshape(-1, n_links, 3).transpose(0, 1))

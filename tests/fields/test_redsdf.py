@@ -121,6 +121,17 @@ def test_screened_distance_is_exact_near_and_the_prior_beyond_the_cutoff(far_fie
     torch.testing.assert_close(screened[~near], parts["g"][~near])
 
 
+def test_screened_distance_passes_the_configuration_of_a_conditioned_rigid_field():
+    field = make_field("box", q_dim=2)
+    x = torch.randn(400, 3) * 0.4 + torch.tensor([0.5, -1.0, 0.2])
+    q = torch.randn(400, 2)
+    with torch.no_grad():
+        parts, screened = field.components(x, q), field.screened_distance(x, q, cutoff=0.15)
+    near = parts["g"] <= 0.15
+    assert near.any()
+    torch.testing.assert_close(screened[near], parts["d"][near], atol=1e-6, rtol=0)
+
+
 def test_a_point_prior_is_no_lower_bound_so_it_is_never_screened():
     field = make_field("point")
     x = torch.randn(500, 3) + torch.tensor([0.5, -1.0, 0.2])
