@@ -40,7 +40,10 @@ with ddof 0). Ctrl-C stops training, writes what was logged and marks ``"interru
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -74,6 +77,24 @@ def _final(values: list, fraction: float = 0.1) -> float | None:
     if not values:
         return None
     return float(np.mean(values[-max(1, int(round(fraction * len(values)))):]))
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts():
+    """Let SIGTERM (``kill PID``) stop training as Ctrl-C does: a run started in the background
+    (``nohup ... &``) ignores SIGINT, so ``kill`` is its only way to stop and keep what was logged."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwargs: dict, max_episode_steps,
@@ -201,10 +222,11 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     recorded = {"sac": hp["sac"], **({own: hp[own]} if own else {})}
     max_episode_steps = QUICK_EPISODE_STEPS if quick else None
     runs = []
-    for seed in seed_list:
-        runs.append(_train_seed(task, algo, seed, steps, hp, kwargs, max_episode_steps, progress, callbacks))
-        if runs[-1]["interrupted"]:
-            break
+    with _sigterm_interrupts():
+        for seed in seed_list:
+            runs.append(_train_seed(task, algo, seed, steps, hp, kwargs, max_episode_steps, progress, callbacks))
+            if runs[-1]["interrupted"]:
+                break
     from redsdf.envs import TASKS
     from redsdf.rl.plot import plot_learning_curves
 

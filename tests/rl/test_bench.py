@@ -1,6 +1,8 @@
 """`run_safe_rl` / `redsdf bench safe-rl`: quick runs on navigation, the JSON layout, bad names, Ctrl-C."""
 
 import json
+import os
+import signal
 
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
@@ -119,6 +121,28 @@ def test_interrupted_run_writes_the_partial_json(tmp_path):
     assert run["interrupted"] and run["env_steps"] == 250 and run["episodes"] >= 2
     assert saved["summary"]["episodes"]["mean"] == run["episodes"]
     assert (tmp_path / "safe_rl_navigation_sac.png").exists()
+
+
+class _Kill(BaseCallback):
+    """Send this process SIGTERM (as ``kill PID`` would) once ``at`` training steps are done."""
+
+    def __init__(self, at: int):
+        super().__init__()
+        self.at = at
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps == self.at:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return True
+
+
+def test_sigterm_stops_a_run_like_ctrl_c_and_its_handler_is_restored(tmp_path):
+    before = signal.getsignal(signal.SIGTERM)
+    doc = run_safe_rl("navigation", "sac", seeds=2, quick=True, output_dir=tmp_path, progress=False,
+                      callbacks=[_Kill(120)])
+    assert doc["interrupted"] and len(doc["runs"]) == 1 and doc["runs"][0]["env_steps"] == 120
+    assert json.loads((tmp_path / "safe_rl_navigation_sac.json").read_text())["interrupted"] is True
+    assert signal.getsignal(signal.SIGTERM) == before
 
 
 def test_task_names_and_analytic_fields():
