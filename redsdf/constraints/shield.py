@@ -188,9 +188,10 @@ class BackupShield:
         with torch.no_grad():
             if self.worst_rows(base, s, proposal[None], z, frames, self.trigger)[0] < 0:
                 return proposal, False
-            u = self._candidates(proposal, limits.to(proposal))
+            limits = limits.to(proposal)
+            u = self._candidates(proposal, limits)
             worst = self.worst_rows(base, s, u, z, frames, self.watch)
-            self._backup = u[self._chosen(u, worst, proposal, limits.to(proposal))]
+            self._backup = u[self._chosen(u, worst, proposal, limits)]
         return self._backup, True
 
     def _candidates(self, proposal: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:

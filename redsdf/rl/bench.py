@@ -35,7 +35,8 @@ leave out the first step, timed apart as ``first_step_s`` (it compiles a ``torch
 ``safety_overhead_frac = safety_layer / env``, and
 ``safety_overhead_frac_of_training_step = safety_layer / (training - safety_layer)``, the layer's
 cost against a training step without it (env step plus SAC update). ``summary`` aggregates the runs over seeds (std
-with ddof 0). Ctrl-C stops training, writes what was logged and marks ``"interrupted": true``.
+with ddof 0). Ctrl-C or SIGTERM (``kill PID``) stops training, writes what was logged and marks
+``"interrupted": true``.
 """
 
 from __future__ import annotations
