@@ -22,7 +22,8 @@ anticipation, a backup (gatekeeper-style) filter on ATACOM's control:
 Triggering on the moving obstacle's rows alone matters in training: a control held for 0.6 s
 towards a static obstacle enters its margin by design (ATACOM slows it down in time), and on
 HRI a shield that also triggered on the table's rows sent its backup on 16-17 % of the steps of
-10⁵-step ATACOM-SAC training, for 10-12 % success against 61-65 % without it.
+10⁵-step ATACOM-SAC training, for 10-12 % success against 61-65 % without it; triggered by the
+human's rows alone, on 8-9 % of the steps, for 46 % success, with 0 contacts in both versions.
 
 On ``benchmarks/hri_shield.py``'s pinch starts this removed every contact and every step below
 the margin (0 in 58 + 47 starts; ATACOM alone 8 contacts).
