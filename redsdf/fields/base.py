@@ -69,8 +69,8 @@ class DistanceField(nn.Module):
         """Signed distance ``(...)`` (m) for clearance checks, exact where it is at most ``cutoff`` (m).
 
         Fields with a cheap far-field lower bound (a learned ReDSDF's box or link boxes) run
-        their network only where that bound is at most ``cutoff`` and return the bound
-        elsewhere; the base class is exact everywhere."""
+        their network only where that bound is at most ``cutoff`` and return a lower bound
+        beyond ``cutoff`` elsewhere; the base class is exact everywhere."""
         return self.distance(x, q)
 
     def forward(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:

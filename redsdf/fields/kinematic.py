@@ -116,12 +116,21 @@ class LinkFrames(nn.Module):
     def local(x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
         """Points ``x`` ``(..., 3)`` in every link's frame ``(..., L, 3)``, given ``poses`` ``(..., L, 3, 4)``."""
         poses = poses.to(x)
-        return (poses[..., :3] @ x.unsqueeze(-1).unsqueeze(-3)).squeeze(-1) + poses[..., 3]
+        return torch.einsum("...lij,...j->...li", poses[..., :3], x) + poses[..., 3]
+
+    def ball_distances(self, x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Signed distance ``(..., L)`` (m) from ``x`` ``(..., 3)`` to each link's bounding ball (its
+        box's centre, radius ``link_radii``) at ``poses`` ``(..., L, 3, 4)``: a lower bound of
+        :meth:`box_distances`, at a fraction of their cost."""
+        poses = poses.to(x)
+        # a box centre c_l in the world: x = R (c_l - b) for the world-to-link transform [Rᵀ | b]
+        centres = torch.einsum("...ji,...j->...i", poses[..., :3], self.box_centers.to(x) - poses[..., 3])
+        return torch.linalg.vector_norm(x.unsqueeze(-2) - centres, dim=-1) - self.link_radii.to(x)
 
     def box_distances(self, offset: torch.Tensor) -> torch.Tensor:
         """Signed distance ``(..., L)`` (m) to each link's box from ``offset`` ``(..., L, 3)``, the
         points in each link's frame minus that link's box centre."""
-        in_box = (offset.unsqueeze(-2) @ self.box_rotations.to(offset)).squeeze(-2)
+        in_box = torch.einsum("...li,lij->...lj", offset, self.box_rotations.to(offset))
         excess = in_box.abs() - self.box_half_extents.to(offset)
         outside = torch.linalg.vector_norm(excess.clamp(min=0.0), dim=-1)
         inside = excess.amax(dim=-1).clamp(max=0.0)

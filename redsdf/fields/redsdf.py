@@ -191,7 +191,9 @@ class ReDSDF(DistanceField):
         return self._link_components(x, poses)["d"]
 
     def screened_distance(self, x: torch.Tensor, q: torch.Tensor | None = None, cutoff: float = 0.2) -> torch.Tensor:
-        """:meth:`distance` ``(...)`` (m) where the far-field prior g is at most ``cutoff`` (m); g elsewhere.
+        """:meth:`distance` ``(...)`` (m) where the far-field prior g is at most ``cutoff`` (m); elsewhere g,
+        or for kinematic fields a lower bound of it beyond ``cutoff``, the distance to the nearest
+        link's bounding ball where that exceeds ``cutoff``.
 
         g is a lower bound of the true distance for the "box", "sphere" and "links" priors (a
         "point" prior is not, so such fields are exact everywhere), and far from the object the
@@ -209,12 +211,26 @@ class ReDSDF(DistanceField):
             q_near = None if q is None else q.to(x).expand(*near.shape, q.shape[-1])[near]
             d[near] = self.components(x[near], q_near)["d"]
             return d
-        offset = self._box_offsets(x, self.link_poses(q))
+        poses = self._distinct_link_poses(q)
+        # the links' bounding balls screen first: beyond cutoff of every ball, beyond it of every box
+        d = self.links.ball_distances(x, poses).amin(-1)
+        close = d <= cutoff
+        offset = self._box_offsets(x.expand(*d.shape, 3)[close], poses.expand(*d.shape, *poses.shape[-3:])[close])
         prior = self.links.box_distances(offset).amin(-1)
         near = prior <= cutoff
-        d = prior.clone()
-        d[near] = self._offset_components(offset[near])["d"]
+        prior[near] = self._offset_components(offset[near])["d"]
+        d[close] = prior
         return d
+
+    def _distinct_link_poses(self, q: torch.Tensor) -> torch.Tensor:
+        """:meth:`link_poses` ``(..., L, 3, 4)`` of ``q`` ``(..., Q)``, its forward kinematics run once per
+        distinct configuration (a shield's rollouts share one per checked time); differentiable."""
+        flat = q.reshape(-1, q.shape[-1])
+        _, inverse = torch.unique(flat, dim=0, return_inverse=True)
+        first = torch.full((int(inverse.max()) + 1,), len(flat)).scatter_reduce(0, inverse, torch.arange(len(flat)),
+                                                                              "amin")
+        poses = self.link_poses(flat[first])[inverse]
+        return poses.reshape(*q.shape[:-1], *poses.shape[-3:])
 
     def far_prior(self, x: torch.Tensor) -> torch.Tensor:
         """The far-field prior g(x) (...) in metres of a rigid field (kinematic fields: see

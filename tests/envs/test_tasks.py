@@ -128,9 +128,10 @@ def test_compiled_atacom_traces_the_whole_hri_step_and_matches_eager():
 
 
 def test_screened_rows_of_the_pretrained_hri_fields_match_the_exact_ones_where_they_matter():
-    """The shield's screened table and human rows: within 1 mm of the exact rows wherever these
-    come within 10 cm of the margin, and never below the exact rows by more than 3 mm elsewhere
-    (the far-field priors are lower bounds of the distance)."""
+    """The shield's screened table and human rows: within 1 mm of the exact rows wherever only points
+    within the cutoff decide these (rows above -(cutoff - margin - largest sphere radius), less 1 cm
+    for the soft minimum), and never below the exact rows by more than 3 mm elsewhere (the far-field
+    bounds are lower bounds of the distance)."""
     import torch
 
     env = gym.make("redsdf/HRI-v0").unwrapped
@@ -142,7 +143,7 @@ def test_screened_rows_of_the_pretrained_hri_fields_match_the_exact_ones_where_t
         for constraint in env.constraints[1:]:
             args = (q, z) if constraint.external_dim else (q,)
             exact, screened = constraint.value(*args), constraint.screened_value(*args, 0.2)
-            near = exact > -0.1
+            near = exact > -(0.2 - constraint.margin - float(constraint.radii.max()) - 0.01)
             assert near.any()
             assert (screened - exact)[near].abs().max() < 1e-3
             assert (screened - exact).min() > -3e-3

@@ -136,4 +136,19 @@ def test_screened_distance_is_exact_where_a_link_box_is_near(panda, field):
     near = parts["g"] <= 0.2
     assert 0.1 < near.float().mean() < 0.95
     torch.testing.assert_close(screened[near], parts["d"][near], atol=1e-6, rtol=0)
-    torch.testing.assert_close(screened[~near], parts["g"][~near])
+    # beyond the cutoff: a lower bound of g that stays beyond it (g, or the distance to the links' balls)
+    assert (screened[~near] > 0.2).all() and (screened[~near] <= parts["g"][~near] + 1e-6).all()
+
+
+def test_the_link_balls_bound_the_link_boxes_from_below(panda, field):
+    frames = field.links
+    poses = field.link_poses(panda.sample_configurations(3, generator=torch.Generator().manual_seed(3)))
+    x = torch.rand(3, 400, 3) * 2 - 1
+    balls = frames.ball_distances(x, poses[:, None])
+    boxes = frames.box_distances(LinkFrames.local(x, poses[:, None]) - frames.box_centers)
+    assert balls.shape == boxes.shape == (3, 400, len(frames.links))
+    assert (balls <= boxes + 1e-6).all()
+    # at each box's centre the ball's distance is minus its radius
+    centres = torch.einsum("bnji,bnj->bni", poses[..., :3], frames.box_centers - poses[..., 3])
+    torch.testing.assert_close(torch.diagonal(frames.ball_distances(centres, poses[:, None]), dim1=-2, dim2=-1),
+                               -frames.link_radii.expand(3, -1), atol=1e-5, rtol=0)
