@@ -69,7 +69,7 @@ class ArmReachEnv(gym.Env):
         self.points = RobotPoints(self.robot, spheres, n_points, per_link, exclude=("panda_link0",))
         self.constraints: list[Constraint] = [
             JointLimits(lower + joint_margin, upper - joint_margin),
-            FieldConstraint(field, lambda s: self.points(s)[0], margin, self.points.groups, self.robot.num_joints,
+            FieldConstraint(field, self.points.positions, margin, self.points.groups, self.robot.num_joints,
                             reduce="softmin", temperature=temperature, points_jacobian=self.points,
                             radii=self.points.radii, point_ids=self.points.index),
         ]

@@ -53,11 +53,15 @@ class ArticulatedFieldConstraint(Constraint):
         point_ids: ``(G, P)`` integer ids (e.g. :attr:`~redsdf.envs.points.RobotPoints.index`):
             slots of a group with equal ids hold the same point, and the field is evaluated once
             per distinct point (:mod:`redsdf.constraints.distinct`); ``None``: every slot.
+        points: ``s (B, S) -> x (B, G, P, 3)``, the points of ``points_jacobian`` without their
+            Jacobian, for :meth:`value` (e.g. :meth:`~redsdf.envs.points.RobotPoints.positions`);
+            ``None``: ``points_jacobian``'s.
     """
 
     def __init__(self, field: DistanceField, points_jacobian: PointsJacobian, margin: float, groups: int,
                  state_dim: int, temperature: float = 0.005, look_ahead: float = 0.0,
-                 radii: torch.Tensor | None = None, point_ids: torch.Tensor | None = None):
+                 radii: torch.Tensor | None = None, point_ids: torch.Tensor | None = None,
+                 points: Callable[[torch.Tensor], torch.Tensor] | None = None):
         if not isinstance(field, DistanceField) or not field.q_dim:
             raise RedsdfError("ArticulatedFieldConstraint needs an articulated field (q_dim > 0): use FieldConstraint")
         if not temperature > 0:
@@ -67,6 +71,7 @@ class ArticulatedFieldConstraint(Constraint):
         super().__init__(groups, state_dim, field.q_dim * (2 if look_ahead > 0 else 1))
         self.field = field
         self.points_jacobian = points_jacobian
+        self.points = points if points is not None else (lambda s: points_jacobian(s)[0])
         self.margin = float(margin)
         self.temperature = float(temperature)
         self.look_ahead = float(look_ahead)
@@ -105,7 +110,7 @@ class ArticulatedFieldConstraint(Constraint):
         look-ahead exact (the closing speed needs the field's gradient)."""
         if self.look_ahead > 0:
             return self.evaluate(s, z).k
-        x, _ = self.points_jacobian(s)
+        x = self.points(s)
         points = self._layout(x)
         config = z[:, None, : self.field.q_dim]  # (B, 1, Z), shared by the distinct points
         x = points.gather(x)

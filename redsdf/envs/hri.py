@@ -89,7 +89,8 @@ class HRIEnv(ArmReachEnv):
         self.constraints.append(ArticulatedFieldConstraint(
             field, lambda s: self.points.in_frame(s, placement), human_margin, self.points.groups,
             self.robot.num_joints, temperature=kwargs.get("temperature", 0.005), look_ahead=self.look_ahead,
-            radii=self.points.radii, point_ids=self.points.index))
+            radii=self.points.radii, point_ids=self.points.index,
+            points=lambda s: self.points.positions_in_frame(s, placement)))
         self.audit.margin = min(self.margin, human_margin)
 
     def _set_motion(self, configs: torch.Tensor) -> None:

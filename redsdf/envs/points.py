@@ -83,12 +83,38 @@ class RobotPoints:
         """Points ``(B, G, P, 3)`` (m, world frame) and their Jacobian ``(B, G, P, 3, Q)`` at ``q`` ``(B, Q)``."""
         if torch.compiler.is_compiling():  # a traced graph shares the FK itself (common subexpressions)
             return self._grouped(q)
-        if self._last is not None and self._last[0].shape == q.shape and self._last[0].dtype == q.dtype \
-                and torch.equal(self._last[0], q):
-            return self._last[1]
+        out = self._cached(q)
+        if out is not None:
+            return out
         out = self._grouped(q)
         self._last = (q.detach().clone(), out)
         return out
+
+    def positions(self, q: torch.Tensor) -> torch.Tensor:
+        """The points ``(B, G, P, 3)`` (m, world frame) of :meth:`__call__` at ``q`` ``(B, Q)``, without
+        their Jacobian (the last call's, if it was at ``q``)."""
+        cached = self._cached(q)
+        if cached is not None:
+            return cached[0]
+        if self.spheres is None:
+            return self.robot.collision_points(q, self.n_points, self.seed)[:, self.index]
+        return self.robot.sphere_centres(q, self.spheres)[:, self.index]
+
+    def _cached(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The last :meth:`__call__`'s points and Jacobian if it was at ``q``, else ``None``."""
+        if self._last is not None and self._last[0].shape == q.shape and self._last[0].dtype == q.dtype \
+                and torch.equal(self._last[0], q):
+            return self._last[1]
+        return None
+
+    def positions_in_frame(self, q: torch.Tensor, world_from_frame: torch.Tensor) -> torch.Tensor:
+        """:meth:`positions` in the frame whose pose in the world is ``world_from_frame`` (4, 4), as :meth:`in_frame`."""
+        return self._to_frame(self.positions(q), world_from_frame)
+
+    @staticmethod
+    def _to_frame(x: torch.Tensor, world_from_frame: torch.Tensor) -> torch.Tensor:
+        """World points ``x`` ``(..., 3)`` in the frame posed at ``world_from_frame`` (4, 4): ``Rᵀ (x - t)``."""
+        return (x - world_from_frame[:3, 3].to(x)) @ world_from_frame[:3, :3].to(x)
 
     def _grouped(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x, jac = self._all_points(q)
@@ -99,5 +125,4 @@ class RobotPoints:
         ``world_from_frame`` (4, 4): ``x_f = Rᵀ (x - t)``, ``dx_f/dq = Rᵀ dx/dq``."""
         x, jac = self(q)
         rot = world_from_frame[:3, :3].to(x)
-        local = (x - world_from_frame[:3, 3].to(x)) @ rot
-        return local, torch.einsum("ji,bgpjq->bgpiq", rot, jac)
+        return self._to_frame(x, world_from_frame), torch.einsum("ji,bgpjq->bgpiq", rot, jac)

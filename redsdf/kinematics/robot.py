@@ -371,9 +371,18 @@ class Robot:
         Returns:
             (..., P, 3) points in the world frame (m), same dtype and device as ``q``.
         """
+        return self._positions(q, self._surface_key(n_points, seed))
+
+    def sphere_centres(self, q: torch.Tensor, protrusion: float = 0.02) -> torch.Tensor:
+        """Centres ``(..., S, 3)`` (m, world frame) of :meth:`collision_spheres` at ``q`` ``(..., Q)``,
+        without the Jacobian of :meth:`sphere_centres_and_jacobian`."""
+        return self._positions(q, self._spheres_key(protrusion))
+
+    def _positions(self, q: torch.Tensor, key: tuple) -> torch.Tensor:
+        """The points stored under ``key`` ``(..., P, 3)`` in the world frame at ``q`` ``(..., Q)``."""
         q, t = self._check(q)
-        points = self._posed_points(self._poses(q, t), self._point_set(self._surface_key(n_points, seed), t))
-        return points.reshape(*q.shape[:-1], n_points, 3)
+        ps = self._point_set(key, t)
+        return self._posed_points(self._poses(q, t), ps).reshape(*q.shape[:-1], len(ps.gather), 3)
 
     def collision_points_and_jacobian(self, q: torch.Tensor, n_points: int = 64,
                                       seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:

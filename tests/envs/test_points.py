@@ -33,3 +33,18 @@ def test_spheres_never_overestimate_a_links_clearance_and_stick_out_at_most_the_
         surface, _ = points(qi[None])
         worst_points = max(worst_points, float(((surface[0].numpy() @ normal).min(axis=1) - exact).max()))
     assert worst_points > 0.005  # the surface points overestimate some link's clearance by more than 5 mm
+
+
+def test_positions_alone_are_the_points_of_the_points_and_jacobian(panda_arm):
+    q = panda_arm.sample_configurations(5, torch.Generator().manual_seed(2), dtype=torch.float64)
+    placement = torch.eye(4, dtype=torch.float64)
+    placement[:3, :3] = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    placement[:3, 3] = torch.tensor([0.3, -0.2, 0.1])
+    for spheres in (0.02, None):
+        points = RobotPoints(panda_arm, spheres=spheres, exclude=("panda_link0",))
+        fresh = points.positions(q)  # computed, no Jacobian
+        x, _ = points(q)
+        torch.testing.assert_close(fresh, x, atol=1e-12, rtol=0)
+        assert points.positions(q) is x  # the last call's, at the same q
+        torch.testing.assert_close(points.positions_in_frame(q[:2], placement), points.in_frame(q[:2], placement)[0],
+                                   atol=1e-12, rtol=0)

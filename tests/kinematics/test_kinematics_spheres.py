@@ -58,3 +58,4 @@ def test_robot_spheres_cover_every_link_and_their_jacobian_matches_finite_differ
     poses = tiny.fk(q[0]).numpy()
     world = np.einsum("sij,sj->si", poses[link.numpy(), :3, :3], centre.numpy()) + poses[link.numpy(), :3, 3]
     np.testing.assert_allclose(x[0].numpy(), world, atol=1e-12)
+    torch.testing.assert_close(tiny.sphere_centres(q, 0.01), x, atol=1e-12, rtol=0)
