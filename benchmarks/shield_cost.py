@@ -1,0 +1,114 @@
+"""What HRI's backup shield costs per step, beside ATACOM's compiled control, under random actions.
+
+One HRI environment (pretrained fields) under ``ATACOMWrapper`` with
+``atacom_settings("hri", compile=True, shield=True)``, driven by random agent actions (each
+held for ``--hold`` steps). Each step the wrapper's control is timed, and within it the
+shield's call (the proposal's check and, when it calls for a backup, the plan). Reported: the
+shield's median and 95th percentile on check-only and on backup steps, its mean per step, the
+share of backup steps, and ATACOM's own part (the control less the shield) for scale. The
+compiled controller's first call (which compiles) is left out.
+
+    python benchmarks/shield_cost.py                 # 2000 steps, 1 thread, about 2 minutes
+
+Prints one JSON document and writes ``benchmarks/results/shield_cost.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from redsdf._atomic import atomic_path
+from redsdf.constraints import ATACOMWrapper
+from redsdf.envs import atacom_settings
+from redsdf.errors import RedsdfError
+
+RESULTS = Path(__file__).resolve().parent / "results" / "shield_cost.json"
+
+
+class TimedShield:
+    """A shield that records how long each call of the wrapped one took (s) and whether it sent its backup."""
+
+    def __init__(self, shield):
+        self.shield = shield
+        self.calls: list[tuple[float, bool]] = []
+
+    def __call__(self, env, proposal, limits):
+        started = time.perf_counter()
+        control, backup = self.shield(env, proposal, limits)
+        self.calls.append((time.perf_counter() - started, backup))
+        return control, backup
+
+    def reset(self, observed=None) -> None:
+        self.shield.reset(observed)
+
+
+def _ms(values: list[float]) -> dict:
+    values = 1e3 * np.asarray(values)
+    return {"n": len(values), "median": float(np.median(values)) if len(values) else None,
+            "p95": float(np.percentile(values, 95)) if len(values) else None}
+
+
+def run(steps: int, hold: int, seed: int) -> dict:
+    settings = atacom_settings("hri", compile=True, shield=True)
+    shield = TimedShield(settings.pop("shield"))
+    env = ATACOMWrapper(gym.make("redsdf/HRI-v0"), shield=shield, **settings)
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    env.action(env.action_space.sample())  # compiles
+    shield.calls.clear()
+    controls = []
+    for t in tqdm(range(steps), desc="hri: shield cost", unit="step", mininterval=2.0):
+        if t % hold == 0:
+            action = env.action_space.sample()
+        started = time.perf_counter()
+        u = env.action(action)
+        controls.append(time.perf_counter() - started)
+        _, _, terminated, truncated, _ = env.env.step(u)
+        if terminated or truncated:
+            env.reset()
+    spans = np.asarray([s for s, _ in shield.calls])
+    backup = np.asarray([b for _, b in shield.calls])
+    return {"steps": steps, "hold": hold, "seed": seed, "shield_settings": repr(shield.shield),
+            "backup_share": float(backup.mean()),
+            "shield_ms": {"check_only_steps": _ms(list(spans[~backup])), "backup_steps": _ms(list(spans[backup])),
+                          "mean_per_step": 1e3 * float(spans.mean())},
+            "atacom_ms": {"median": 1e3 * float(np.median(np.asarray(controls) - spans))}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=2000, help="steps (default 2000)")
+    parser.add_argument("--hold", type=int, default=10, help="steps each random action is held (default 10)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--output", default=str(RESULTS))
+    args = parser.parse_args(argv)
+    if args.steps < 1 or args.hold < 1:
+        print(f"shield_cost: error: --steps and --hold must be at least 1, got {args.steps} and {args.hold}",
+              file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
+    started = time.perf_counter()
+    try:
+        doc = {"task": "hri", "threads": args.threads, **run(args.steps, args.hold, args.seed)}
+    except RedsdfError as err:
+        print(f"shield_cost: error: {err}", file=sys.stderr)
+        return 2
+    doc["wall_s"] = time.perf_counter() - started
+    with atomic_path(Path(args.output)) as tmp:
+        tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    print(json.dumps(doc, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
