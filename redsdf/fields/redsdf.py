@@ -213,23 +213,26 @@ class ReDSDF(DistanceField):
             return d
         poses = self._distinct_link_poses(q)
         # the links' bounding balls screen first: beyond cutoff of every ball, beyond it of every box
-        d = self.links.ball_distances(x, poses).amin(-1)
-        close = d <= cutoff
-        offset = self._box_offsets(x.expand(*d.shape, 3)[close], poses.expand(*d.shape, *poses.shape[-3:])[close])
+        ball = self.links.ball_distances(x, poses).amin(-1)
+        close = ball <= cutoff
+        offset = self._box_offsets(x.expand(*ball.shape, 3)[close],
+                                   poses.expand(*ball.shape, *poses.shape[-3:])[close])
         prior = self.links.box_distances(offset).amin(-1)
         near = prior <= cutoff
-        prior[near] = self._offset_components(offset[near])["d"]
-        d[close] = prior
+        values = prior.clone()  # copies, so that autograd keeps the minima it differentiates
+        values[near] = self._offset_components(offset[near])["d"]
+        d = ball.clone()
+        d[close] = values
         return d
 
     def _distinct_link_poses(self, q: torch.Tensor) -> torch.Tensor:
         """:meth:`link_poses` ``(..., L, 3, 4)`` of ``q`` ``(..., Q)``, its forward kinematics run once per
-        distinct configuration (a shield's rollouts share one per checked time); differentiable."""
-        flat = q.reshape(-1, q.shape[-1])
-        _, inverse = torch.unique(flat, dim=0, return_inverse=True)
-        first = torch.full((int(inverse.max()) + 1,), len(flat)).scatter_reduce(0, inverse, torch.arange(len(flat)),
-                                                                              "amin")
-        poses = self.link_poses(flat[first])[inverse]
+        distinct configuration (a shield's rollouts share one per checked time) unless q needs
+        its gradient, which every row then gets on its own."""
+        if q.requires_grad and torch.is_grad_enabled():
+            return self.link_poses(q)
+        distinct, inverse = torch.unique(q.reshape(-1, q.shape[-1]), dim=0, return_inverse=True)
+        poses = self.link_poses(distinct)[inverse]
         return poses.reshape(*q.shape[:-1], *poses.shape[-3:])
 
     def far_prior(self, x: torch.Tensor) -> torch.Tensor:

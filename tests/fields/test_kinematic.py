@@ -138,6 +138,18 @@ def test_screened_distance_is_exact_where_a_link_box_is_near(panda, field):
     torch.testing.assert_close(screened[near], parts["d"][near], atol=1e-6, rtol=0)
     # beyond the cutoff: a lower bound of g that stays beyond it (g, or the distance to the links' balls)
     assert (screened[~near] > 0.2).all() and (screened[~near] <= parts["g"][~near] + 1e-6).all()
+    # repeated configurations: their poses computed once, or, with q's gradient, each row on its own
+    repeated = config.repeat_interleave(2, dim=0)
+    twice = x.repeat_interleave(2, dim=0)
+    with torch.no_grad():
+        torch.testing.assert_close(field.screened_distance(twice, repeated, 0.2), screened.repeat_interleave(2, 0))
+    repeated.requires_grad_(True)
+    with torch.enable_grad():
+        (screened_grad,) = torch.autograd.grad(field.screened_distance(twice, repeated, 0.2)[near.repeat_interleave(2, 0)]
+                                               .sum(), repeated)
+        (exact_grad,) = torch.autograd.grad(field.distance(twice, repeated)[near.repeat_interleave(2, 0)].sum(), repeated)
+    assert exact_grad.abs().max() > 0
+    torch.testing.assert_close(screened_grad, exact_grad, atol=1e-5, rtol=1e-4)
 
 
 def test_the_link_balls_bound_the_link_boxes_from_below(panda, field):
