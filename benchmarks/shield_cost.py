@@ -58,6 +58,7 @@ def _ms(values: list[float]) -> dict:
 
 
 def run(steps: int, hold: int, seed: int) -> dict:
+    """Time ``steps`` shielded HRI controls under random actions held ``hold`` steps; the timings in ms."""
     settings = atacom_settings("hri", compile=True, shield=True)
     shield = TimedShield(settings.pop("shield"))
     env = ATACOMWrapper(gym.make("redsdf/HRI-v0"), shield=shield, **settings)
