@@ -1,6 +1,6 @@
 """A robot (or the articulated human) from URDF: batched FK, collision points or covering spheres and their Jacobian.
 
-Conventions (see DESIGN.md): metres and radians; configurations ``q`` have shape ``(..., Q)``
+Conventions, as everywhere in redsdf: metres and radians; configurations ``q`` have shape ``(..., Q)``
 in the order of :attr:`Robot.joint_names`, and every output keeps the dtype and device of ``q``.
 
 Limits: a configuration outside the joint limits (by more than ``LIMIT_TOLERANCE``) or with NaN

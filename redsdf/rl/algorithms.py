@@ -1,7 +1,7 @@
 """The benchmark's algorithms, one SAC agent each, with shared hyper-parameters.
 
 * ``"sac"``: SB3 SAC on the raw task; the collision penalty (−10, episode end) is in its reward.
-* ``"atacom-sac"``: SB3 SAC on :class:`~redsdf.constraints.ATACOMWrapper` with
+* ``"atacom-sac"``: SB3 SAC on :class:`~redsdf.wrappers.ATACOMWrapper` with
   :func:`redsdf.envs.atacom_settings` (``torch.compile``-d when the run asks for it).
 * ``"safelayer"``: SB3 SAC on :class:`~redsdf.rl.safelayer.SafeLayer`, after its pretraining
   (:mod:`redsdf.rl.pretrain`: random-action steps on the same task, counted separately).
