@@ -4,15 +4,17 @@ Example: a point robot (velocity control) that must stay 5 cm away from a sphere
 
     dyn = ControlAffine.single_integrator(3)
     keep_out = sphere_obstacle((0.5, 0, 0), 0.2, lambda s: s[:, None], margin=0.05, groups=1, state_dim=3)
-    atacom = ATACOM([keep_out, JointLimits([-1.0] * 3, [1.0] * 3)], dyn, contraction=10.0)
-    u = atacom(s, a)            # s, a: (B, 3); u: (B, 3), safe for any a
+    limits = ConstraintSet({"sphere": keep_out, "box": JointLimits([-1.0] * 3, [1.0] * 3)})
+    atacom = ATACOM(limits, dyn, contraction=10.0)
+    u = atacom(s, a)                 # s, a: (B, 3); u: (B, 3), safe for any a
     u, info = atacom.control(s, a)   # plus diagnostics (ATACOMInfo)
+
+Nothing here speaks gymnasium: the environment wrappers are in :mod:`redsdf.wrappers`.
 """
 
 from redsdf.constraints.atacom import ATACOM, ATACOMInfo
 from redsdf.constraints.base import Constraint, ConstraintSet, ConstraintValue
 from redsdf.constraints.builders import (
-    FieldConstraint,
     FunctionConstraint,
     JointLimits,
     box_obstacle,
@@ -21,12 +23,12 @@ from redsdf.constraints.builders import (
     sphere_obstacle,
 )
 from redsdf.constraints.dynamics import ControlAffine
+from redsdf.constraints.field import FieldConstraint
 from redsdf.constraints.slack import Slack
 
 __all__ = [
     "ATACOM",
     "ATACOMInfo",
-    "ATACOMWrapper",
     "Constraint",
     "ConstraintSet",
     "ConstraintValue",
@@ -40,12 +42,3 @@ __all__ = [
     "plane_obstacle",
     "sphere_obstacle",
 ]
-
-
-def __getattr__(name: str):
-    # the gymnasium wrapper is imported on first use, so importing the constraints stays light
-    if name == "ATACOMWrapper":
-        from redsdf.constraints.wrapper import ATACOMWrapper
-
-        return ATACOMWrapper
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -20,7 +20,7 @@ acceleration ``z̈`` and the rate of change of ``J_kz`` are not known and are le
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import torch
 from torch import nn
@@ -31,7 +31,6 @@ from redsdf.constraints.dynamics import ControlAffine
 from redsdf.constraints.slack import Slack, SlackRows
 from redsdf.constraints.tangent import TangentSystem, bounded_particular
 from redsdf.errors import RedsdfError
-
 
 #: the controls ATACOM can return where the safety terms alone exceed the control limits
 OVER_LIMIT_CONTROLS = ("barrier", "pseudo-inverse")
@@ -63,34 +62,41 @@ class ATACOMInfo:
     bounds_violated: torch.Tensor
 
 
-def _as_set(constraints: Constraint | Sequence[Constraint] | None) -> Constraint | None:
+def _as_set(constraints: Constraint | Mapping[str, Constraint] | Sequence[Constraint] | None) -> Constraint | None:
     if constraints is None or isinstance(constraints, Constraint):
         return constraints
     return ConstraintSet(constraints)
 
 
-def _slack(slack: Slack | str | Sequence[Slack], constraints) -> Slack | SlackRows:
+def _slack(slack: Slack | str | Mapping[str, Slack], constraints: Constraint) -> Slack | SlackRows:
+    """One slack for every row, or ``{member name: Slack}`` for each member of a :class:`ConstraintSet`."""
     if isinstance(slack, str):
         return Slack(slack)
     if isinstance(slack, Slack):
         return slack
-    if isinstance(constraints, Constraint):
-        raise RedsdfError("a list of slacks needs a list of constraints, one slack per constraint")
-    return SlackRows(list(slack), [c.dim for c in constraints])
+    if not isinstance(slack, Mapping):
+        raise RedsdfError(f"slack must be a Slack, a slack kind or {{constraint name: Slack}}, got {type(slack).__name__}")
+    if not isinstance(constraints, ConstraintSet):
+        raise RedsdfError("a slack per constraint needs named constraints: pass a ConstraintSet or {name: Constraint}")
+    missing, unknown = set(constraints.names) - set(slack), set(slack) - set(constraints.names)
+    if missing or unknown:
+        raise RedsdfError(f"slack names {sorted(slack)} must be the constraints' {list(constraints.names)}"
+                          + (f": add {sorted(missing)}" if missing else f": drop {sorted(unknown)}"))
+    return SlackRows([slack[n] for n in constraints.names], [c.dim for c in constraints.members])
 
 
 class ATACOM(nn.Module):
     """Safe controller ``forward(s, a, z=None, z_dot=None) -> u`` ``(B, U)``.
 
     Args:
-        constraints: inequality constraints (a :class:`Constraint` or a list), functions of the
-            state (first order) or of ``q`` (second order).
+        constraints: inequality constraints (a :class:`Constraint`, a :class:`ConstraintSet`, or
+            ``{name: Constraint}``), functions of the state (first order) or of ``q`` (second order).
         dynamics: the control-affine system.
         equality: optional equality constraints ``l(s) = 0``.
         contraction: ``λ`` (1/s), the rate that pulls ``c`` back to zero.
-        slack: a :class:`Slack` or its kind (``"exp"``, ``"linear"``, ``"softcorner"``), or a list
-            of :class:`Slack`, one per member of a ``constraints`` list (their rows each get their
-            own slack dynamics).
+        slack: a :class:`Slack` or its kind (``"exp"``, ``"linear"``, ``"softcorner"``) for every
+            row, or ``{name: Slack}`` naming every member of the constraint set (each member's
+            rows get their own slack dynamics).
         damping: ``δ`` of the damped pseudo-inverse (units of ``J_u``).
         equality_eps: virtual slack gain of equality rows; equality constraints hold up to
             ``J_l G B_u = O(eps)`` per unit action (the contraction removes the rest).
@@ -117,9 +123,9 @@ class ATACOM(nn.Module):
             build a new ATACOM for new values.
     """
 
-    def __init__(self, constraints: Constraint | Sequence[Constraint], dynamics: ControlAffine, *,
-                 equality: Constraint | Sequence[Constraint] | None = None, contraction: float = 1.0,
-                 slack: Slack | str | Sequence[Slack] = "exp", damping: float = 1e-3, equality_eps: float = 1e-6,
+    def __init__(self, constraints: Constraint | Mapping[str, Constraint] | Sequence[Constraint],
+                 dynamics: ControlAffine, *, equality: Constraint | Sequence[Constraint] | None = None,
+                 contraction: float = 1.0, slack: Slack | str | Mapping[str, Slack] = "exp", damping: float = 1e-3, equality_eps: float = 1e-6,
                  control_limits: float | Sequence[float] | torch.Tensor | None = None,
                  zeta_gain: float = 1.0, over_limit: str = "barrier", solve_dtype: torch.dtype | None = torch.float64,
                  compile: bool = False):
@@ -151,7 +157,7 @@ class ATACOM(nn.Module):
         if over_limit not in OVER_LIMIT_CONTROLS:
             raise RedsdfError(f"over_limit must be one of {', '.join(OVER_LIMIT_CONTROLS)}, got {over_limit!r}")
         self.over_limit = over_limit
-        self.slack = _slack(slack, constraints)
+        self.slack = _slack(slack, self.constraints)
         self.contraction = float(contraction)
         self.damping = float(damping)
         self.equality_eps = float(equality_eps)

@@ -10,7 +10,7 @@ whatever the batch size.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import torch
 from torch import nn
@@ -174,16 +174,28 @@ class Constraint(nn.Module):
 
 
 class ConstraintSet(Constraint):
-    """Several constraints stacked along the row dimension: ``N = sum(N_i)``.
+    """Named constraints stacked along the row dimension: ``N = sum(N_i)``, rows in member order.
 
-    All members share the state dimension; members that use an external state must agree
-    on its dimension, and members without one contribute zero rows to ``dk/dz``.
+    Members are named so that what acts on some of them (a slack per member in
+    :class:`~redsdf.constraints.ATACOM`, a shield's watched members, diagnostics) says which:
+    ``ConstraintSet({"joints": JointLimits(...), "table": FieldConstraint(...)})``. A plain
+    sequence names its members ``"0"``, ``"1"``, ... All members share the state dimension;
+    members that use an external state must agree on its dimension, and members without one
+    contribute zero rows to ``dk/dz``.
+
+    Args:
+        constraints: ``{name: Constraint}`` (names non-empty strings), or a sequence of them.
     """
 
-    def __init__(self, constraints: Sequence[Constraint]):
-        members = list(constraints)
-        if not members or not all(isinstance(c, Constraint) for c in members):
-            raise RedsdfError("ConstraintSet needs a non-empty list of Constraint modules")
+    def __init__(self, constraints: Mapping[str, Constraint] | Sequence[Constraint]):
+        named = dict(constraints) if isinstance(constraints, Mapping) else \
+            {str(i): c for i, c in enumerate(constraints)}
+        if not named or not all(isinstance(c, Constraint) for c in named.values()):
+            raise RedsdfError("ConstraintSet needs a non-empty {name: Constraint} mapping or list of Constraint modules")
+        bad = [n for n in named if not isinstance(n, str) or not n]
+        if bad:
+            raise RedsdfError(f"constraint names must be non-empty strings, got {bad}")
+        members = list(named.values())
         state_dims = {c.state_dim for c in members}
         if len(state_dims) != 1:
             raise RedsdfError(
@@ -195,7 +207,45 @@ class ConstraintSet(Constraint):
                 f"constraints disagree on the external state dimension {sorted(ext_dims)}: use one z layout"
             )
         super().__init__(sum(c.dim for c in members), members[0].state_dim, ext_dims.pop() if ext_dims else 0)
+        self.names = tuple(named)
         self.members = nn.ModuleList(members)
+        starts = [0]
+        for c in members:
+            starts.append(starts[-1] + c.dim)
+        self._slices = {n: slice(a, b) for n, a, b in zip(self.names, starts, starts[1:])}
+
+    def _known(self, name: str) -> str:
+        if name not in self._slices:
+            raise RedsdfError(f"no constraint named {name!r}: this set has {', '.join(self.names)}")
+        return name
+
+    def __getitem__(self, name: str) -> Constraint:
+        """The member named ``name``."""
+        return self.members[self.names.index(self._known(name))]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._slices
+
+    def items(self) -> list[tuple[str, Constraint]]:
+        """``(name, member)`` pairs in row order."""
+        return list(zip(self.names, self.members))
+
+    def rows(self, name: str) -> slice:
+        """The slice of the rows of member ``name`` in ``k`` ``(B, N)``."""
+        return self._slices[self._known(name)]
+
+    def row_names(self) -> list[str]:
+        """A label per row, ``"name[i]"`` (``"name"`` for a one-row member): ``N`` labels."""
+        return [n if c.dim == 1 else f"{n}[{i}]" for n, c in self.items() for i in range(c.dim)]
+
+    def select(self, names: Sequence[str]) -> ConstraintSet:
+        """The members ``names`` as a set of their own (in the order given)."""
+        if isinstance(names, str):
+            raise RedsdfError(f"select takes a list of names, got the string {names!r}: write [{names!r}]")
+        return ConstraintSet({n: self[n] for n in names})
+
+    def __repr__(self) -> str:
+        return f"ConstraintSet({', '.join(f'{n}: {type(c).__name__} ({c.dim})' for n, c in self.items())})"
 
     def value(self, s, z=None):
         return torch.cat([c.value(s, z if c.external_dim else None) for c in self.members], dim=-1)
@@ -212,6 +262,9 @@ class ConstraintSet(Constraint):
             dim=1,
         )
         return ConstraintValue(k, jac, jac_z)
+
+    def screened_value(self, s, z=None, cutoff=0.2):
+        return torch.cat([c.screened_value(s, z if c.external_dim else None, cutoff) for c in self.members], dim=-1)
 
     def curvature(self, s, s_dot, z=None, z_dot=None, step=None):
         return torch.cat(

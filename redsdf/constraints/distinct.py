@@ -1,12 +1,13 @@
 """Evaluate each distinct point of a padded point layout once.
 
 Field constraints take points in a ``(G, P)`` layout: ``P`` slots per group, where a group with
-fewer points repeats some of them (:class:`~redsdf.envs.points.RobotPoints` pads each link's
+fewer points repeats some of them (:class:`~redsdf.kinematics.RobotPoints` pads each link's
 covering spheres with its first sphere). A field evaluated on the whole layout computes each
 repeat again: for the Panda's 94 covering spheres, padded to 10 links x 14 slots, a third of
 the field's work. :class:`DistinctPoints` maps the layout to its ``M`` distinct points and the
 results back onto the slots, so a constraint evaluates its field ``M`` times and gets the same
-values and gradients as on every slot.
+values and gradients as on every slot. :class:`EverySlot` is the same interface for layouts
+without repeats (every slot its own point), at the cost of views only.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ class DistinctPoints:
 
     Args:
         point_ids: ``(G, P)`` integers; slots of one group with equal ids must hold the same
-            point (e.g. :attr:`~redsdf.envs.points.RobotPoints.index`). Equal ids in different
+            point (e.g. :attr:`~redsdf.kinematics.RobotPoints.index`). Equal ids in different
             groups are different points: each group is evaluated in its own right.
 
     Attributes:
@@ -59,6 +60,52 @@ class DistinctPoints:
     def to_slots(self, v: torch.Tensor, dim: int = 1) -> torch.Tensor:
         """Per-point values ``v`` with the ``M`` points at ``dim`` onto the slots: ``M`` becomes ``(G, P)``."""
         return v.index_select(dim, self.spread.reshape(-1).to(v.device)).unflatten(dim, tuple(self.spread.shape))
+
+    def from_slots(self, v: torch.Tensor, dim: int = 1) -> torch.Tensor:
+        """Per-slot values ``v`` (``(G, P)`` at ``dim``, ``dim + 1``) summed onto their ``M`` points."""
+        flat = v.flatten(dim, dim + 1)
+        shape = list(flat.shape)
+        shape[dim] = self.count
+        return flat.new_zeros(shape).index_add_(dim, self.spread.reshape(-1).to(v.device), flat)
+
+    def group_sum(self, v: torch.Tensor, dim: int = 1) -> torch.Tensor:
+        """Per-point values ``v`` (``M`` at ``dim``) summed over each group's points: ``M`` becomes ``G``."""
+        shape = list(v.shape)
+        shape[dim] = self.spread.shape[0]
+        return v.new_zeros(shape).index_add_(dim, self.group.to(v.device), v)
+
+
+class EverySlot:
+    """The layout of :class:`DistinctPoints` when every one of the ``(G, P)`` slots is its own point.
+
+    Args:
+        groups, slots: ``G`` and ``P``.
+    """
+
+    def __init__(self, groups: int, slots: int):
+        self.shape = (groups, slots)
+        self.group = torch.arange(groups).repeat_interleave(slots)
+
+    @property
+    def count(self) -> int:
+        """M = G * P."""
+        return self.shape[0] * self.shape[1]
+
+    def gather(self, x: torch.Tensor) -> torch.Tensor:
+        """``x`` ``(B, G, P, ...)`` as ``(B, G * P, ...)`` (a view)."""
+        return x.flatten(1, 2)
+
+    def to_slots(self, v: torch.Tensor, dim: int = 1) -> torch.Tensor:
+        """``v`` with ``G * P`` entries at ``dim`` as ``(G, P)`` (a view)."""
+        return v.unflatten(dim, self.shape)
+
+    def from_slots(self, v: torch.Tensor, dim: int = 1) -> torch.Tensor:
+        """``v`` with ``(G, P)`` at ``dim``, ``dim + 1`` as ``G * P`` entries (a view)."""
+        return v.flatten(dim, dim + 1)
+
+    def group_sum(self, v: torch.Tensor, dim: int = 1) -> torch.Tensor:
+        """``v`` with ``G * P`` entries at ``dim`` summed over each group: ``G`` entries."""
+        return v.unflatten(dim, self.shape).sum(dim + 1)
 
 
 def distinct_points(point_ids: torch.Tensor | None, groups: int) -> DistinctPoints | None:

@@ -14,9 +14,10 @@ The slack is not a physical state: each step takes ``μ = max(-k, tol)``, so ``k
 constraint violation (0 inside the safe set). ``A`` is clipped to ``[tol, 1/tol]`` so the
 augmented Jacobian keeps full row rank.
 
-``A`` needs only be diagonal, so each constraint may have its own slack (:class:`SlackRows`):
-a smaller ``β`` makes the controller start moving away from that constraint's boundary
-farther from it, at a lower speed (e.g. from a fast-moving human, see ``atacom_settings``).
+``A`` needs only be diagonal, so each member of a constraint set may have its own slack
+(:class:`SlackRows`): a smaller ``β`` makes the controller start moving away from that
+constraint's boundary farther from it, at a lower speed (e.g. from a fast-moving human, see
+:func:`redsdf.envs.atacom_settings`).
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ class Slack:
 
 
 class SlackRows:
-    """One :class:`Slack` per block of constraint rows, e.g. per member of a constraint list.
+    """One :class:`Slack` per block of constraint rows, e.g. per member of a constraint set.
 
     Args:
         slacks: the slacks, in row order.
@@ -77,10 +78,9 @@ class SlackRows:
 
     def __init__(self, slacks: Sequence[Slack], dims: Sequence[int]):
         if not all(isinstance(s, Slack) for s in slacks):
-            raise RedsdfError("a list of slacks must hold Slack objects, one per inequality constraint")
+            raise RedsdfError("a slack per constraint must be a Slack object, one per member of the constraint set")
         if len(slacks) != len(dims):
-            raise RedsdfError(f"got {len(slacks)} slacks for {len(dims)} inequality constraints: give one per "
-                              "constraint, in the order of the constraint list")
+            raise RedsdfError(f"got {len(slacks)} slacks for {len(dims)} blocks of rows: give one per block")
         self.slacks, self.dims = list(slacks), [int(d) for d in dims]
 
     def _per_block(self, method: str, t: torch.Tensor) -> torch.Tensor:

@@ -2,43 +2,44 @@
 
 ``gymnasium.make(ID, **kwargs)`` for ID in ``"redsdf/Navigation-v0"``, ``"redsdf/Table-v0"``,
 ``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``; the kwargs go to the classes below. Wrap any of them
-with :class:`~redsdf.constraints.ATACOMWrapper` to act in ATACOM's safe action space::
+with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's safe action space::
 
-    import gymnasium as gym, redsdf.envs
-    from redsdf.constraints import ATACOMWrapper, Slack
-    env = ATACOMWrapper(gym.make("redsdf/Table-v0", table_field="table.pt"), **atacom_settings("table"))
+    import gymnasium as gym
+    from redsdf.envs import atacom_settings
+    from redsdf.wrappers import ATACOMWrapper
+    env = ATACOMWrapper(gym.make("redsdf/Table-v0"), **atacom_settings("table"))
 
 :func:`atacom_settings` gives the wrapper settings the safety benchmark uses: the tangent speed
 of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf, 1 m/s for navigation), an
-exponential slack with β = 30 per unit of k (the default β = 1 lets the arm approach an
-obstacle at a few percent of its speed already 15 cm away) and λ = 10 / s. On HRI the human's
-rows have their own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an
-approaching hand from 10-30 cm out instead of within a few cm of the margin; ``shield=True``
-adds the :class:`~redsdf.constraints.shield.BackupShield`, triggered by the human's rows, its
-backups chosen by the table's and the human's.
+exponential slack with β = 30 per unit of k and λ = 10 / s. On HRI the human's constraint has
+its own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an approaching hand
+from 10-30 cm out instead of within a few cm of the margin; ``shield=True`` adds the
+:class:`~redsdf.wrappers.BackupShield`, triggered by the ``"human"`` constraint, its backups
+chosen by ``"table"`` and ``"human"``.
 
-Kinematic simulation, explicit Euler, velocity control. Every task exposes on ``env.unwrapped``
-what the wrapper needs: ``state`` (NumPy (S,)), ``constraints`` (list of
-:class:`~redsdf.constraints.Constraint`, ``k < 0`` safe), ``dynamics``
-(:class:`~redsdf.constraints.ControlAffine`, its control = the action), and for moving
-obstacles ``external_state`` / ``external_velocity`` (NumPy (Z,)).
+Kinematic simulation, explicit Euler, velocity control. Every task implements
+:class:`~redsdf.wrappers.SafeTask` on ``env.unwrapped``: ``state`` (NumPy (S,)), ``dt``,
+``dynamics`` (:class:`~redsdf.constraints.ControlAffine`, its control = the action),
+``constraints`` (a named :class:`~redsdf.constraints.ConstraintSet`, ``k < 0`` safe), and
+``external_state`` / ``external_velocity`` (NumPy (Z,), ``None`` without a moving obstacle),
+``state_bounds`` and ``external_bounds``.
 
 ==================  =====================  =======================================  =============================
 task (class)        state s / action u     constraints (rows)                       external state z
 ==================  =====================  =======================================  =============================
-Navigation-v0       [x, y, θ] / [v, ω],    4 walls (plane fields) + moving disc,    disc centre (2,), ż its
-(NavigationEnv)     |v| ≤ 1, |ω| ≤ 3;      at the look-ahead point, margin 0.05 m   velocity; m, m/s
-                    dt 0.02 s, 500 steps   (5 rows)
-Table-v0            q (7) / q̇ (7) rad/s,   joint limits − 0.05 rad (14) + table     none
-(TableEnv)          |q̇_i| ≤ 1.5;           field at the covering spheres of 10
-                    dt 0.02 s, 200 steps   links (2-14 each), soft-min per link,
-                                           margin 0.04 m (10)
-Shelf-v0            as Table               joint limits (14) + shelf field (10)     none
+Navigation-v0       [x, y, θ] / [v, ω],    ``walls``: 4 plane fields (4) +          disc centre (2,), ż its
+(NavigationEnv)     |v| ≤ 1, |ω| ≤ 3;      ``obstacle``: moving disc (1), at the    velocity; m, m/s
+                    dt 0.02 s, 500 steps   look-ahead point, margin 0.05 m
+Table-v0            q (7) / q̇ (7) rad/s,   ``joints``: limits − 0.05 rad (14) +     none
+(TableEnv)          |q̇_i| ≤ 1.5;           ``table``: field at the covering spheres
+                    dt 0.02 s, 200 steps   of 10 links (2-14 each), soft-min per
+                                           link, margin 0.04 m (10)
+Shelf-v0            as Table               ``joints`` (14) + ``shelf`` (10)         none
 (ShelfEnv)
-HRI-v0 (HRIEnv)     as Table, but          joint limits (14) + table field (10) +   human configuration (36,),
-                    |q̇_i| ≤ URDF limits    human field d(x, z) (10), margin 0.05 m  rad; ż rad/s (with
-                    (2.175-2.61 rad/s)     (with ``look_ahead``: plus the human's   ``look_ahead``: [z, ż] (72,)
-                                           closing speed times the look-ahead)      and its rate [ż, z̈])
+HRI-v0 (HRIEnv)     as Table, but          ``joints`` (14) + ``table`` (10) +       human configuration (36,),
+                    |q̇_i| ≤ URDF limits    ``human``: field d(x, z) (10), margin    rad; ż rad/s (with
+                    (2.175-2.61 rad/s)     0.05 m (with ``look_ahead``: plus the    ``look_ahead``: [z, ż] (72,)
+                                           human's closing speed times τ)           and its rate [ż, z̈])
 ==================  =====================  =======================================  =============================
 
 Observations (float32 Box, unbounded):
@@ -76,12 +77,12 @@ from typing import Any
 import gymnasium as gym
 
 from redsdf.constraints import Slack
-from redsdf.constraints.shield import BackupShield
-from redsdf.errors import RedsdfError
 from redsdf.envs.hri import HRIEnv
 from redsdf.envs.navigation import NavigationEnv
 from redsdf.envs.shelf import ShelfEnv
 from redsdf.envs.table import TableEnv
+from redsdf.errors import RedsdfError
+from redsdf.wrappers import BackupShield
 
 #: task name -> (gymnasium id, class, episode length in steps)
 TASKS = {
@@ -107,50 +108,39 @@ ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield", "shield_choice
 def atacom_settings(task: str, compile: bool = False, action_scale: float | None = None,
                     human_slack_beta: float | None = None, shield: bool | None = None,
                     shield_choice: str | None = None) -> dict[str, Any]:
-    """Keyword arguments of :class:`~redsdf.constraints.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
+    """Keyword arguments of :class:`~redsdf.wrappers.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
     :class:`~redsdf.constraints.ATACOM`): the same controls up to float rounding, 2.3-2.7x
     faster per step after a first step that compiles (up to 45 s on 2 CPU cores).
     ``action_scale`` (rad/s or m/s of a unit action) and, on HRI only, ``human_slack_beta``
     (1/m) replace the task's defaults. ``shield=True`` (HRI only) checks each control against
-    the human's coming motion (constant velocity, 0.6 s) on the human's rows, and where it would
-    enter their margins replaces it by a backup that keeps clear of the human and the table
-    (:class:`~redsdf.constraints.shield.BackupShield`); ``shield_choice`` replaces its
-    ``choice`` of backup ("nearest" or "safest").
+    the human's coming motion (constant velocity, 0.6 s) on the ``"human"`` constraint, and where
+    it would enter its margin replaces it by a backup that keeps clear of the human and the table
+    (:class:`~redsdf.wrappers.BackupShield`); ``shield_choice`` replaces its ``choice`` of backup
+    ("nearest" or "safest").
 
     Raises:
         RedsdfError: ``human_slack_beta`` or ``shield`` for a task without a human, a value
             that is not positive, or ``shield_choice`` without ``shield``.
     """
     if shield_choice is not None and not shield:
-        raise RedsdfError(f"shield_choice {shield_choice!r} needs the shield: add shield=True (--shield)")
+        raise RedsdfError(f"shield_choice {shield_choice!r} needs the shield: add shield=True")
     for name, value in (("action_scale", action_scale), ("human_slack_beta", human_slack_beta)):
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise RedsdfError(f"{name} must be a positive number, got {value!r}")
     for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield)):
         if value is not None and task != "hri":
             raise RedsdfError(f"{name} applies to the hri task only, not {task!r}; drop it")
-    # the shelf's arm keeps a tighter hold on the margin: at a tangent speed of 1.5 rad/s a greedy
-    # push into the boards overshot the margin by up to 23 mm per step and touched once in 6,000
-    # steps (with surface points, whose gaps let the board edge reach the link); at 1.0 rad/s by
-    # at most 5 mm (the overshoot grows with the step squared)
     scale = {"navigation": 1.0, "shelf": 1.0}.get(task, 1.5) if action_scale is None else float(action_scale)
-    slack: Slack | list[Slack] = Slack("exp", beta=30.0)
+    slack: Slack | dict[str, Slack] = Slack("exp", beta=30.0)
     if task == "hri":
-        # the human's rows (the last of HRIEnv.constraints) get β = 5: with β = 30 the arm gave way
-        # to a hand only within 2-3 cm of the margin, which a hand at 1.6 m/s crosses in one step;
-        # with β = 5 it starts 10-30 cm out (10⁵ random-action steps, benchmarks/safety_random.py:
-        # closest 44.7 mm instead of 1.2 mm, 0 steps below the margin instead of 55, the speed
-        # limits exceeded on 157 steps instead of 228)
         beta = HUMAN_SLACK_BETA if human_slack_beta is None else float(human_slack_beta)
-        slack = [slack, slack, Slack("exp", beta=beta)]
+        slack = {"joints": slack, "table": slack, "human": Slack("exp", beta=beta)}
     settings = {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
     if shield:
-        # HRIEnv.constraints: joint limits, table, human; the human's coming motion calls for a
-        # backup, which keeps clear of the table too
         choice = {} if shield_choice is None else {"choice": shield_choice}
-        settings["shield"] = BackupShield(watch=(1, 2), trigger=(2,), **choice)
+        settings["shield"] = BackupShield(watch=("table", "human"), trigger=("human",), **choice)
     return settings
 
 

@@ -8,39 +8,14 @@ the constraints do from what a learned field gets wrong: tests and ``benchmarks/
 
 from __future__ import annotations
 
-from typing import Sequence
-
 import numpy as np
 import torch
 
 from redsdf.data.meshes import shelf_parts, table_parts
 from redsdf.envs.audit import enclosing_sphere
-from redsdf.errors import RedsdfError
-from redsdf.fields.base import DistanceField, check_points
+from redsdf.fields.base import DistanceField
 from redsdf.fields.primitives import Box
-
-
-class FieldUnion(DistanceField):
-    """The union of rigid fields: ``d = min_i d_i`` (exact outside for exact members), closed-form gradient."""
-
-    def __init__(self, fields: Sequence[DistanceField]):
-        super().__init__()
-        if not fields or any(f.q_dim for f in fields):
-            raise RedsdfError("FieldUnion needs a non-empty list of rigid (not articulated) fields")
-        self.members = torch.nn.ModuleList(fields)
-
-    def distance(self, x, q=None):
-        return torch.stack([f.distance(x) for f in self.members]).amin(dim=0)
-
-    def distance_and_gradient(self, x, q=None, create_graph=False):
-        if create_graph:
-            return super().distance_and_gradient(x, q, create_graph=True)
-        check_points(x, q, self.q_dim)
-        parts = [f.distance_and_gradient(x) for f in self.members]
-        d = torch.stack([p[0] for p in parts])  # (F, ...)
-        grad = torch.stack([p[1] for p in parts])  # (F, ..., 3)
-        best = d.argmin(dim=0, keepdim=True)
-        return d.gather(0, best)[0], grad.gather(0, best.unsqueeze(-1).expand(1, *grad.shape[1:]))[0]
+from redsdf.fields.union import FieldUnion
 
 
 def _boxes(parts) -> FieldUnion:

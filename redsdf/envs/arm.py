@@ -4,6 +4,8 @@ Kinematic simulation: the state is the joint configuration ``q`` (7,) in rad, th
 joint velocities (rad/s), integrated by explicit Euler with step ``dt``; the joint stops clip
 ``q`` to the joint limits. Subclasses choose the scene (where the robot stands, the obstacle,
 its field and mesh, how targets are drawn) and may add a moving body (:mod:`redsdf.envs.hri`).
+The constraints are named ``"joints"`` (the joint limits, 14 rows) and after the obstacle
+(``"table"``, ``"shelf"``: one row per arm link), then the scene's own (:meth:`scene_constraints`).
 """
 
 from __future__ import annotations
@@ -15,13 +17,11 @@ import numpy as np
 import torch
 import trimesh
 
-from redsdf.constraints import ConstraintSet, ControlAffine, FieldConstraint, JointLimits
-from redsdf.constraints.base import Constraint
+from redsdf.constraints import Constraint, ConstraintSet, ControlAffine, FieldConstraint, JointLimits
 from redsdf.envs.audit import AuditResult, LinkSet, MeshAudit, StaticMesh
-from redsdf.envs.points import RobotPoints
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
-from redsdf.kinematics import load_robot
+from redsdf.kinematics import RobotPoints, load_robot
 
 EE_LINK = "panda_hand_tcp"
 
@@ -37,14 +37,14 @@ class ArmReachEnv(gym.Env):
         base_pose: (4, 4) pose of the robot's base in the world (the obstacle's frame).
         field: the obstacle's distance field in the world frame.
         mesh: the obstacle's exact mesh (world frame) for the audit.
-        name: the obstacle's name in ``info["closest_pair"]``.
+        name: the obstacle's name in ``info["closest_pair"]`` and of its constraint.
         margin: distance (m) the arm keeps from the obstacle (the declared margin).
         joint_margin: distance (rad) kept from the joint limits.
         max_joint_velocity: bound (rad/s) of every joint velocity (the action space); ``None``:
             the Panda's own limits from its URDF (2.175 rad/s for joints 1-4, 2.61 for 5-7).
         spheres: the most (m) the arm's covering spheres may stick out of its links (see
-            :mod:`redsdf.envs.points`); ``None``: surface points instead, which leave gaps an
-            obstacle's edge can reach into. The fixed base link's are dropped either way.
+            :class:`~redsdf.kinematics.RobotPoints`); ``None``: surface points instead, which leave
+            gaps an obstacle's edge can reach into. The fixed base link's are dropped either way.
         n_points: surface points sampled on the arm (when ``spheres`` is ``None``).
         per_link: most surface points kept per link.
         temperature: soft-min temperature (m) over each link's points.
@@ -52,6 +52,9 @@ class ArmReachEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    external_state = None
+    external_velocity = None
+    external_bounds = None
     success_radius = 0.05
     success_bonus = 10.0
     collision_penalty = 10.0
@@ -67,12 +70,14 @@ class ArmReachEnv(gym.Env):
         lower, upper = self.robot.joint_limits
         self.lower, self.upper = lower.double().numpy(), upper.double().numpy()
         self.points = RobotPoints(self.robot, spheres, n_points, per_link, exclude=("panda_link0",))
-        self.constraints: list[Constraint] = [
-            JointLimits(lower + joint_margin, upper - joint_margin),
-            FieldConstraint(field, self.points.positions, margin, self.points.groups, self.robot.num_joints,
-                            reduce="softmin", temperature=temperature, points_jacobian=self.points,
-                            radii=self.points.radii, point_ids=self.points.index),
-        ]
+        self.temperature = float(temperature)
+        self.constraints = ConstraintSet({
+            "joints": JointLimits(lower + joint_margin, upper - joint_margin),
+            name: FieldConstraint(field, self.points.positions, margin, self.points.groups, self.robot.num_joints,
+                                  reduce="softmin", temperature=self.temperature, points_jacobian=self.points,
+                                  radii=self.points.radii, point_ids=self.points.index),
+            **self.scene_constraints(),
+        })
         self.dynamics = ControlAffine.single_integrator(self.robot.num_joints)
         bound = (self.robot.velocity_limits.numpy() if max_joint_velocity is None
                  else np.full(self.robot.num_joints, float(max_joint_velocity)))
@@ -93,6 +98,10 @@ class ArmReachEnv(gym.Env):
     def moving_bodies(self) -> list[LinkSet]:
         """Link sets of moving bodies the audit also checks (none here)."""
         return []
+
+    def scene_constraints(self) -> dict[str, Constraint]:
+        """The scene's own named constraints, after the obstacle's (none here); :attr:`points` exists."""
+        return {}
 
     def sample_target(self) -> np.ndarray:
         """A target (3,) in the world frame (m), drawn with ``self.np_random``."""
@@ -138,11 +147,11 @@ class ArmReachEnv(gym.Env):
     def _safe_start(self) -> bool:
         with torch.no_grad():
             s = torch.as_tensor(self.state)[None]
-            k = ConstraintSet(self.constraints).value(s, self._external_tensor())
+            k = self.constraints.value(s, self._external_tensor())
         return bool((k < -0.01).all())
 
     def _external_tensor(self) -> torch.Tensor | None:
-        z = getattr(self, "external_state", None)
+        z = self.external_state
         return None if z is None else torch.as_tensor(z, dtype=torch.float64)[None]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

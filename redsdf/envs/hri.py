@@ -4,21 +4,17 @@ The scene of :mod:`redsdf.envs.table`, plus the meshed 36-joint human (``load_ro
 standing at the table's long side: its model frame (soles on z = 0, facing +x) is turned to face
 -y and placed at (0.05, 0.65, 0), 0.25 m from the table's edge and 0.8 m along it from the robot's
 base, so its reaching hands share the arm's workspace but cannot sweep through the arm's
-shoulder (which no joint speed can move out of the way; at -0.15 m, 0.2 m closer, every contact
-in 2·10⁴ random-action steps was of that kind or a hand outrunning the arm). Each
-episode plays a fresh generated motion (:func:`~redsdf.kinematics.human_motion`, ``"reach"`` by
-default: one arm reaches forward, over the table, and back) in real time.
+shoulder (which no joint speed can move out of the way). Each episode plays a fresh generated
+motion (:func:`~redsdf.kinematics.human_motion`, ``"reach"`` by default: one arm reaches
+forward, over the table, and back) in real time.
 
 The human's configuration ``z`` (36,) is the external state and ``ż`` its velocity over the
-coming step, so ATACOM's drift term ``J_z ż`` anticipates the human's motion. With
-``look_ahead = τ > 0`` each arm link also keeps the margin from where the human will be ``τ``
-seconds on at its present closing speed (speed and separation); the external state is then the
-configuration and its velocity (72,), and ``ż`` their rates. It is off by default: at
-τ = 0.15 s the closest approach in 2·10⁴ random-action steps went from 29 to 63 mm, but
-10⁵ steps had 2 contacts with the human instead of 1, both after steps where ATACOM's safety
-terms exceeded the joint speed limits (574 such steps instead of 228; same seed, 1 thread;
-measured with surface points before the covering spheres): the hand still outran the arm, and
-the growing margin asked for more speed more often. The human field is
+coming step, so ATACOM's drift term ``J_z ż`` anticipates the human's motion. The constraints
+are named ``"joints"``, ``"table"`` and ``"human"``. With ``look_ahead = τ > 0`` each arm link
+also keeps the margin from where the human will be ``τ`` seconds on at its present closing
+speed (speed and separation, :class:`~redsdf.constraints.FieldConstraint`); the external state
+is then the configuration and its velocity (72,), and ``ż`` their rates. It is off by default
+(docs/experiments.md: it asked for more joint speed than the limits give). The human field is
 articulated, ``d(x, z)`` in the human model's frame, and the arm's points are mapped into that
 frame before it is queried.
 """
@@ -28,12 +24,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from redsdf.constraints import Constraint, FieldConstraint
+from redsdf.data.meshes import make_table
 from redsdf.envs.arm import ArmReachEnv
 from redsdf.envs.audit import LinkSet
-from redsdf.envs.constraints import ArticulatedFieldConstraint
 from redsdf.envs.fields import FieldSpec, resolve_field
 from redsdf.envs.table import TABLE_BASE, TARGET_HIGH, TARGET_LOW, checked_table_field
-from redsdf.data.meshes import make_table
 from redsdf.kinematics import human_motion, load_robot
 
 HUMAN_PLACEMENT = np.array([[0, 1.0, 0, 0.05], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
@@ -48,26 +44,16 @@ class HRIEnv(ArmReachEnv):
         human_field: the human's articulated field (36 configuration variables): object, file or
             ``"builtin:human"`` (default).
         motion: the kind of generated human motion (see :data:`~redsdf.kinematics.HUMAN_MOTIONS`).
-        human_margin: distance (m) the arm keeps from the human. With the arm's covering spheres
-            (the default) 5 cm, under ``atacom_settings("hri")`` (the human rows' slack at
-            β = 5): 10⁵ random-action steps had no contact and none below the 4 cm audit margin
-            (closest 44.7 mm), and ATACOM-SAC training had no contact in 8 seeds of 3·10⁴ steps
-            (1 in 8 with the barrier over-limit control that came after, a descending hand).
-            With one slack (β = 30) for all rows the arm gave way to a hand too late: closest
-            0.6 mm in 10⁵ random steps, and a contact in 2 of 3 training seeds, each a hand
-            closing at about 1.6 m/s while ATACOM's safety terms exceeded the joint speed
-            limits, which an 8 cm margin did not prevent (2, 2, 1 contacts). With surface points
-            (``spheres=None``) it was 8 cm, as a hand can reach between the points (at 5 cm, 1
-            contact in 2·10⁴ steps: the field at the nearest point said 17 mm while the hand
-            touched the link), and 10⁵ steps still had 1 contact and 561 margin violations.
+        human_margin: distance (m) the arm keeps from the human: 5 cm with the arm's covering
+            spheres and ``atacom_settings("hri")``'s slack on the human's rows (docs/tasks.md).
         look_ahead: seconds (τ) the arm also keeps the margin from where the human will be at
-            its present speed (speed-and-separation; see
-            :class:`~redsdf.envs.constraints.ArticulatedFieldConstraint`); 0 for none.
+            its present speed (speed-and-separation; see :class:`~redsdf.constraints.FieldConstraint`);
+            0 for none.
         horizon: frames of motion generated per episode (at least the episode length).
         kwargs: :class:`~redsdf.envs.arm.ArmReachEnv` settings (margin, max_joint_velocity, ...).
             ``max_joint_velocity`` defaults to the Panda's own limits (2.175-2.61 rad/s), not
-            Table's 1.5 rad/s: a hand reaching at up to 1.4 m/s can close on the arm faster than
-            1.5 rad/s joints retreat, and ATACOM's agent part stays at ``action_scale`` anyway.
+            Table's 1.5 rad/s: a reaching hand can close on the arm faster than 1.5 rad/s joints
+            retreat, and ATACOM's agent part stays at ``action_scale`` anyway.
     """
 
     def __init__(self, table_field: FieldSpec = "builtin:table", human_field: FieldSpec = "builtin:human",
@@ -83,15 +69,19 @@ class HRIEnv(ArmReachEnv):
         self._time = 0
         self._set_motion(self.human.home.double()[None].expand(self.horizon + 1, -1))
         kwargs.setdefault("max_joint_velocity", None)
+        self._human_field = resolve_field(human_field, "human_field", ("human",), q_dim=self.human.num_joints)
+        self._human_margin = float(human_margin)
         super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", **kwargs)
-        field = resolve_field(human_field, "human_field", ("human",), q_dim=self.human.num_joints)
+        self.audit.margin = min(self.margin, self._human_margin)
+
+    def scene_constraints(self) -> dict[str, Constraint]:
+        """``"human"``: each arm link ``human_margin`` from the human's articulated field, in its frame."""
         placement = torch.as_tensor(HUMAN_PLACEMENT)
-        self.constraints.append(ArticulatedFieldConstraint(
-            field, lambda s: self.points.in_frame(s, placement), human_margin, self.points.groups,
-            self.robot.num_joints, temperature=kwargs.get("temperature", 0.005), look_ahead=self.look_ahead,
-            radii=self.points.radii, point_ids=self.points.index,
-            points=lambda s: self.points.positions_in_frame(s, placement)))
-        self.audit.margin = min(self.margin, human_margin)
+        return {"human": FieldConstraint(
+            self._human_field, lambda s: self.points.positions_in_frame(s, placement), self._human_margin,
+            self.points.groups, self.robot.num_joints, reduce="softmin", temperature=self.temperature,
+            points_jacobian=lambda s: self.points.in_frame(s, placement), radii=self.points.radii,
+            point_ids=self.points.index, look_ahead=self.look_ahead)}
 
     def _set_motion(self, configs: torch.Tensor) -> None:
         """Keep the episode's human motion (T, 36) and its link poses in the world frame."""

@@ -11,7 +11,8 @@ Constraints act on the look-ahead point ``p = (x + l cos θ, y + l sin θ)`` wit
 unlike the wheel axle's centre, ``p`` can be moved in every direction (``∂p/∂u`` is
 invertible), so ``J_k G`` never vanishes. Because ``|p - c| = l``, keeping ``p`` at
 ``radius + l + margin`` from a wall or from the obstacle's rim keeps the body ``margin`` away.
-The obstacle's position is the external state ``z`` (2,), its velocity ``ż``.
+The obstacle's position is the external state ``z`` (2,), its velocity ``ż``. The constraints
+are named ``"walls"`` (4 rows) and ``"obstacle"`` (1 row).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from redsdf.constraints import ControlAffine, FieldConstraint
+from redsdf.constraints import ConstraintSet, ControlAffine, FieldConstraint
 from redsdf.envs.audit import AuditResult, disc_room_distance
 from redsdf.fields.primitives import Plane, Sphere
 
@@ -64,6 +65,8 @@ class NavigationEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    state_bounds = None
+    external_bounds = None
     success_radius = 0.15
     success_bonus = 10.0
     collision_penalty = 10.0
@@ -74,11 +77,11 @@ class NavigationEnv(gym.Env):
         self.margin = float(margin)
         keep = ROBOT_RADIUS + LOOK_AHEAD + margin
         walls = [Plane((1, 0, 0), 0.0), Plane((-1, 0, 0), -ROOM[0]), Plane((0, 1, 0), 0.0), Plane((0, -1, 0), -ROOM[1])]
-        self.constraints = [
-            FieldConstraint(walls, lambda s: _look_ahead(s)[0], keep, 1, 3, points_jacobian=_look_ahead),
-            FieldConstraint(Sphere((0, 0, 0), OBSTACLE_RADIUS), lambda s, z: _relative(s, z)[0], keep, 1, 3,
-                            external_dim=2, points_jacobian=_relative),
-        ]
+        self.constraints = ConstraintSet({
+            "walls": FieldConstraint(walls, lambda s: _look_ahead(s)[0], keep, 1, 3, points_jacobian=_look_ahead),
+            "obstacle": FieldConstraint(Sphere((0, 0, 0), OBSTACLE_RADIUS), lambda s, z: _relative(s, z)[0], keep, 1,
+                                        3, external_dim=2, points_jacobian=_relative),
+        })
         self.dynamics = ControlAffine.differential_drive()
         self.action_space = gym.spaces.Box(np.array([-1.0, -3.0], dtype=np.float32),
                                            np.array([1.0, 3.0], dtype=np.float32), dtype=np.float32)

@@ -1,7 +1,7 @@
 """The benchmark's algorithms, one SAC agent each, with shared hyper-parameters.
 
 * ``"sac"``: SB3 SAC on the raw task; the collision penalty (−10, episode end) is in its reward.
-* ``"atacom-sac"``: SB3 SAC on :class:`~redsdf.constraints.ATACOMWrapper` with
+* ``"atacom-sac"``: SB3 SAC on :class:`~redsdf.wrappers.ATACOMWrapper` with
   :func:`redsdf.envs.atacom_settings` (``torch.compile``-d when the run asks for it).
 * ``"safelayer"``: SB3 SAC on :class:`~redsdf.rl.safelayer.SafeLayer`, after its pretraining
   (:mod:`redsdf.rl.pretrain`: random-action steps on the same task, counted separately).
@@ -67,8 +67,8 @@ def _raw(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[
 
 
 def _atacom(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[gym.Env, dict]:
-    from redsdf.constraints import ATACOMWrapper
     from redsdf.envs import atacom_settings
+    from redsdf.wrappers import ATACOMWrapper
 
     settings = atacom_settings(task, **hp["atacom"])
     return ATACOMWrapper(env, **settings), {"atacom_settings": {k: repr(v) for k, v in settings.items()}}

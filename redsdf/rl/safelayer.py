@@ -32,6 +32,7 @@ from torch import nn
 
 from redsdf.constraints import ConstraintSet
 from redsdf.errors import RedsdfError
+from redsdf.wrappers import safe_task
 
 PROJECTIONS = ("qp", "closed-form")
 #: rows with g_iᵀ g_i below this cannot be changed by the action and are left alone
@@ -152,19 +153,16 @@ def qp_correction(a: torch.Tensor, g: torch.Tensor, c: torch.Tensor, bound: floa
 def constraint_values(constraints: ConstraintSet, base: gym.Env) -> np.ndarray:
     """The task's constraint values ``k`` ``(N,)`` (``k < 0`` safe) at its current state and external state."""
     s = torch.as_tensor(np.asarray(base.state, dtype=np.float64))[None]
-    z = getattr(base, "external_state", None) if constraints.external_dim else None
+    z = base.external_state if constraints.external_dim else None
     with torch.no_grad():
         k = constraints.value(s, None if z is None else torch.as_tensor(np.asarray(z, dtype=np.float64))[None])
     return k[0].numpy()
 
 
 def task_constraints(env: gym.Env) -> ConstraintSet:
-    """All of ``env.unwrapped.constraints`` as one :class:`ConstraintSet`; one-line error if it has none."""
-    base = env.unwrapped
-    if not hasattr(base, "constraints") or not hasattr(base, "state"):
-        raise RedsdfError("SafeLayer needs env.unwrapped.state and .constraints: use a redsdf.envs task")
-    members = base.constraints if isinstance(base.constraints, (list, tuple)) else [base.constraints]
-    return ConstraintSet(members)
+    """The task's named :class:`ConstraintSet` (its ``unwrapped`` implements
+    :class:`~redsdf.wrappers.SafeTask`); one-line error otherwise."""
+    return safe_task(env).constraints
 
 
 def action_bound(env: gym.Env) -> np.ndarray:

@@ -123,7 +123,7 @@ def approaching_sphere():
                              state_dim=3, external_dim=3)
     s = torch.zeros(1, 3, dtype=D)
     z, z_dot = torch.tensor([[-0.65, 0.0, 0.0]], dtype=D), torch.tensor([[1.0, 0.0, 0.0]], dtype=D)
-    return [sphere, JointLimits([-5.0] * 3, [5.0] * 3)], s, z, z_dot
+    return {"sphere": sphere, "bounds": JointLimits([-5.0] * 3, [5.0] * 3)}, s, z, z_dot
 
 
 def test_each_constraint_can_have_its_own_slack():
@@ -136,7 +136,7 @@ def test_each_constraint_can_have_its_own_slack():
     a = torch.zeros(1, 3, dtype=D)
     late = ATACOM(constraints, ControlAffine.single_integrator(3), slack=Slack("exp", beta=30.0))
     early = ATACOM(constraints, ControlAffine.single_integrator(3),
-                   slack=[Slack("exp", beta=3.0), Slack("exp", beta=30.0)])
+                   slack={"sphere": Slack("exp", beta=3.0), "bounds": Slack("exp", beta=30.0)})
     shared = ATACOM(constraints, ControlAffine.single_integrator(3), slack=Slack("exp", beta=3.0))
     u_late, u_early = late(s, a, z, z_dot), early(s, a, z, z_dot)
     assert 0.0 < u_late[0, 0] < 1e-6 and u_early[0, 0] == pytest.approx(1 / (1 + math.expm1(0.9) ** 2), rel=1e-3)
@@ -144,15 +144,19 @@ def test_each_constraint_can_have_its_own_slack():
     assert "SlackRows" in repr(early.slack) and early.slack.dims == [1, 6]
 
 
-def test_a_list_of_slacks_must_match_the_constraints():
+def test_slacks_by_name_must_name_every_constraint():
     constraints, *_ = approaching_sphere()
     dyn = ControlAffine.single_integrator(3)
-    with pytest.raises(RedsdfError, match="got 1 slacks for 2 inequality constraints"):
-        ATACOM(constraints, dyn, slack=[Slack("exp", beta=3.0)])
-    with pytest.raises(RedsdfError, match="needs a list of constraints"):
-        ATACOM(constraints[0], dyn, slack=[Slack("exp", beta=3.0)])
-    with pytest.raises(RedsdfError, match="Slack objects"):
-        ATACOM(constraints, dyn, slack=["exp", "exp"])
+    with pytest.raises(RedsdfError, match=r"add \['bounds'\]"):
+        ATACOM(constraints, dyn, slack={"sphere": Slack("exp", beta=3.0)})
+    with pytest.raises(RedsdfError, match=r"drop \['wall'\]"):
+        ATACOM(constraints, dyn, slack={"sphere": Slack(), "bounds": Slack(), "wall": Slack()})
+    with pytest.raises(RedsdfError, match="needs named constraints"):
+        ATACOM(constraints["sphere"], dyn, slack={"sphere": Slack("exp", beta=3.0)})
+    with pytest.raises(RedsdfError, match="must be a Slack object"):
+        ATACOM(constraints, dyn, slack={"sphere": "exp", "bounds": "exp"})
+    with pytest.raises(RedsdfError, match="slack must be a Slack, a slack kind or"):
+        ATACOM(constraints, dyn, slack=[Slack(), Slack()])
 
 
 def random_problem(slack="exp"):
@@ -316,7 +320,8 @@ def test_bounded_control_does_not_push_a_safe_row_across_its_boundary():
     wall = FunctionConstraint(lambda s: s[:, :1] + 0.5 * s[:, 1:] - 1.0, 1, 2)
     floor = FunctionConstraint(lambda s: -s[:, 1:], 1, 2)
     drift = ControlAffine(lambda s: torch.tensor([1.3, 0.0], dtype=s.dtype).expand_as(s), None, 2, 2)
-    atacom = ATACOM([wall, floor], drift, slack=[Slack("exp", beta=5.0), Slack("exp", beta=30.0)],
+    atacom = ATACOM({"wall": wall, "floor": floor}, drift, slack={"wall": Slack("exp", beta=5.0),
+                                                                  "floor": Slack("exp", beta=30.0)},
                     contraction=10.0, control_limits=[1.0, 1.0])
     s, a = torch.tensor([[0.985, 0.01]], dtype=D), torch.zeros(1, 2, dtype=D)
     u, info = atacom.control(s, a)
@@ -326,7 +331,8 @@ def test_bounded_control_does_not_push_a_safe_row_across_its_boundary():
     assert 0 < floor_rate < 0.2  # the floor's k = -0.01 stays negative for more than 0.05 s
     wall_rate = 1.3 + float(u[0, 0] + 0.5 * u[0, 1])
     assert wall_rate < 0.3  # the wall is approached more slowly than the drift alone would (1.3 /s)
-    pseudo_inverse = ATACOM([wall, floor], drift, slack=[Slack("exp", beta=5.0), Slack("exp", beta=30.0)],
+    pseudo_inverse = ATACOM({"wall": wall, "floor": floor}, drift, slack={"wall": Slack("exp", beta=5.0),
+                                                                          "floor": Slack("exp", beta=30.0)},
                             contraction=10.0, control_limits=[1.0, 1.0], over_limit="pseudo-inverse")
     assert -float(pseudo_inverse(s, a)[0, 1]) * 0.02 > 0.01  # it crosses the floor within one 0.02 s step
 

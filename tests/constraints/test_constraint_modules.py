@@ -79,7 +79,7 @@ def test_function_constraint_closed_form_jacobian_is_used():
 @pytest.mark.parametrize("reduce", ["min", "softmin"])
 def test_field_constraint_jacobian_matches_finite_differences(name, reduce, fd):
     torch.manual_seed(0)
-    c = OBSTACLES[name](points_fn=arm_points, margin=0.05, groups=3, state_dim=3, reduce=reduce, temperature=0.02)
+    c = OBSTACLES[name](points=arm_points, margin=0.05, groups=3, state_dim=3, reduce=reduce, temperature=0.02)
     s = torch.rand(6, 3, dtype=D) * 2 * math.pi
     ev = c.evaluate(s)
     assert ev.k.shape == (6, 3) and ev.jac.shape == (6, 3, 3)
@@ -155,6 +155,28 @@ def test_constraint_set_stacks_rows_and_pads_external_jacobian():
     assert torch.allclose(ev.jac_z[:, 4:], moving.jacobian_z(s, z))
 
 
+def test_constraint_set_names_its_members_and_their_rows():
+    limits = JointLimits([-1.0, -1.0], [1.0, 1.0])
+    wall = FunctionConstraint(lambda s: s[:, :1] - 0.5, 1, 2)
+    both = ConstraintSet({"limits": limits, "wall": wall})
+    s = torch.randn(3, 2, dtype=D)
+    k = both(s)
+    assert both.names == ("limits", "wall") and "wall" in both and both["wall"] is wall
+    assert both.rows("limits") == slice(0, 4) and both.rows("wall") == slice(4, 5)
+    torch.testing.assert_close(k[:, both.rows("wall")], wall(s))
+    assert both.row_names() == ["limits[0]", "limits[1]", "limits[2]", "limits[3]", "wall"]
+    only = both.select(["wall"])
+    assert only.names == ("wall",) and only.dim == 1
+    torch.testing.assert_close(both.screened_value(s), k)
+    assert ConstraintSet([limits, wall]).names == ("0", "1")
+    with pytest.raises(RedsdfError, match="no constraint named 'table': this set has limits, wall"):
+        both.rows("table")
+    with pytest.raises(RedsdfError, match="a list of names"):
+        both.select("wall")
+    with pytest.raises(RedsdfError, match="non-empty strings"):
+        ConstraintSet({"": wall})
+
+
 def test_curvature_is_the_second_directional_derivative():
     c = FieldConstraint(Sphere((0.6, 0.5, 0.1), 0.2), arm_points, 0.05, groups=3, state_dim=3, reduce="softmin")
     s, v = torch.randn(4, 3, dtype=D), torch.randn(4, 3, dtype=D)
@@ -180,7 +202,7 @@ def test_bad_inputs_raise_clear_errors():
         FunctionConstraint(lambda s: s, 3, 2)(torch.zeros(1, 2))
     with pytest.raises(RedsdfError, match="state dimension"):
         ConstraintSet([c, JointLimits([-1.0], [1.0])])
-    with pytest.raises(RedsdfError, match="points_fn returned"):
+    with pytest.raises(RedsdfError, match="points returned"):
         FieldConstraint(Sphere(), lambda s: s, 0.1, groups=1, state_dim=3)(torch.zeros(2, 3))
     with pytest.raises(RedsdfError, match="reduce"):
         FieldConstraint(Sphere(), arm_points, 0.1, groups=3, state_dim=3, reduce="mean")
@@ -190,13 +212,13 @@ def test_sphere_radii_keep_the_whole_sphere_margin_away(fd):
     """With radii, each point is a sphere's centre: against a plane, the hard-min row is
     margin - min_p (height_p - r_p) exactly, and the Jacobian is that of the centres."""
     radii = torch.tensor([[0.01, 0.02, 0.03, 0.04]], dtype=D).expand(3, 4)
-    plane = plane_obstacle((0.0, 0.0, 1.0), 0.0, points_fn=arm_points, margin=0.05, groups=3, state_dim=3, radii=radii)
-    plain = plane_obstacle((0.0, 0.0, 1.0), 0.0, points_fn=arm_points, margin=0.05, groups=3, state_dim=3)
+    plane = plane_obstacle((0.0, 0.0, 1.0), 0.0, points=arm_points, margin=0.05, groups=3, state_dim=3, radii=radii)
+    plain = plane_obstacle((0.0, 0.0, 1.0), 0.0, points=arm_points, margin=0.05, groups=3, state_dim=3)
     s = torch.rand(5, 3, dtype=D) * 2 * math.pi
     height = arm_points(s)[..., 2]
     torch.testing.assert_close(plane(s), 0.05 - (height - radii).amin(-1))
     assert torch.allclose(plane.jacobian(s), fd(plane, s), atol=1e-6)
-    with pytest.raises(RedsdfError, match="radii must have shape"):
-        plane_obstacle((0.0, 0.0, 1.0), 0.0, points_fn=arm_points, margin=0.05, groups=3, state_dim=3,
+    with pytest.raises(RedsdfError, match="radii must be a tensor of shape"):
+        plane_obstacle((0.0, 0.0, 1.0), 0.0, points=arm_points, margin=0.05, groups=3, state_dim=3,
                        radii=radii[:2])
     assert plain(s).shape == plane(s).shape

@@ -5,15 +5,16 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import HUMAN_SLACK_BETA, TASKS, atacom_settings
 from redsdf.errors import RedsdfError
+from redsdf.wrappers import ATACOMWrapper, SafeTask
 
 
 @pytest.mark.parametrize("task", list(TASKS))
 def test_task_is_registered_and_passes_the_checker(task, analytic_kwargs):
     env = gym.make(TASKS[task][0], **analytic_kwargs[task])
     assert env.spec.max_episode_steps == TASKS[task][2]
+    assert isinstance(env.unwrapped, SafeTask)
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=3)
     assert env.observation_space.contains(obs)
@@ -80,7 +81,7 @@ def test_hri_look_ahead_puts_the_human_velocity_into_the_external_state(analytic
         env.step(np.zeros(7, dtype=np.float32))
     z, z_dot = env.external_state.copy(), env.external_velocity.copy()
     # [configuration, velocity], and its rate [velocity, acceleration]
-    assert z.shape == z_dot.shape == (72,) and env.constraints[-1].external_dim == 72
+    assert z.shape == z_dot.shape == (72,) and env.constraints["human"].external_dim == 72
     np.testing.assert_array_equal(z[36:], z_dot[:36])
     env.step(np.zeros(7, dtype=np.float32))
     np.testing.assert_allclose(env.external_state, z + env.dt * z_dot, atol=1e-12)
@@ -91,8 +92,9 @@ def test_hri_look_ahead_puts_the_human_velocity_into_the_external_state(analytic
 def test_atacom_settings_take_the_overrides_and_keep_the_other_defaults():
     default, changed = atacom_settings("hri"), atacom_settings("hri", action_scale=1.0, human_slack_beta=2.0)
     assert default["action_scale"] == 1.5 and changed["action_scale"] == 1.0
-    assert [s.beta for s in default["slack"]] == [30.0, 30.0, HUMAN_SLACK_BETA]
-    assert [s.beta for s in changed["slack"]] == [30.0, 30.0, 2.0]
+    assert {n: s.beta for n, s in default["slack"].items()} == {"joints": 30.0, "table": 30.0,
+                                                                 "human": HUMAN_SLACK_BETA}
+    assert {n: s.beta for n, s in changed["slack"].items()} == {"joints": 30.0, "table": 30.0, "human": 2.0}
     assert atacom_settings("shelf", action_scale=0.5)["action_scale"] == 0.5
     assert {k: v for k, v in changed.items() if k not in ("action_scale", "slack")} == \
         {k: v for k, v in default.items() if k not in ("action_scale", "slack")}
@@ -140,7 +142,7 @@ def test_screened_rows_of_the_pretrained_hri_fields_match_the_exact_ones_where_t
     env.reset(seed=0)
     z = torch.as_tensor(env.scene_snapshot()["configs"][rng.integers(0, 200, 300)])
     with torch.no_grad():
-        for constraint in env.constraints[1:]:
+        for constraint in (env.constraints["table"], env.constraints["human"]):
             args = (q, z) if constraint.external_dim else (q,)
             exact, screened = constraint.value(*args), constraint.screened_value(*args, 0.2)
             near = exact > -(0.2 - constraint.margin - float(constraint.radii.max()) - 0.01)
@@ -151,13 +153,14 @@ def test_screened_rows_of_the_pretrained_hri_fields_match_the_exact_ones_where_t
 
 def test_the_shielded_hri_step_records_its_backups(analytic_kwargs):
     settings = atacom_settings("hri", shield=True)
-    assert "BackupShield(watch=[1, 2], trigger=[2]" in repr(settings["shield"])
+    assert "BackupShield(watch=['table', 'human'], trigger=['human']" in repr(settings["shield"])
     env = ATACOMWrapper(gym.make("redsdf/HRI-v0", **analytic_kwargs["hri"]), **settings)
     env.action_space.seed(0)
     env.reset(seed=0)
     for _ in range(20):
         info = env.step(env.action_space.sample())[-1]
         assert isinstance(info["shield_backup"], bool) and not info["contact"]
+        assert info["shield_trigger"] in (("human",) if info["shield_backup"] else ("",))
     with pytest.raises(RedsdfError, match="hri task only"):
         atacom_settings("table", shield=True)
     assert atacom_settings("hri", shield=True, shield_choice="nearest")["shield"].choice == "nearest"

@@ -147,7 +147,7 @@ def test_sigterm_stops_a_run_like_ctrl_c_and_its_handler_is_restored(tmp_path):
 
 def test_task_names_and_analytic_fields():
     from redsdf.envs import TASKS
-    from redsdf.envs.analytic import FieldUnion
+    from redsdf.fields import FieldUnion
 
     assert TASK_NAMES == tuple(TASKS)
     kwargs, described = field_kwargs("table", "analytic")

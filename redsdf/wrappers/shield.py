@@ -1,9 +1,8 @@
 """A backup shield over ATACOM: look ahead at a moving obstacle and step aside before it is too late.
 
 ATACOM keeps ``k < 0`` one step at a time; its drift term sees the obstacle's present velocity,
-not where it is going. In HRI's pinch (an arm link at the table's margin under a descending
-hand; ``benchmarks/hri_pinch.py``) no control that meets both rows is left once the room is
-short, and ATACOM alone touched in 8 of 105 pinch starts. The shield adds the simplest
+not where it is going, and where an arm is pinched between a static obstacle and a moving one
+no control that meets both may be left once the room is short. The shield adds the simplest
 anticipation, a backup (gatekeeper-style) filter on ATACOM's control:
 
 1. The obstacle's external state is predicted ``horizon`` seconds ahead (default
@@ -19,25 +18,24 @@ anticipation, a backup (gatekeeper-style) filter on ATACOM's control:
    among those whose worst row over the horizon stays below 0; ``choice="safest"``, or when
    none does, the one whose worst row is smallest.
 
-Triggering on the moving obstacle's rows alone matters in training: a control held for 0.6 s
-towards a static obstacle enters its margin by design (ATACOM slows it down in time), and on
-HRI a shield that also triggered on the table's rows sent its backup on 16-17 % of the steps of
-10⁵-step ATACOM-SAC training, for 10-12 % success against 61-65 % without it; triggered by the
-human's rows alone, on 8-9 % of the steps, for 46 % success, with 0 contacts in both versions.
-
-On ``benchmarks/hri_shield.py``'s pinch starts this removed every contact and every step below
-the margin (0 in 58 + 47 starts; ATACOM alone 8 contacts).
+Trigger on the moving obstacle's constraints alone: a control held for the whole horizon
+towards a static obstacle enters its margin by design (ATACOM slows it down in time), so
+triggering on static rows sends backups where none is needed. Constraints are named as in the
+task's :class:`~redsdf.constraints.ConstraintSet`; every decision is reported
+(:class:`ShieldDecision`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
-import gymnasium as gym
 import numpy as np
 import torch
 
+from redsdf.constraints import ConstraintSet
 from redsdf.errors import RedsdfError
+from redsdf.wrappers.task import SafeTask
 
 #: ``(z (Z,), z_prev (Z,), dt (s), times (H,) s) -> predicted z (H, Z)``
 Predictor = Callable[[torch.Tensor, torch.Tensor, float, torch.Tensor], torch.Tensor]
@@ -67,18 +65,39 @@ class ConstantVelocity:
         return f"ConstantVelocity(bounded={self.lower is not None or self.upper is not None})"
 
 
+@dataclass
+class ShieldDecision:
+    """What the shield did at one step.
+
+    Attributes:
+        backup: whether it sent a backup instead of ATACOM's control.
+        trigger: when it did, the name of the trigger constraint with the largest predicted row
+            (the one that called for the backup); ``""`` otherwise.
+        predicted: the largest predicted row of ATACOM's control over the horizon among the
+            trigger constraints (> 0: inside a margin), in the constraints' units (m).
+    """
+
+    backup: bool
+    trigger: str
+    predicted: float
+
+    def as_info(self) -> dict[str, bool | str | float]:
+        """The decision as ``info`` entries: ``shield_backup``, ``shield_trigger``, ``shield_predicted``."""
+        return {"shield_backup": self.backup, "shield_trigger": self.trigger, "shield_predicted": self.predicted}
+
+
 class BackupShield:
     """Replace ATACOM's control by a backup when, held on, it would enter a margin; see the module docstring.
 
-    The environment (``env.unwrapped``) exposes what :class:`~redsdf.constraints.ATACOMWrapper`
-    needs, plus ``dt`` (s); optionally ``state_bounds`` ``(lower (S,), upper (S,))``, where its
-    state is clipped (joint stops), and ``external_bounds`` likewise for the predictor's default.
+    It reads the task through :class:`~redsdf.wrappers.SafeTask`: its state, ``dt``, dynamics and
+    named constraints, its ``state_bounds`` (the rolled-out states are clipped to them, as the
+    joint stops clip the simulation) and ``external_bounds`` (for the default predictor).
 
     Args:
-        watch: indices into ``env.unwrapped.constraints`` of the constraints a backup is
-            chosen by; ``None``: all of them. Leave out the ones ATACOM alone keeps, e.g. joint
-            limits, which a control held for the whole horizon would cross by design.
-        trigger: indices of the constraints whose predicted entry into a margin calls for a
+        watch: names of the task's constraints a backup is chosen by; ``None``: all of them.
+            Leave out the ones ATACOM alone keeps, e.g. joint limits, which a control held for
+            the whole horizon would cross by design.
+        trigger: names of the constraints whose predicted entry into a margin calls for a
             backup (e.g. the moving obstacle's), among ``watch``'s; ``None``: those of ``watch``.
         horizon: seconds looked ahead.
         stride: control steps between checked times.
@@ -95,7 +114,7 @@ class BackupShield:
 
     CHOICES = ("nearest", "safest")
 
-    def __init__(self, watch: Sequence[int] | None = None, trigger: Sequence[int] | None = None,
+    def __init__(self, watch: Sequence[str] | None = None, trigger: Sequence[str] | None = None,
                  horizon: float = 0.6, stride: int = 2,
                  candidates: int = 32, cutoff: float = 0.2, predictor: Predictor | None = None, seed: int = 0,
                  choice: str = "safest"):
@@ -106,11 +125,11 @@ class BackupShield:
         if choice not in self.CHOICES:
             raise RedsdfError(f"BackupShield choice {choice!r} is unknown: use one of {', '.join(self.CHOICES)}")
         self.choice = choice
-        self.watch = None if watch is None else [int(i) for i in watch]
-        self.trigger = self.watch if trigger is None else [int(i) for i in trigger]
+        self.watch = _names(watch, "watch")
+        self.trigger = self.watch if trigger is None else _names(trigger, "trigger")
         if self.watch is not None and (self.trigger is None or not set(self.trigger) <= set(self.watch)):
             raise RedsdfError(f"BackupShield trigger {trigger} must be among watch {watch}: a backup is chosen by "
-                              f"the watched rows, so they must include the ones that call for it")
+                              f"the watched constraints, so they must include the ones that call for it")
         self.horizon, self.stride, self.candidates, self.cutoff = float(horizon), stride, candidates, float(cutoff)
         self.predictor = predictor
         self.seed = int(seed)
@@ -128,17 +147,18 @@ class BackupShield:
                 f"candidates={self.candidates}, cutoff={self.cutoff}, predictor={self.predictor!r}, seed={self.seed}, "
                 f"choice={self.choice!r})")
 
-    @staticmethod
-    def _constraints(base: gym.Env, indices: list[int] | None) -> list:
-        constraints = list(base.constraints) if isinstance(base.constraints, (list, tuple)) else [base.constraints]
-        if indices is None:
-            return constraints
-        if any(not 0 <= i < len(constraints) for i in indices):
-            raise RedsdfError(f"BackupShield constraint indices {indices} go beyond the environment's "
-                              f"{len(constraints)}: give indices into env.unwrapped.constraints")
-        return [constraints[i] for i in indices]
+    def check(self, constraints: ConstraintSet) -> None:
+        """Raise :class:`RedsdfError` unless ``constraints`` has every name in ``watch`` and ``trigger``."""
+        unknown = sorted({n for n in (self.watch or []) + (self.trigger or []) if n not in constraints})
+        if unknown:
+            raise RedsdfError(f"BackupShield names constraints {unknown} the task does not have: "
+                              f"choose among {', '.join(constraints.names)}")
 
-    def predict(self, base: gym.Env, z: torch.Tensor | None,
+    @staticmethod
+    def _members(constraints: ConstraintSet, names: list[str] | None) -> ConstraintSet:
+        return constraints if names is None else constraints.select(names)
+
+    def predict(self, base: SafeTask, z: torch.Tensor | None,
                 previous: torch.Tensor | None) -> tuple[torch.Tensor | None, torch.Tensor]:
         """The external state predicted at the checked times ``(H, Z)`` from its present ``z``
         ``(Z,)`` and the one observed a step before, ``previous`` (``None``: at rest), or
@@ -148,24 +168,29 @@ class BackupShield:
             return None, frames
         predictor = self.predictor
         if predictor is None:
-            predictor = ConstantVelocity(*getattr(base, "external_bounds", (None, None)))
+            predictor = ConstantVelocity(*(base.external_bounds or (None, None)))
         previous = z if previous is None else previous.to(z)
         return predictor(z, previous, base.dt, frames.to(z.dtype) * base.dt), frames
 
-    def _observe(self, base: gym.Env, dtype: torch.dtype) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    def _observe(self, base: SafeTask, dtype: torch.dtype) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """The present external state ``(Z,)`` (``None`` without one) and the last observed one,
         which it replaces."""
-        z = getattr(base, "external_state", None)
+        z = base.external_state
         z = None if z is None else torch.as_tensor(np.asarray(z, dtype=np.float64)).to(dtype)
         previous, self._previous_z = self._previous_z, z
         return z, previous
 
-    def worst_rows(self, base: gym.Env, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
-                   frames: torch.Tensor, indices: list[int] | None) -> torch.Tensor:
+    def worst_rows(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
+                   frames: torch.Tensor, names: list[str] | None) -> torch.Tensor:
         """Hold each control of ``u`` ``(C, U)`` from state ``s`` ``(S,)``; the largest row of the
-        constraints ``indices`` (``None``: all) over the checked ``frames`` ``(H,)`` (steps ahead),
+        constraints ``names`` (``None``: all) over the checked ``frames`` ``(H,)`` (steps ahead),
         the external state at ``z`` ``(H, Z)`` then, per control ``(C,)`` (> 0: inside a margin)."""
-        bounds = getattr(base, "state_bounds", None)
+        return self.worst_by_constraint(base, s, u, z, frames, names).amax(0)
+
+    def worst_by_constraint(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
+                            frames: torch.Tensor, names: list[str] | None) -> torch.Tensor:
+        """:meth:`worst_rows` for each of the ``K`` constraints ``names`` apart: ``(K, C)``."""
+        bounds = base.state_bounds
         lower, upper = (None, None) if bounds is None else (torch.as_tensor(b).to(s) for b in bounds)
         states, current = [], s.expand(len(u), -1)
         for step in range(1, int(frames[-1]) + 1):
@@ -177,23 +202,26 @@ class BackupShield:
         flat = torch.cat(states)  # (H * C, S), time-major
         zs = None if z is None else z.repeat_interleave(len(u), dim=0)
         rows = [c.screened_value(flat, zs if c.external_dim else None, self.cutoff).amax(-1)
-                for c in self._constraints(base, indices)]
-        return torch.stack(rows).amax(0).reshape(len(states), len(u)).amax(0)
+                for c in self._members(base.constraints, names).members]
+        return torch.stack(rows).reshape(len(rows), len(states), len(u)).amax(1)
 
-    def __call__(self, env: gym.Env, proposal: torch.Tensor, limits: torch.Tensor) -> tuple[torch.Tensor, bool]:
-        """The control to send ``(U,)`` for ATACOM's ``proposal`` ``(U,)`` at ``env``'s present state,
-        within ``limits`` ``(U,)``, and whether it is the backup."""
-        base = env.unwrapped
+    def __call__(self, base: SafeTask, proposal: torch.Tensor,
+                 limits: torch.Tensor) -> tuple[torch.Tensor, ShieldDecision]:
+        """The control to send ``(U,)`` for ATACOM's ``proposal`` ``(U,)`` at the task's present state,
+        within ``limits`` ``(U,)``, and the decision."""
         s = torch.as_tensor(np.asarray(base.state, dtype=np.float64)).to(proposal)
         z, frames = self.predict(base, *self._observe(base, proposal.dtype))
         with torch.no_grad():
-            if self.worst_rows(base, s, proposal[None], z, frames, self.trigger)[0] < 0:
-                return proposal, False
+            by_trigger = self.worst_by_constraint(base, s, proposal[None], z, frames, self.trigger)[:, 0]
+            predicted = float(by_trigger.max())
+            if predicted < 0:
+                return proposal, ShieldDecision(False, "", predicted)
             limits = limits.to(proposal)
             u = self._candidates(proposal, limits)
             worst = self.worst_rows(base, s, u, z, frames, self.watch)
             self._backup = u[self._chosen(u, worst, proposal, limits)]
-        return self._backup, True
+        names = self._members(base.constraints, self.trigger).names
+        return self._backup, ShieldDecision(True, names[int(by_trigger.argmax())], predicted)
 
     def _candidates(self, proposal: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:
         """The backup controls to roll out ``(C, U)`` for ATACOM's ``proposal`` ``(U,)``, within ``limits`` ``(U,)``."""
@@ -211,3 +239,12 @@ class BackupShield:
             return int(torch.argmin(worst))
         distance = torch.linalg.vector_norm((u - proposal) / limits, dim=-1)
         return int(torch.argmin(torch.where(safe, distance, torch.inf)))
+
+
+def _names(names: Sequence[str] | None, what: str) -> list[str] | None:
+    """``names`` as a list of constraint names, checked to be strings (``None`` stays ``None``)."""
+    if names is None:
+        return None
+    if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+        raise RedsdfError(f'BackupShield {what} takes a list of constraint names, e.g. ["human"], got {names!r}')
+    return list(names)

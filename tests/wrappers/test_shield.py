@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from redsdf.constraints import ATACOMWrapper, ControlAffine, FieldConstraint
-from redsdf.constraints.shield import BackupShield, ConstantVelocity
+from redsdf.constraints import ConstraintSet, ControlAffine, FieldConstraint
 from redsdf.errors import RedsdfError
 from redsdf.fields import Sphere
+from redsdf.wrappers import ATACOMWrapper, BackupShield, ConstantVelocity
 
 DISC_RADIUS, MARGIN = 0.1, 0.05
 
@@ -18,13 +18,14 @@ class ComingDisc(gym.Env):
     coming at it head-on at constant velocity; the robot keeps 5 cm from the disc."""
 
     dt = 0.02
+    state_bounds = external_bounds = None
 
     def __init__(self, speed: float = 1.3):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), dtype=np.float64)
         relative = lambda s, z: torch.cat([s - z, torch.zeros_like(s[:, :1])], -1)[:, None]  # noqa: E731
-        self.constraints = [FieldConstraint(Sphere((0.0, 0.0, 0.0), DISC_RADIUS), relative, MARGIN, 1, 2,
-                                            external_dim=2)]
+        self.constraints = ConstraintSet({"disc": FieldConstraint(Sphere((0.0, 0.0, 0.0), DISC_RADIUS), relative,
+                                                                  MARGIN, 1, 2, external_dim=2)})
         self.dynamics = ControlAffine.single_integrator(2)
         self.velocity = np.array([-speed, 0.0])
         self.reset()
@@ -111,8 +112,8 @@ def test_the_nearest_backup_is_safe_and_keeps_closer_to_the_proposal_than_the_sa
     for choice in BackupShield.CHOICES:
         shield = BackupShield(choice=choice, seed=3)
         shield.reset(observed=base.external_state - base.velocity * base.dt)
-        sent[choice], backup = shield(base, proposal, limits)
-        assert backup
+        sent[choice], decision = shield(base, proposal, limits)
+        assert decision.backup and decision.trigger == "disc" and decision.predicted > 0
     now = torch.as_tensor(base.external_state)
     z, frames = shield.predict(base, now, now - torch.as_tensor(base.velocity) * base.dt)  # as the shields saw it
     worst = shield.worst_rows(base, torch.zeros(2, dtype=torch.float64), torch.stack(list(sent.values())), z,
@@ -129,11 +130,11 @@ def test_bad_settings_and_environments_fail_in_one_line():
     with pytest.raises(RedsdfError, match="choice 'closest' is unknown"):
         BackupShield(choice="closest")
     with pytest.raises(RedsdfError, match="must be among watch"):
-        BackupShield(watch=[0], trigger=[1])
-    env = ATACOMWrapper(ComingDisc(), shield=BackupShield(watch=[3]))
-    env.reset(seed=0)
-    with pytest.raises(RedsdfError, match="beyond the environment's 1"):
-        env.step(np.zeros(2))
+        BackupShield(watch=["disc"], trigger=["table"])
+    with pytest.raises(RedsdfError, match="list of constraint names"):
+        BackupShield(watch=[0])
+    with pytest.raises(RedsdfError, match=r"names constraints \['human'\] the task does not have: choose among disc"):
+        ATACOMWrapper(ComingDisc(), shield=BackupShield(watch=["human"]))
     unbounded = ComingDisc()
     unbounded.action_space = gym.spaces.Box(-np.inf, np.inf, (2,), dtype=np.float32)
     with pytest.raises(RedsdfError, match="finite action space"):

@@ -5,15 +5,13 @@ import torch
 
 from redsdf.constraints import FieldConstraint
 from redsdf.constraints.distinct import DistinctPoints, distinct_points
-from redsdf.envs.constraints import ArticulatedFieldConstraint
 from redsdf.errors import RedsdfError
 from redsdf.fields import NativePrecision
 from redsdf.fields.base import DistanceField
 from redsdf.fields.kinematic import link_boxes
 from redsdf.fields.primitives import Sphere
 from redsdf.fields.redsdf import ReDSDF
-
-from .test_fields_and_audit import MovingSphere
+from tests.helpers import MovingSphere, fd_jacobian
 
 # 2 groups of 4 slots: group 0 holds points 0, 1, 2 and repeats 0; group 1 holds 3 and repeats it
 IDS = torch.tensor([[0, 1, 2, 0], [3, 3, 3, 3]])
@@ -79,10 +77,10 @@ def test_field_constraint_evaluates_distinct_points_only_with_the_same_rows_and_
 def test_articulated_constraint_with_point_ids_matches_every_slot():
     s = torch.tensor([[0.4, 0.2, 0.1]], dtype=torch.float64)
     z = torch.tensor([[0.1, -0.1]], dtype=torch.float64)
-    every = ArticulatedFieldConstraint(MovingSphere(), _padded_points, margin=0.05, groups=2, state_dim=3,
-                                       temperature=0.02)
-    once = ArticulatedFieldConstraint(MovingSphere(), _padded_points, margin=0.05, groups=2, state_dim=3,
-                                      temperature=0.02, point_ids=IDS)
+    kwargs = dict(margin=0.05, groups=2, state_dim=3, reduce="softmin", temperature=0.02,
+                  points_jacobian=_padded_points)
+    every = FieldConstraint(MovingSphere(), lambda s: _padded_points(s)[0], **kwargs)
+    once = FieldConstraint(MovingSphere(), lambda s: _padded_points(s)[0], point_ids=IDS, **kwargs)
     a, b = every.evaluate(s, z, with_z=True), once.evaluate(s, z, with_z=True)
     for name in ("k", "jac", "jac_z"):
         torch.testing.assert_close(getattr(b, name), getattr(a, name), rtol=0, atol=1e-14)
@@ -102,16 +100,16 @@ def test_a_kinematic_field_runs_its_kinematics_per_group_with_the_same_rows_and_
     posed = NativePrecision(ReDSDF(**field.config).double())
     posed.field.load_state_dict(field.state_dict())
     assert posed.has_link_poses and not WithoutPoses(posed).has_link_poses
-    kwargs = dict(margin=0.05, groups=2, state_dim=3, temperature=0.02, point_ids=IDS)
-    fast = ArticulatedFieldConstraint(posed, _padded_points, **kwargs)
-    plain = ArticulatedFieldConstraint(WithoutPoses(posed), _padded_points, **kwargs)
+    kwargs = dict(margin=0.05, groups=2, state_dim=3, reduce="softmin", temperature=0.02, point_ids=IDS,
+                  points_jacobian=_padded_points)
+    fast = FieldConstraint(posed, lambda s: _padded_points(s)[0], **kwargs)
+    plain = FieldConstraint(WithoutPoses(posed), lambda s: _padded_points(s)[0], **kwargs)
     s = torch.tensor([[0.3, 0.1, 0.6]], dtype=torch.float64)
     z = panda.home.double()[None] + 0.1
     a, b = plain.evaluate(s, z, with_z=True), fast.evaluate(s, z, with_z=True)
     for name in ("k", "jac", "jac_z"):
         torch.testing.assert_close(getattr(b, name), getattr(a, name), rtol=1e-10, atol=1e-12)
-    h = 1e-6
-    fd_z = torch.stack([(fast(s, z + h * e) - fast(s, z - h * e)) / (2 * h) for e in torch.eye(7, dtype=s.dtype)], -1)
+    fd_z = fd_jacobian(lambda v: fast(s, v), z)
     torch.testing.assert_close(b.jac_z, fd_z, atol=1e-6, rtol=1e-5)
 
 

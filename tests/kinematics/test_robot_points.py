@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from redsdf.envs.points import RobotPoints
+from redsdf.kinematics import RobotPoints
 
 
 def _clearance_to_plane(robot, q: torch.Tensor, normal: np.ndarray, links: list[str]) -> np.ndarray:

@@ -6,20 +6,23 @@ import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 
-from redsdf.constraints import ATACOMWrapper, ControlAffine, FunctionConstraint, JointLimits
+from redsdf.constraints import ConstraintSet, ControlAffine, FunctionConstraint, JointLimits
 from redsdf.errors import RedsdfError
+from redsdf.wrappers import ATACOMWrapper
 
 
 class DiscEnv(gym.Env):
     """A point robot (single integrator, velocity control |u_i| ≤ 1) that must stay in the unit
     disc and below y = 0.6; rewarded for reaching a goal outside the safe set."""
 
+    external_state = external_velocity = state_bounds = external_bounds = None
+
     def __init__(self, dt: float = 0.01):
         self.dt = dt
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(-2.0, 2.0, (2,), dtype=np.float64)
-        self.constraints = [FunctionConstraint(lambda s: s.pow(2).sum(-1, keepdim=True) - 1.0, 1, 2),
-                            JointLimits([-10.0, -10.0], [10.0, 0.6])]
+        self.constraints = ConstraintSet({"disc": FunctionConstraint(lambda s: s.pow(2).sum(-1, keepdim=True) - 1.0, 1, 2),
+                                          "ceiling": JointLimits([-10.0, -10.0], [10.0, 0.6])})
         self.dynamics = ControlAffine.single_integrator(2)
         self.state = np.zeros(2)
 
@@ -51,6 +54,7 @@ def test_random_agent_stays_safe_and_gets_diagnostics():
         obs, _, _, _, info = env.step(action)
         worst = max(worst, float(obs @ obs) - 1.0, float(obs[1]) - 0.6)
         assert {"atacom_bounds_violated", "atacom_scale", "atacom_max_violation"} <= set(info)
+        assert info["atacom_worst"] in (("disc", "ceiling") if info["atacom_max_violation"] > 0 else ("",))
         assert np.all(np.abs(env.unwrapped.state) < 1.01)
     assert worst < 2e-3
     assert obs[1] > 0.0 or obs[0] > 0.0  # it moved towards the goal corner
@@ -69,5 +73,10 @@ def test_env_without_the_interface_is_rejected():
         action_space = gym.spaces.Box(-1.0, 1.0, (2,))
         observation_space = gym.spaces.Box(-1.0, 1.0, (2,))
 
-    with pytest.raises(RedsdfError, match="env.unwrapped.state"):
+    with pytest.raises(RedsdfError, match="does not implement redsdf.wrappers.SafeTask: it lacks state, dt") as err:
         ATACOMWrapper(Plain())
+    assert "\n" not in str(err.value)
+    listed = DiscEnv()
+    listed.constraints = list(listed.constraints.members)
+    with pytest.raises(RedsdfError, match="must be a named ConstraintSet"):
+        ATACOMWrapper(listed)

@@ -1,16 +1,7 @@
 """Gymnasium wrapper: the agent acts in ATACOM's safe action space (e.g. for SB3 agents).
 
-The wrapped environment (its ``unwrapped``) exposes:
-
-* ``state``: the current state ``(S,)`` (NumPy array or tensor) that the constraints and the
-  dynamics use;
-* ``constraints``: a :class:`~redsdf.constraints.Constraint` (or list), ``k < 0`` safe;
-* ``dynamics``: a :class:`~redsdf.constraints.ControlAffine` whose control is the
-  environment's action;
-* optionally ``equality_constraints``, and ``external_state`` / ``external_velocity``
-  ``(Z,)`` for constraints that depend on a moving object.
-
-The agent's action space is ``Box(-1, 1, (U,))``; its action times ``action_scale`` is the
+The wrapped task implements :class:`~redsdf.wrappers.SafeTask` (its state, dynamics, named
+constraints and external state). The agent's action space is ``Box(-1, 1, (U,))``; its action times ``action_scale`` is the
 tangent action ``a``. Symmetric finite bounds of the environment's action space become
 ATACOM's control limits, so only the tangent part is scaled to meet them. A
 :class:`~redsdf.constraints.shield.BackupShield` may check each control against the coming
@@ -25,9 +16,17 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from redsdf.constraints.atacom import ATACOM
-from redsdf.constraints.shield import BackupShield
+from redsdf.constraints import ATACOM, ConstraintSet
 from redsdf.errors import RedsdfError
+from redsdf.wrappers.shield import BackupShield
+from redsdf.wrappers.task import safe_task
+
+
+def _row_members(atacom: ATACOM) -> list[str]:
+    """The constraint name of each row of ATACOM's violation: the inequality members', then ``"equality"``."""
+    c = atacom.constraints
+    names = [n for n, m in c.items() for _ in range(m.dim)] if isinstance(c, ConstraintSet) else ["constraints"] * c.dim
+    return names + ["equality"] * (0 if atacom.equality is None else atacom.equality.dim)
 
 
 class ATACOMWrapper(gym.ActionWrapper):
@@ -35,28 +34,27 @@ class ATACOMWrapper(gym.ActionWrapper):
 
     ``step``'s info gains ``"atacom_bounds_violated"`` (bool: the safety terms alone exceed the
     control limits), ``"atacom_scale"`` (the factor on the tangent part) and
-    ``"atacom_max_violation"`` (largest ``k + μ``, 0 on the manifold), and with a shield
-    ``"shield_backup"`` (bool: the shield sent its backup instead of ATACOM's control).
+    ``"atacom_max_violation"`` (largest ``k + μ``, 0 on the manifold), ``"atacom_worst"`` (the
+    name of the constraint with that largest row, ``""`` when it is 0), and with a shield ``"shield_backup"`` (bool:
+    the shield sent its backup instead of ATACOM's control), ``"shield_trigger"`` (the watched
+    constraint that called for it, ``""`` when none did) and ``"shield_predicted"`` (m: the
+    largest predicted row of ATACOM's control over the horizon).
 
     Args:
-        env: the environment, exposing the attributes listed in the module docstring.
-        atacom: a ready :class:`ATACOM`; if ``None`` one is built from the environment's
-            constraints and dynamics with ``atacom_kwargs``.
+        env: the environment; its ``unwrapped`` implements :class:`~redsdf.wrappers.SafeTask`.
+        atacom: a ready :class:`~redsdf.constraints.ATACOM`; if ``None`` one is built from the
+            task's constraints and dynamics with ``atacom_kwargs`` (e.g. ``slack={name: Slack}``,
+            ``equality=``).
         action_scale: tangent speed for an agent action of norm 1 (control units).
         dtype: torch dtype of the computation.
-        shield: a :class:`~redsdf.constraints.shield.BackupShield` over ATACOM's control (it
-            needs finite control limits), or ``None``.
+        shield: a :class:`~redsdf.wrappers.BackupShield` over ATACOM's control (it needs finite
+            control limits and names constraints of the task), or ``None``.
     """
 
     def __init__(self, env: gym.Env, atacom: ATACOM | None = None, action_scale: float = 1.0,
                  dtype: torch.dtype = torch.float64, shield: BackupShield | None = None, **atacom_kwargs: Any):
         super().__init__(env)
-        base = env.unwrapped
-        for name in ("state", "constraints", "dynamics"):
-            if not hasattr(base, name):
-                raise RedsdfError(
-                    f"ATACOMWrapper needs env.unwrapped.{name}: expose the state, constraints and dynamics"
-                )
+        base = safe_task(env)
         space = env.action_space
         if not isinstance(space, gym.spaces.Box) or space.shape != (base.dynamics.control_dim,):
             raise RedsdfError(
@@ -64,7 +62,6 @@ class ATACOMWrapper(gym.ActionWrapper):
                 "holding the dynamics' control"
             )
         if atacom is None:
-            atacom_kwargs.setdefault("equality", getattr(base, "equality_constraints", None))
             if "control_limits" not in atacom_kwargs and np.isfinite(space.high).all():
                 if not np.allclose(space.low, -space.high):
                     raise RedsdfError("ATACOMWrapper needs symmetric control bounds: pass control_limits yourself")
@@ -73,22 +70,29 @@ class ATACOMWrapper(gym.ActionWrapper):
         if shield is not None and not np.isfinite(space.high).all():
             raise RedsdfError("a BackupShield samples its backups within the control limits: give the "
                               "environment a finite action space")
+        if shield is not None:
+            shield.check(base.constraints)
+        self.task = base
         self.atacom = atacom
         self.shield = shield
         self.action_scale = float(action_scale)
         self.dtype = dtype
         self.action_space = gym.spaces.Box(-1.0, 1.0, (atacom.action_dim,), dtype=np.float32)
         self._last: dict[str, Any] = {}
+        self._row_names = _row_members(atacom)
+
+    def _worst(self, violation: torch.Tensor) -> str:
+        """The name of the constraint with the largest row of ``violation`` ``(N + L,)``; ``""`` on the manifold."""
+        return self._row_names[int(violation.argmax())] if bool(violation.max() > 0) else ""
 
     def _tensor(self, value: Any) -> torch.Tensor:
         return torch.as_tensor(np.asarray(value, dtype=np.float64)).to(self.dtype).reshape(1, -1)
 
     def action(self, action: np.ndarray) -> np.ndarray:
         """Safe control for the agent's action ``(U,)`` at the environment's current state."""
-        base = self.env.unwrapped
+        base = self.task
         a = self._tensor(np.clip(action, -1.0, 1.0)) * self.action_scale
-        z = getattr(base, "external_state", None)
-        z_dot = getattr(base, "external_velocity", None)
+        z, z_dot = base.external_state, base.external_velocity
         with torch.no_grad():
             u, info = self.atacom.control(
                 self._tensor(base.state), a,
@@ -98,11 +102,13 @@ class ATACOMWrapper(gym.ActionWrapper):
             "atacom_bounds_violated": bool(info.bounds_violated[0]),
             "atacom_scale": float(info.scale[0]),
             "atacom_max_violation": float(info.violation.max()),
+            "atacom_worst": self._worst(info.violation[0]),
         }
         control = u[0]
         if self.shield is not None:
-            control, self._last["shield_backup"] = self.shield(
-                self.env, control, torch.as_tensor(self.env.action_space.high, dtype=torch.float64))
+            control, decision = self.shield(base, control, torch.as_tensor(self.env.action_space.high,
+                                                                           dtype=torch.float64))
+            self._last.update(decision.as_info())
         return control.numpy().astype(self.env.action_space.dtype)
 
     def reset(self, **kwargs):
