@@ -7,11 +7,15 @@ from redsdf.fields.base import DistanceField
 
 
 def fd_jacobian(fn, x: torch.Tensor, h: float = 1e-6) -> torch.Tensor:
-    """Central finite-difference Jacobian of a batched ``fn(x) (B, ...)`` at ``x`` ``(B, D)``: ``(B, ..., D)``."""
+    """Central finite differences of ``fn`` in the last dimension of ``x`` ``(..., D)``: ``(*fn(x).shape, D)``.
+
+    For a batched ``fn(x) (B, N)`` of ``x`` ``(B, D)`` that is the Jacobian ``(B, N, D)``; for a
+    field ``d(x) (P,)`` of points ``(P, 3)``, the gradient ``(P, 3)``. Use float64 inputs.
+    """
     cols = []
-    for i in range(x.shape[1]):
+    for i in range(x.shape[-1]):
         step = torch.zeros_like(x)
-        step[:, i] = h
+        step[..., i] = h
         cols.append((fn(x + step) - fn(x - step)) / (2 * h))
     return torch.stack(cols, dim=-1)
 

@@ -4,8 +4,8 @@ Example: a point robot (velocity control) that must stay 5 cm away from a sphere
 
     dyn = ControlAffine.single_integrator(3)
     keep_out = sphere_obstacle((0.5, 0, 0), 0.2, lambda s: s[:, None], margin=0.05, groups=1, state_dim=3)
-    limits = ConstraintSet({"sphere": keep_out, "box": JointLimits([-1.0] * 3, [1.0] * 3)})
-    atacom = ATACOM(limits, dyn, contraction=10.0)
+    both = ConstraintSet({"sphere": keep_out, "bounds": JointLimits([-1.0] * 3, [1.0] * 3)})
+    atacom = ATACOM(both, dyn, contraction=10.0, slack={"sphere": Slack("exp", beta=5.0), "bounds": Slack()})
     u = atacom(s, a)                 # s, a: (B, 3); u: (B, 3), safe for any a
     u, info = atacom.control(s, a)   # plus diagnostics (ATACOMInfo)
 

@@ -8,15 +8,7 @@ import torch
 import trimesh
 
 from redsdf.kinematics import Robot
-
-
-def _finite_difference_jacobian(robot: Robot, q: torch.Tensor, n_points: int, eps: float = 1e-6) -> torch.Tensor:
-    columns = []
-    for k in range(robot.num_joints):
-        step = torch.zeros(robot.num_joints, dtype=q.dtype)
-        step[k] = eps
-        columns.append((robot.collision_points(q + step, n_points) - robot.collision_points(q - step, n_points)) / (2 * eps))
-    return torch.stack(columns, dim=-1)
+from tests.helpers import fd_jacobian
 
 
 def _interior(robot: Robot, n: int, seed: int) -> torch.Tensor:
@@ -32,7 +24,8 @@ def test_point_jacobian_matches_finite_differences(name, request):
     q = _interior(robot, 4, seed=5)
     points, jacobian = robot.collision_points_and_jacobian(q, 48)
     assert points.shape == (4, 48, 3) and jacobian.shape == (4, 48, 3, robot.num_joints)
-    torch.testing.assert_close(jacobian, _finite_difference_jacobian(robot, q, 48), atol=1e-7, rtol=1e-6)
+    fd = fd_jacobian(lambda v: robot.collision_points(v, 48), q)
+    torch.testing.assert_close(jacobian, fd, atol=1e-7, rtol=1e-6)
     torch.testing.assert_close(robot.point_jacobian(q, 48), jacobian)
 
 

@@ -11,6 +11,7 @@ import trimesh
 from redsdf.errors import RedsdfError
 from redsdf.kinematics.spheres import cover_with_spheres, uncovered_distance
 from tests.conftest import box_sdf
+from tests.helpers import fd_jacobian
 
 
 def _sphere_surface(centres: np.ndarray, radii: np.ndarray, per_sphere: int = 200) -> np.ndarray:
@@ -49,12 +50,8 @@ def test_robot_spheres_cover_every_link_and_their_jacobian_matches_finite_differ
     q = torch.tensor([[0.3, 0.1], [-0.7, 0.15]], dtype=torch.float64)
     x, jac = tiny.sphere_centres_and_jacobian(q, 0.01)
     assert x.shape == (2, len(radius), 3) and jac.shape == (2, len(radius), 3, tiny.num_joints)
-    eps = 1e-6
-    for k in range(tiny.num_joints):
-        step = torch.zeros(tiny.num_joints, dtype=q.dtype)
-        step[k] = eps
-        plus, minus = (tiny.sphere_centres_and_jacobian(q + s, 0.01)[0] for s in (step, -step))
-        torch.testing.assert_close(jac[..., k], (plus - minus) / (2 * eps), atol=1e-7, rtol=1e-6)
+    fd = fd_jacobian(lambda v: tiny.sphere_centres_and_jacobian(v, 0.01)[0], q)
+    torch.testing.assert_close(jac, fd, atol=1e-7, rtol=1e-6)
     poses = tiny.fk(q[0]).numpy()
     world = np.einsum("sij,sj->si", poses[link.numpy(), :3, :3], centre.numpy()) + poses[link.numpy(), :3, 3]
     np.testing.assert_allclose(x[0].numpy(), world, atol=1e-12)
