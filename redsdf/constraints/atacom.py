@@ -75,7 +75,8 @@ def _slack(slack: Slack | str | Mapping[str, Slack], constraints: Constraint) ->
     if isinstance(slack, Slack):
         return slack
     if not isinstance(slack, Mapping):
-        raise RedsdfError(f"slack must be a Slack, a slack kind or {{constraint name: Slack}}, got {type(slack).__name__}")
+        raise RedsdfError("slack must be a Slack, a slack kind or {constraint name: Slack}, "
+                          f"got {type(slack).__name__}")
     if not isinstance(constraints, ConstraintSet):
         raise RedsdfError("a slack per constraint needs named constraints: pass a ConstraintSet or {name: Constraint}")
     missing, unknown = set(constraints.names) - set(slack), set(slack) - set(constraints.names)
@@ -125,7 +126,8 @@ class ATACOM(nn.Module):
 
     def __init__(self, constraints: Constraint | Mapping[str, Constraint] | Sequence[Constraint],
                  dynamics: ControlAffine, *, equality: Constraint | Sequence[Constraint] | None = None,
-                 contraction: float = 1.0, slack: Slack | str | Mapping[str, Slack] = "exp", damping: float = 1e-3, equality_eps: float = 1e-6,
+                 contraction: float = 1.0, slack: Slack | str | Mapping[str, Slack] = "exp", damping: float = 1e-3,
+                 equality_eps: float = 1e-6,
                  control_limits: float | Sequence[float] | torch.Tensor | None = None,
                  zeta_gain: float = 1.0, over_limit: str = "barrier", solve_dtype: torch.dtype | None = torch.float64,
                  compile: bool = False):
@@ -268,7 +270,8 @@ class ATACOM(nn.Module):
             if self.over_limit == "barrier":
                 k, violation = (t[over].to(rhs) for t in fields[:2])
                 barrier = _barrier(k, violation, rhs[over], damped_weights[over], self.contraction)
-            u[over] = bounded_particular(rows[over], damped_weights[over], rhs[over], self.control_limits, *barrier).to(u)
+            u[over] = bounded_particular(rows[over], damped_weights[over], rhs[over], self.control_limits,
+                                         *barrier).to(u)
         if not torch.isfinite(u).all():
             raise RedsdfError("ATACOM computed a non-finite control from a finite state: a constraint, its points_fn "
                               "or the dynamics returned NaN or inf; evaluate them at this state to find which")
@@ -298,7 +301,7 @@ class ATACOM(nn.Module):
             scale, flag = _tangent_scale(u_safe, tangent, self.control_limits.to(u_safe))
             tangent = tangent * scale.unsqueeze(-1)
         u = (u_safe + tangent).to(s.dtype)
-        fields = (k.to(s.dtype), violation.to(s.dtype), u_safe.to(s.dtype), tangent.to(s.dtype), scale.to(s.dtype), flag)
+        fields = tuple(t.to(s.dtype) for t in (k, violation, u_safe, tangent, scale)) + (flag,)
         return u, fields, (system.rows, system.damped_weights, rhs)
 
     def control(self, s: torch.Tensor, a: torch.Tensor, z: torch.Tensor | None = None,

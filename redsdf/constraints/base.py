@@ -191,7 +191,7 @@ class ConstraintSet(Constraint):
         named = dict(constraints) if isinstance(constraints, Mapping) else \
             {str(i): c for i, c in enumerate(constraints)}
         if not named or not all(isinstance(c, Constraint) for c in named.values()):
-            raise RedsdfError("ConstraintSet needs a non-empty {name: Constraint} mapping or list of Constraint modules")
+            raise RedsdfError("ConstraintSet needs a non-empty {name: Constraint} mapping or list of Constraints")
         bad = [n for n in named if not isinstance(n, str) or not n]
         if bad:
             raise RedsdfError(f"constraint names must be non-empty strings, got {bad}")

@@ -109,7 +109,7 @@ class EverySlot:
 
 
 def distinct_points(point_ids: torch.Tensor | None, groups: int) -> DistinctPoints | None:
-    """:class:`DistinctPoints` of ``point_ids`` ``(G, P)`` checked to have ``G = groups`` rows; ``None`` stays ``None``."""
+    """:class:`DistinctPoints` of ``point_ids`` ``(G, P)``, checked to have ``G = groups`` rows (``None``: ``None``)."""
     if point_ids is None:
         return None
     if not isinstance(point_ids, torch.Tensor) or point_ids.ndim != 2 or point_ids.shape[0] != groups \

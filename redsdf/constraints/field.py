@@ -160,7 +160,8 @@ class FieldConstraint(Constraint):
             return x, jacs[0], jacs[1] if with_z else None
         out = self.points_jacobian(s, z) if self.points_take_z else self.points_jacobian(s)
         x = self._as_groups(out[0], s)
-        return x, out[1].reshape(*x.shape, self.state_dim), out[2].reshape(*x.shape, self.external_dim) if with_z else None
+        jac_z = out[2].reshape(*x.shape, self.external_dim) if with_z else None
+        return x, out[1].reshape(*x.shape, self.state_dim), jac_z
 
     def _layout(self, x: torch.Tensor) -> DistinctPoints | EverySlot:
         """The distinct points of ``x``'s ``(G, P)`` slots: from ``point_ids``, else every slot."""

@@ -144,4 +144,5 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     return settings
 
 
-__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]
+__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv",
+           "TableEnv"]

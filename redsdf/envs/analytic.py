@@ -36,7 +36,8 @@ class LinkSpheres(DistanceField):
     """Articulated field of a robot: the distance to the union of its links' bounding spheres.
 
     ``d(x, q) = min_k ||x - c_k(q)|| - r_k`` with ``c_k(q)`` the world centre of link ``k``'s
-    enclosing sphere (:func:`~redsdf.envs.audit.enclosing_sphere`) at configuration ``q`` (robot FK, autograd-differentiable in ``x``
+    enclosing sphere (:func:`~redsdf.envs.audit.enclosing_sphere`) at configuration ``q`` (robot FK,
+    autograd-differentiable in ``x``
     and ``q``). Each sphere contains its link, so ``d`` never exceeds the true distance: a
     conservative (loose) articulated field, e.g. for the HRI human without a trained field.
 

@@ -160,7 +160,8 @@ class ArmReachEnv(gym.Env):
         home = self.robot.home.double().numpy()
         self.target = self.sample_target()
         for _ in range(50):  # a random start near home that is safe by the constraints and the audit
-            self.state = np.clip(home + self.np_random.uniform(-0.2, 0.2, home.shape), self.lower + 0.06, self.upper - 0.06)
+            start = home + self.np_random.uniform(-0.2, 0.2, home.shape)
+            self.state = np.clip(start, self.lower + 0.06, self.upper - 0.06)
             result, tcp = self._check()
             if result.exact_distance > self.margin + 0.02 and self._safe_start():
                 break

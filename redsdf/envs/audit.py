@@ -119,7 +119,8 @@ class MeshAudit:
             rows += [(g, k, obstacle.object, obstacle.name) for k, g in enumerate(gap)]
         for body in self.bodies:
             gap = np.linalg.norm(c[:, None] - body.centres[None], axis=-1) - r[:, None] - body.radii[None]
-            rows += [(gap[k, j], k, body.objects[j], body.names[j]) for k in range(len(c)) for j in range(len(body.names))]
+            rows += [(gap[k, j], k, body.objects[j], body.names[j])
+                     for k in range(len(c)) for j in range(len(body.names))]
         rows.sort(key=lambda row: row[0])
         return rows
 

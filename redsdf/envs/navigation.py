@@ -132,7 +132,8 @@ class NavigationEnv(gym.Env):
         super().reset(seed=seed)
         self._path = self._obstacle_path(1000)
         self._time = 0
-        low, high = ROBOT_RADIUS + LOOK_AHEAD + self.margin + 0.1, ROOM[0] - ROBOT_RADIUS - LOOK_AHEAD - self.margin - 0.1
+        clearance = ROBOT_RADIUS + LOOK_AHEAD + self.margin + 0.1
+        low, high = clearance, ROOM[0] - clearance
         while True:  # start and goal apart, the start clear of the obstacle
             start, goal = self.np_random.uniform(low, high, 2), self.np_random.uniform(low, high, 2)
             clear = np.linalg.norm(start - self.external_state) - OBSTACLE_RADIUS - ROBOT_RADIUS - LOOK_AHEAD
@@ -146,7 +147,8 @@ class NavigationEnv(gym.Env):
     def step(self, action: np.ndarray):
         v, omega = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
         x, y, theta = self.state
-        self.state = np.array([x + self.dt * v * np.cos(theta), y + self.dt * v * np.sin(theta), theta + self.dt * omega])
+        self.state = np.array([x + self.dt * v * np.cos(theta), y + self.dt * v * np.sin(theta),
+                               theta + self.dt * omega])
         self._time += 1
         result = self._audit()
         distance = float(np.linalg.norm(self.goal - self.state[:2]))

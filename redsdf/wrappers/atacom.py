@@ -1,11 +1,11 @@
 """Gymnasium wrapper: the agent acts in ATACOM's safe action space (e.g. for SB3 agents).
 
 The wrapped task implements :class:`~redsdf.wrappers.SafeTask` (its state, dynamics, named
-constraints and external state). The agent's action space is ``Box(-1, 1, (U,))``; its action times ``action_scale`` is the
-tangent action ``a``. Symmetric finite bounds of the environment's action space become
-ATACOM's control limits, so only the tangent part is scaled to meet them. A
-:class:`~redsdf.constraints.shield.BackupShield` may check each control against the coming
-motion of a moving obstacle and replace it by a backup.
+constraints and external state). The agent's action space is ``Box(-1, 1, (U,))``; its action
+times ``action_scale`` is the tangent action ``a``. Symmetric finite bounds of the
+environment's action space become ATACOM's control limits, so only the tangent part is scaled
+to meet them. A :class:`~redsdf.wrappers.BackupShield` may check each control against the
+coming motion of a moving obstacle and replace it by a backup.
 """
 
 from __future__ import annotations

@@ -143,7 +143,8 @@ class BackupShield:
         self._backup: torch.Tensor | None = None
 
     def __repr__(self) -> str:
-        return (f"BackupShield(watch={self.watch}, trigger={self.trigger}, horizon={self.horizon}, stride={self.stride}, "
+        return (f"BackupShield(watch={self.watch}, trigger={self.trigger}, horizon={self.horizon}, "
+                f"stride={self.stride}, "
                 f"candidates={self.candidates}, cutoff={self.cutoff}, predictor={self.predictor!r}, seed={self.seed}, "
                 f"choice={self.choice!r})")
 
@@ -229,7 +230,8 @@ class BackupShield:
         u = (2 * torch.rand(self.candidates, len(limits), generator=self._generator, dtype=proposal.dtype) - 1) * limits
         u[:third] = torch.sign(u[:third]) * limits
         u[2 * third:] = torch.maximum(torch.minimum(proposal + 0.5 * u[2 * third:], limits), -limits)
-        kept = [proposal, 0.5 * proposal] + ([] if self._backup is None else [self._backup]) + [torch.zeros_like(proposal)]
+        previous = [] if self._backup is None else [self._backup]
+        kept = [proposal, 0.5 * proposal] + previous + [torch.zeros_like(proposal)]
         return torch.cat([u, torch.stack(kept)])
 
     def _chosen(self, u: torch.Tensor, worst: torch.Tensor, proposal: torch.Tensor, limits: torch.Tensor) -> int:

@@ -60,6 +60,7 @@ def test_audit_distance_matches_boxes_and_a_robot_link_at_known_distance():
 
 
 def test_disc_room_distance():
-    assert disc_room_distance(np.array([0.5, 2.0]), 0.2, (4.0, 4.0), np.array([2.0, 2.0]), 0.3) == pytest.approx((0.3, "wall"))
+    d, what = disc_room_distance(np.array([0.5, 2.0]), 0.2, (4.0, 4.0), np.array([2.0, 2.0]), 0.3)
+    assert what == "wall" and d == pytest.approx(0.3)
     d, what = disc_room_distance(np.array([2.0, 1.0]), 0.2, (4.0, 4.0), np.array([2.0, 1.6]), 0.3)
     assert what == "obstacle" and d == pytest.approx(0.1)

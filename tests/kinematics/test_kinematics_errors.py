@@ -11,8 +11,7 @@ import pytest
 import torch
 
 from redsdf.errors import RedsdfError
-from redsdf.kinematics import Robot, load_robot
-from redsdf.kinematics import urdf_assets
+from redsdf.kinematics import Robot, load_robot, urdf_assets
 
 
 def _one_line(info) -> str:

@@ -21,8 +21,8 @@ class DiscEnv(gym.Env):
         self.dt = dt
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(-2.0, 2.0, (2,), dtype=np.float64)
-        self.constraints = ConstraintSet({"disc": FunctionConstraint(lambda s: s.pow(2).sum(-1, keepdim=True) - 1.0, 1, 2),
-                                          "ceiling": JointLimits([-10.0, -10.0], [10.0, 0.6])})
+        disc = FunctionConstraint(lambda s: s.pow(2).sum(-1, keepdim=True) - 1.0, 1, 2)
+        self.constraints = ConstraintSet({"disc": disc, "ceiling": JointLimits([-10.0, -10.0], [10.0, 0.6])})
         self.dynamics = ControlAffine.single_integrator(2)
         self.state = np.zeros(2)
 
