@@ -5,6 +5,20 @@ Every problem a user can fix (a missing file, a wrong shape, a corrupt dataset) 
 that line and exits with a non-zero status instead of showing a traceback.
 """
 
+from __future__ import annotations
+
+from typing import Sequence
+
 
 class RedsdfError(ValueError):
-    """A problem with the user's input, described in one line with the fix."""
+    """A problem with the user's input, described in one line with the fix.
+
+    Library messages name settings by their parameter names (``max_minutes``,
+    ``far_field="links"``, ``kinematics=False``); ``params`` lists the names a message uses, so
+    a front end can put its own spelling in their place (the CLI prints its flags:
+    ``--max-minutes``, ``--far-field links``, ``--no-kinematics``).
+    """
+
+    def __init__(self, message: str, params: Sequence[str] = ()):
+        super().__init__(message)
+        self.params = tuple(params)

@@ -1,7 +1,12 @@
-"""Distance fields: the common protocol, analytic primitives, the exact mesh field and ReDSDF."""
+"""Distance fields: the common protocol, analytic primitives, the rigid and the kinematic ReDSDF
+and their hyper-parameters."""
 
 from redsdf.fields.base import DistanceField, check_points
+from redsdf.fields.config import EncodingConfig, GateConfig, NetworkConfig
+from redsdf.fields.kinematic import KinematicReDSDF
 from redsdf.fields.precision import NativePrecision
 from redsdf.fields.primitives import Box, Capsule, Plane, Sphere
+from redsdf.fields.redsdf import ReDSDF
 
-__all__ = ["DistanceField", "check_points", "NativePrecision", "Box", "Capsule", "Plane", "Sphere"]
+__all__ = ["DistanceField", "check_points", "NativePrecision", "Box", "Capsule", "Plane", "Sphere", "ReDSDF",
+           "KinematicReDSDF", "GateConfig", "EncodingConfig", "NetworkConfig"]

@@ -1,17 +1,30 @@
-"""Link frames of an articulated object: where its links are, and their boxes as far prior.
+"""Articulated objects: link frames, their boxes as far prior, and the kinematic ReDSDF.
 
 A robot's (or the human's) signed distance depends on q only through where its links are, so
 an articulated ReDSDF sees a point in each link's frame, ``x_l = R_l(q)ᵀ (x - t_l(q))`` for the
-L links that carry geometry, and learns one field per link on it
-(:class:`redsdf.fields.redsdf.ReDSDF` with ``kinematics``). The same frames give a
-configuration-dependent far prior, the minimum over links of the signed distance to each
-link's oriented bounding box:
+L links that carry geometry (:class:`LinkFrames`), and learns one field per link on it
+(:class:`KinematicReDSDF`). The same frames give a configuration-dependent far prior, the
+minimum over links of the signed distance to each link's oriented bounding box:
 
     g(x, q) = min_l box_l(x_l).
 
 Each link lies inside its box, so outside every box g never exceeds the true distance to the
 posed union of links: a lower bound for that configuration, far tighter than one box around
 every pose of a dataset.
+
+The object is a union of rigid links, so its distance is the minimum over links of each
+link's distance, a function of x_l alone:
+
+    d(x, q) = min_l d_l(x_l),   d_l = (1 - σ_l) f_l(x_l) + σ_l box_l(x_l),
+    f_l = box_l + r_l h_l,      σ_l = sigmoid(α_l (||x_l - c_l|| - ρ_l)),
+
+each link with its own network h_l and gate α_l, ρ_l (:mod:`redsdf.fields.linkwise`,
+:mod:`redsdf.fields.gate`), centre c_l and length unit r_l (its box's centre and
+half-diagonal), and its box as prior. h_l starts at zero, so every link starts at a lower bound
+of its own distance and the minimum picks the nearest link; trained from the union's labels, a
+link whose network started too high would never be the minimum and never learn. Every link
+field is learned once for all configurations, so accuracy carries over to poses never seen in
+training, and the far field tends to min_l box_l, a lower bound for every q.
 
 The link poses come from the robot's forward kinematics (pytorch-kinematics), which needs
 the robot model at run time: the field stores how to load it (a :func:`load_robot` name or a
@@ -21,13 +34,16 @@ URDF path), never the model itself.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
 from redsdf.errors import RedsdfError
+from redsdf.fields.config import EncodingConfig, GateConfig, NetworkConfig, as_config
+from redsdf.fields.gate import GatedField, blend
+from redsdf.fields.linkwise import linkwise_mlp
 
 
 def link_boxes(robot) -> dict:
@@ -59,7 +75,7 @@ def load_robot_spec(robot_spec: str):
     if Path(robot_spec).suffix.lower() == ".urdf":
         return Robot.from_urdf(robot_spec)
     raise RedsdfError(f"the field's robot '{robot_spec}' is neither a named model ({', '.join(MODELS)}) nor a "
-                      "URDF path: retrain the field from a dataset made with --robot NAME or --urdf PATH")
+                      "URDF path: retrain the field from a dataset of a named robot or a URDF")
 
 
 class LinkFrames(nn.Module):
@@ -135,3 +151,123 @@ class LinkFrames(nn.Module):
         outside = torch.linalg.vector_norm(excess.clamp(min=0.0), dim=-1)
         inside = excess.amax(dim=-1).clamp(max=0.0)
         return outside + inside
+
+
+class KinematicReDSDF(GatedField):
+    """A ReDSDF of an articulated object: the union of per-link ReDSDFs in the links' frames
+    (module docstring), with the posed link boxes as far prior.
+
+    Args:
+        centre: x_c (3,) in metres, the object's nominal centre.
+        bounding_radius: r (m), radius about x_c of the object's poses (the loss's length unit).
+        q_dim: number of joints of the robot.
+        kinematics: the :class:`LinkFrames` arguments (robot, links and per-link boxes, see
+            :func:`link_boxes`).
+        network: each link's network is ``link_hidden`` x ``link_layers``; encoding: Fourier
+            features (no feature grids: they cover a fixed box of space); gate: bounds and start
+            in units of each link's r_l (:mod:`redsdf.fields.config`; a dataclass or its plain
+            dict, None for the defaults).
+    """
+
+    far_field = "links"
+
+    def __init__(self, centre: Sequence[float], bounding_radius: float, q_dim: int, kinematics: Mapping,
+                 network: NetworkConfig | Mapping | None = None, encoding: EncodingConfig | Mapping | None = None,
+                 gate: GateConfig | Mapping | None = None):
+        network, encoding = as_config(NetworkConfig, network), as_config(EncodingConfig, encoding)
+        gate = as_config(GateConfig, gate)
+        if encoding.grid_levels:
+            raise RedsdfError("feature grids cover a fixed box of space: a kinematic field takes none (grid_levels=0)",
+                              params=("grid_levels",))
+        super().__init__(centre, bounding_radius, q_dim, network, encoding, gate)
+        self._kinematics = dict(kinematics)
+        self.links = LinkFrames(**kinematics)
+        n_links, hidden = len(self.links.links), network.link_hidden
+        self.trunk = linkwise_mlp(n_links, [self.features.out_dim(3)] + [hidden] * network.link_layers,
+                                  activate_last=True)
+        self.distance_head = linkwise_mlp(n_links, [hidden, 1], activate_last=False)
+        self.gate_head = linkwise_mlp(n_links, [hidden, 2], activate_last=False)
+        nn.init.zeros_(self.distance_head[-1].weight)
+        nn.init.zeros_(self.distance_head[-1].bias)
+        self.gate.init_head(self.gate_head[-1])
+
+    def geometry_config(self) -> dict:
+        return {**super().geometry_config(), "kinematics": dict(self._kinematics)}
+
+    @property
+    def has_link_poses(self) -> bool:
+        return True
+
+    def link_poses(self, q: torch.Tensor) -> torch.Tensor:
+        """World-to-link transforms ``(..., L, 3, 4)`` at configurations ``q`` ``(..., Q)``."""
+        return self.links.poses(q)
+
+    def distance_at_poses(self, x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Signed distance ``(...)`` (m) at points ``x`` ``(..., 3)`` given :meth:`link_poses` ``(..., L, 3, 4)``."""
+        return self.components(x, poses=poses)["d"]
+
+    def screened_distance(self, x: torch.Tensor, q: torch.Tensor | None = None, cutoff: float = 0.2) -> torch.Tensor:
+        """:meth:`distance` ``(...)`` (m) where the link-box prior is at most ``cutoff`` (m); elsewhere
+        the prior, or beyond ``cutoff`` of every link's bounding ball the distance to the nearest
+        ball: lower bounds of the true distance, which the learned d tends to far from the links.
+        The balls screen first, at a fraction of the boxes' cost; the networks run only near a box."""
+        poses = self._distinct_link_poses(q)
+        ball = self.links.ball_distances(x, poses).amin(-1)
+        close = ball <= cutoff
+        offset = self._box_offsets(x.expand(*ball.shape, 3)[close],
+                                   poses.expand(*ball.shape, *poses.shape[-3:])[close])
+        prior = self.links.box_distances(offset).amin(-1)
+        near = prior <= cutoff
+        values = prior.clone()  # copies, so that autograd keeps the minima it differentiates
+        values[near] = self._offset_components(offset[near])["d"]
+        d = ball.clone()
+        d[close] = values
+        return d
+
+    def _distinct_link_poses(self, q: torch.Tensor) -> torch.Tensor:
+        """:meth:`link_poses` ``(..., L, 3, 4)`` of ``q`` ``(..., Q)``, its forward kinematics run once per
+        distinct configuration (a shield's rollouts share one per checked time) unless q needs
+        its gradient, which every row then gets on its own."""
+        if q.requires_grad and torch.is_grad_enabled():
+            return self.link_poses(q)
+        distinct, inverse = torch.unique(q.reshape(-1, q.shape[-1]), dim=0, return_inverse=True)
+        poses = self.link_poses(distinct)[inverse]
+        return poses.reshape(*q.shape[:-1], *poses.shape[-3:])
+
+    def components(self, x: torch.Tensor, q: torch.Tensor | None = None,
+                   poses: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """All parts of the model at ``x`` (..., 3), each (...): the distance d, the nearest link's
+        network f, the prior g (m), that link's gate σ, its sharpness α (1/m) and radius ρ (m),
+        and the nearest link's index ``"link"``.
+
+        Precomputed ``poses`` (``link_poses(q)``, broadcastable to x's leading dimensions) may
+        stand in for q; training passes them to skip the forward kinematics per step."""
+        return self._offset_components(self._box_offsets(x, self.link_poses(q) if poses is None else poses))
+
+    def _box_offsets(self, x: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """``x`` (..., 3) from each link box's centre, in the link's frame (..., L, 3) (m)."""
+        return LinkFrames.local(x, poses) - self.links.box_centers.to(x)
+
+    def _offset_components(self, offset: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`components` from the points' :meth:`_box_offsets` (..., L, 3): per-link ReDSDFs,
+        the nearest one wins."""
+        frames = self.links
+        radii = frames.link_radii.to(offset)
+        lead, n_links = offset.shape[:-2], offset.shape[-2]
+        # the links' networks act on (L, N, features), each on its link's clipped input
+        h = self.features(self.gate.clip(offset / radii[:, None]).reshape(-1, n_links, 3).transpose(0, 1))
+        h = self.trunk(h)
+        g = frames.box_distances(offset)
+        # each link's network corrects its box distance, from zero at the start: every link
+        # starts at a lower bound of its own distance, so the minimum picks the right link
+        f = g + self.distance_head(h).squeeze(-1).transpose(0, 1).reshape(*lead, n_links) * radii
+        alpha, rho = self.gate.sharpness_and_radius(self.gate_head(h).transpose(0, 1).reshape(*lead, n_links, 2),
+                                                    radii)
+        sigma = self.gate.weight(torch.linalg.vector_norm(offset, dim=-1), alpha, rho)
+        d_min, nearest = blend(f, g, sigma).min(dim=-1)
+
+        def at_nearest(v: torch.Tensor) -> torch.Tensor:
+            return v.gather(-1, nearest.unsqueeze(-1)).squeeze(-1)
+
+        return {"d": d_min, "f": at_nearest(f), "g": g.amin(dim=-1), "sigma": at_nearest(sigma),
+                "alpha": at_nearest(alpha), "rho": at_nearest(rho), "link": nearest}
