@@ -2,8 +2,18 @@
 
 from redsdf._version import __version__
 from redsdf.errors import RedsdfError
-from redsdf.fields import (Box, Capsule, DistanceField, EncodingConfig, GateConfig, KinematicReDSDF, NetworkConfig,
-                           Plane, ReDSDF, Sphere)
+from redsdf.fields import (
+                           Box,
+                           Capsule,
+                           DistanceField,
+                           EncodingConfig,
+                           GateConfig,
+                           KinematicReDSDF,
+                           NetworkConfig,
+                           Plane,
+                           ReDSDF,
+                           Sphere,
+)
 from redsdf.fields.baselines import DeepSDF, ECoMaNN
 from redsdf.fields.io import load_field, save_field
 

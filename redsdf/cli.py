@@ -7,9 +7,14 @@ imports Lightning. Problems the user can fix print one line and exit with status
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import inspect
 import json
 import os
+import re
 import sys
+import types
+import typing
 import warnings
 
 from redsdf.errors import RedsdfError
@@ -36,6 +41,7 @@ def cmd_generate(args) -> int:
     ranges = dict(near_sigma=args.near_sigma, mid_max=args.mid_max, far_radius=args.far_radius, seed=args.seed)
     if args.robot or args.urdf:
         import torch
+
         from redsdf.data.articulated import generate_robot_dataset, sample_free_configurations
         from redsdf.data.sampling import ROBOT_SAMPLING
         if args.mesh:
@@ -68,22 +74,8 @@ def cmd_generate(args) -> int:
 def cmd_train(args) -> int:
     from redsdf.training.config import TrainConfig
     from redsdf.training.fit import train_field
-    from redsdf.training.losses import LossWeights
 
-    devices = int(args.devices) if str(args.devices).isdigit() else args.devices
-    config = TrainConfig(model=args.model, max_minutes=args.max_minutes, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                         seed=args.seed, hidden=args.hidden, layers=args.layers,
-                         fourier_frequencies=args.fourier_frequencies, far_field=args.far_field,
-                         kinematics=not args.no_kinematics, link_hidden=args.link_hidden,
-                         link_layers=args.link_layers,
-                         grid_levels=args.grid_levels, grid_max_resolution=args.grid_max_resolution,
-                         grid_features=args.grid_features,
-                         val_fraction=args.val_fraction, patience=args.patience,
-                         alpha_min=args.alpha_min, rho_min=args.rho_min, rho_max=args.rho_max,
-                         loss=LossWeights(args.distance_weight, args.normal_weight, args.rho_weight,
-                                          args.overestimate_weight),
-                         accelerator=args.accelerator, devices=devices, strategy=args.strategy,
-                         num_nodes=args.num_nodes, threads=args.threads)
+    config = config_from_args(TrainConfig, args)
     meta = train_field(args.data, args.output, config, run_dir=args.run_dir, resume=args.resume,
                        progress=not args.quiet)
     best = meta["train"]["best_val_mae_mm"]
@@ -175,12 +167,113 @@ def cmd_show(args) -> int:
     return 0
 
 
+def option_flag(field: dataclasses.Field) -> str:
+    """The command-line flag of a settings dataclass field: its metadata's ``flag``, else
+    ``--name-with-dashes`` (``--no-name`` for a boolean that is on by default)."""
+    if "flag" in field.metadata:
+        return field.metadata["flag"]
+    name = field.name.replace("_", "-")
+    return f"--no-{name}" if field.default is True else f"--{name}"
+
+
+def _value_parser(hint) -> typing.Callable[[str], object]:
+    """argparse's ``type`` for a field annotated ``hint``: int, float, str, ``str | int`` (a
+    number if it is one), and for an optional field "none" -> None."""
+    parts = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union \
+        else (hint,)
+    kinds = [p for p in parts if p is not type(None)]
+    if set(kinds) == {str, int}:
+        def base(text: str) -> object:
+            return int(text) if text.lstrip("-").isdigit() else text
+    else:
+        base = kinds[0]
+    if len(kinds) == len(parts):
+        return base
+
+    def optional(text: str) -> object:
+        return None if text.lower() == "none" else base(text)
+
+    optional.__name__ = getattr(base, "__name__", "value")
+    return optional
+
+
+def _settings_groups(cls) -> list[tuple[type, list[tuple[dataclasses.Field, object]]]]:
+    """The settings of the dataclass ``cls`` as ``(declaring class, [(field, type hint)])``, ``cls``'s
+    own first, then those it inherits, then those of its dataclass-valued fields."""
+    hints = typing.get_type_hints(cls)
+    owners = [c for c in cls.__mro__ if dataclasses.is_dataclass(c)]
+    groups: dict[type, list] = {c: [] for c in owners}
+    nested = []
+    for field in dataclasses.fields(cls):
+        hint = hints[field.name]
+        if dataclasses.is_dataclass(hint):
+            nested += _settings_groups(hint)
+        else:
+            groups[next(c for c in owners if field.name in c.__dict__.get("__annotations__", {}))].append((field, hint))
+    for c, members in groups.items():
+        members.sort(key=lambda member: list(c.__annotations__).index(member[0].name))
+    return [(c, members) for c, members in groups.items() if members] + nested
+
+
+def add_config_options(parser: argparse.ArgumentParser, cls) -> None:
+    """One option per setting of the dataclass ``cls`` (see :func:`option_flag`), its type, default,
+    help and choices taken from the field, grouped by the dataclass that declares it; the
+    option's dest is the field's name."""
+    for owner, members in _settings_groups(cls):
+        summary = inspect.cleandoc(owner.__doc__ or "").split("\n\n")[0].replace("\n", " ")
+        group = parser.add_argument_group(f"{owner.__name__} settings", summary)
+        for field, hint in members:
+            default = field.default if field.default is not dataclasses.MISSING else field.default_factory()
+            help_text = field.metadata.get("help", "")
+            if hint is bool:
+                group.add_argument(option_flag(field), dest=field.name,
+                                   action="store_false" if default else "store_true",
+                                   help=f"{help_text} ({'on' if default else 'off'} by default: this flag turns it "
+                                        f"{'off' if default else 'on'})")
+                continue
+            shown = "none" if default is None else default
+            group.add_argument(option_flag(field), dest=field.name, type=_value_parser(hint), default=default,
+                               choices=field.metadata.get("choices"), help=f"{help_text} (default {shown})")
+
+
+def config_from_args(cls, args: argparse.Namespace):
+    """The dataclass ``cls`` (nested dataclasses included) from options added by :func:`add_config_options`."""
+    hints = typing.get_type_hints(cls)
+    return cls(**{field.name: config_from_args(hints[field.name], args) if dataclasses.is_dataclass(hints[field.name])
+                  else getattr(args, field.name) for field in dataclasses.fields(cls)})
+
+
+def _chosen_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The (sub-)parser that read ``args``: the deepest subcommand chosen."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and getattr(args, action.dest, None) in action.choices:
+            return _chosen_parser(action.choices[getattr(args, action.dest)], args)
+    return parser
+
+
+def in_cli_terms(err: RedsdfError, parser: argparse.ArgumentParser, args: argparse.Namespace) -> str:
+    """``err``'s message with the parameters it names (``err.params``) spelt as the command's flags:
+    ``max_minutes`` -> ``--max-minutes``, ``far_field='links'`` -> ``--far-field links``,
+    ``kinematics=False`` -> ``--no-kinematics``, ``resume=True`` -> ``--resume``."""
+    message = str(err)
+    actions = {a.dest: a for a in _chosen_parser(parser, args)._actions if a.option_strings}
+    for name in err.params:
+        action = actions.get(name)
+        if action is None:
+            continue
+        flag = max(action.option_strings, key=len)
+        if action.nargs == 0:  # a switch: name=<what the switch sets> is the switch
+            message = re.sub(rf"(?<![\w-]){name}={action.const}(?!\w)", flag, message)
+        else:
+            message = re.sub(rf"(?<![\w-]){name}=(['\"]?)([^'\"\s,)]+)\1", lambda m: f"{flag} {m.group(2)}", message)
+        message = re.sub(rf"(?<![\w-]){name}(?![\w=])", flag, message)
+    return message
+
+
 def build_parser() -> argparse.ArgumentParser:
     from redsdf.data.sampling import ROBOT_SAMPLING as R
     from redsdf.data.sampling import SamplingConfig as S
     from redsdf.training.config import TrainConfig
-    from redsdf.training.losses import LossWeights
-    from redsdf.training.models import MODELS
 
     parser = argparse.ArgumentParser(prog="redsdf", description="Regularized deep signed distance fields for safe robot learning.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -208,52 +301,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train a field (ReDSDF or a baseline) on a dataset (Lightning)")
     t.add_argument("data", help="dataset written by `redsdf generate`")
-    t.add_argument("--model", choices=list(MODELS), default=TrainConfig.model,
-                   help="redsdf (default), or a baseline: deepsdf, ecomann")
     t.add_argument("-o", "--output", required=True, help="field file to write (.pt)")
-    t.add_argument("--max-minutes", type=float, default=TrainConfig.max_minutes, help=f"training time budget (default {TrainConfig.max_minutes})")
-    t.add_argument("--epochs", type=int, default=None, help="epoch budget (an epoch = one pass worth of batches)")
     t.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
     t.add_argument("--run-dir", default=None, help="checkpoints and logs (default: OUTPUT_STEM_run next to the output)")
-    t.add_argument("--seed", type=int, default=TrainConfig.seed)
-    t.add_argument("--batch-size", type=int, default=TrainConfig.batch_size)
-    t.add_argument("--lr", type=float, default=None, help=f"learning rate (default per model: {_model_defaults('lr')})")
-    t.add_argument("--hidden", type=int, default=None, help=f"trunk width (default per model: {_model_defaults('hidden')})")
-    t.add_argument("--layers", type=int, default=None, help=f"trunk depth (default per model: {_model_defaults('layers')})")
-    t.add_argument("--fourier-frequencies", type=int, default=TrainConfig.fourier_frequencies,
-                   help=f"octaves of Fourier features (default {TrainConfig.fourier_frequencies})")
-    t.add_argument("--grid-levels", type=int, default=TrainConfig.grid_levels,
-                   help=f"levels of multi-resolution feature grids, 0 = plain MLP (default {TrainConfig.grid_levels})")
-    t.add_argument("--grid-max-resolution", type=int, default=TrainConfig.grid_max_resolution,
-                   help=f"cells along the longest side at the finest grid level (default {TrainConfig.grid_max_resolution})")
-    t.add_argument("--grid-features", type=int, default=TrainConfig.grid_features, help="values per grid vertex")
-    t.add_argument("--far-field", choices=["auto", "box", "sphere", "point", "links"], default=TrainConfig.far_field,
-                   help="far prior: auto (default: links for robot datasets, box otherwise), box (conservative), sphere (||x-c||-r), point (the paper's ||x-c||), links (posed link boxes)")
-    t.add_argument("--no-kinematics", action="store_true",
-                   help="robot datasets: one network fed the raw q instead of one network per link on the point in its frame")
-    t.add_argument("--link-hidden", type=int, default=TrainConfig.link_hidden,
-                   help=f"robot datasets: width of each link's network (default {TrainConfig.link_hidden})")
-    t.add_argument("--link-layers", type=int, default=TrainConfig.link_layers,
-                   help=f"robot datasets: depth of each link's network (default {TrainConfig.link_layers})")
-    t.add_argument("--alpha-min", type=float, default=TrainConfig.alpha_min,
-                   help=f"lower bound of the gate sharpness α, per bounding radius (default {TrainConfig.alpha_min})")
-    t.add_argument("--rho-min", type=float, default=TrainConfig.rho_min,
-                   help=f"lower bound of the gate radius ρ, in bounding radii (default {TrainConfig.rho_min})")
-    t.add_argument("--rho-max", type=float, default=TrainConfig.rho_max,
-                   help=f"upper bound of the gate radius ρ, in bounding radii (default {TrainConfig.rho_max})")
-    t.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction)
-    t.add_argument("--patience", type=int, default=TrainConfig.patience, help="early stopping: validations without improvement")
-    t.add_argument("--distance-weight", type=float, default=LossWeights.distance_weight)
-    t.add_argument("--normal-weight", type=float, default=LossWeights.normal_weight)
-    t.add_argument("--rho-weight", type=float, default=LossWeights.rho_weight, help="γ on (ρ/r)²")
-    t.add_argument("--overestimate-weight", type=float, default=LossWeights.overestimate_weight,
-                   help="cost factor of overestimates more than 5 cm from the surface (default %(default)s)")
-    t.add_argument("--accelerator", default="auto", help="Lightning accelerator (cpu, gpu, auto)")
-    t.add_argument("--devices", default="auto", help="Lightning devices (e.g. 1, 4, auto)")
-    t.add_argument("--strategy", default="auto", help="Lightning strategy (e.g. ddp)")
-    t.add_argument("--num-nodes", type=int, default=1)
-    t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_config_options(t, TrainConfig)
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("eval", help="accuracy of a field against exact distances in four shells")
@@ -279,11 +331,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path")
     s.set_defaults(func=cmd_show)
     return parser
-
-
-def _model_defaults(key: str) -> str:
-    from redsdf.training.models import MODELS
-    return ", ".join(f"{name} {spec.defaults[key]}" for name, spec in MODELS.items())
 
 
 def _add_bench_extrapolation(benchmarks) -> None:
@@ -355,11 +402,12 @@ def _add_bench_safe_rl(benchmarks) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     warnings.formatwarning = _one_line_warning
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
         return args.func(args)
     except RedsdfError as err:
-        print(f"redsdf: error: {err}", file=sys.stderr)
+        print(f"redsdf: error: {in_cli_terms(err, parser, args)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("redsdf: interrupted", file=sys.stderr)

@@ -42,12 +42,14 @@ class SamplingConfig:
     def __post_init__(self):
         for name in ("surface", "near", "mid", "far"):
             if getattr(self, name) < 0:
-                raise RedsdfError(f"--{name} must be a non-negative count, got {getattr(self, name)}")
+                raise RedsdfError(f"{name} must be a non-negative count, got {getattr(self, name)}", params=(name,))
         if self.surface + self.near + self.mid + self.far == 0:
-            raise RedsdfError("all point counts are zero: ask for at least some --near or --surface points")
+            raise RedsdfError("all point counts are zero: ask for at least some near or surface points",
+                              params=("near", "surface"))
         if not 0 < self.near_sigma < self.mid_max < self.far_radius:
-            raise RedsdfError("need 0 < --near-sigma < --mid-max < --far-radius (metres), got "
-                              f"{self.near_sigma}, {self.mid_max}, {self.far_radius}")
+            raise RedsdfError("need 0 < near_sigma < mid_max < far_radius (metres), got "
+                              f"{self.near_sigma}, {self.mid_max}, {self.far_radius}",
+                              params=("near_sigma", "mid_max", "far_radius"))
 
     def as_dict(self) -> dict:
         return asdict(self)

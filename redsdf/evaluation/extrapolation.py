@@ -36,8 +36,15 @@ from redsdf.data.generate import generate_mesh_dataset
 from redsdf.data.meshes import load_mesh
 from redsdf.data.sampling import SamplingConfig
 from redsdf.errors import RedsdfError
-from redsdf.evaluation.shells import (SHELLS, ShellPairs, metrics_per_shell, predict_articulated, predict_shells,
-                                     sample_articulated_shells, sample_shell_points)
+from redsdf.evaluation.shells import (
+    SHELLS,
+    ShellPairs,
+    metrics_per_shell,
+    predict_articulated,
+    predict_shells,
+    sample_articulated_shells,
+    sample_shell_points,
+)
 from redsdf.kinematics import load_robot
 
 #: builtin meshes the benchmark runs on
@@ -92,7 +99,7 @@ def parse_objects(text: str) -> tuple[str, ...]:
     """``"table,shelf"`` -> ("table", "shelf"); raises :class:`RedsdfError` for an unsupported name."""
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     if not names:
-        raise RedsdfError(f"--objects is empty: give a comma-separated list of {', '.join(OBJECTS)}")
+        raise RedsdfError(f"objects is empty: give a comma-separated list of {', '.join(OBJECTS)}", params=("objects",))
     for name in names:
         if name not in OBJECTS:
             raise RedsdfError(f"unknown object '{name}': choose from {', '.join(OBJECTS)}")
@@ -263,9 +270,9 @@ def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress:
     for name in RESULT_FILES:
         check_output_path(output_dir / name)
     if not settings.minutes > 0:
-        raise RedsdfError(f"--minutes must be positive, got {settings.minutes}")
+        raise RedsdfError(f"minutes must be positive, got {settings.minutes}", params=("minutes",))
     if settings.threads < 1:
-        raise RedsdfError(f"--threads must be at least 1, got {settings.threads}")
+        raise RedsdfError(f"threads must be at least 1, got {settings.threads}", params=("threads",))
 
     def log(message: str) -> None:
         if progress:

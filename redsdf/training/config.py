@@ -1,73 +1,88 @@
-"""Settings of a training run (no Lightning import: the CLI reads its defaults from here)."""
+"""Settings of a training run, declared once (no Lightning import: the CLI builds its options from here)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 from redsdf.errors import RedsdfError
+from redsdf.fields.config import EncodingConfig, GateConfig, NetworkConfig, pick, setting
 from redsdf.training.losses import LossWeights
-from redsdf.training.models import model_spec
+from redsdf.training.models import MODELS, model_spec
+
+
+def _per_model(key: str) -> str:
+    return ", ".join(f"{name} {spec.defaults[key]}" for name, spec in MODELS.items())
 
 
 @dataclass
-class TrainConfig:
-    """Everything `redsdf train` can set. Times in minutes; None means no limit.
+class TrainConfig(NetworkConfig, EncodingConfig, GateConfig):
+    """Everything `redsdf train` can set.
+
+    The run's settings, and the ReDSDF hyper-parameters it inherits from :class:`~redsdf.fields.config.NetworkConfig`,
+    :class:`~redsdf.fields.config.EncodingConfig` and :class:`~redsdf.fields.config.GateConfig`
+    (one flat set of keywords; :attr:`network`, :attr:`encoding` and :attr:`gate` give them
+    back as those dataclasses). Times in minutes; None means no limit.
 
     ``model`` names an entry of :data:`redsdf.training.models.MODELS`; ``lr``, ``hidden`` and
-    ``layers`` left None take that model's defaults. The ReDSDF-only settings (Fourier
-    features, grids, far field, gate bounds, ``loss``) do not affect the baselines.
-    ``far_field="auto"`` is the link-box prior for kinematic fields and the oriented box
-    otherwise; ``kinematics`` (robot datasets only) encodes points in the link frames instead
-    of feeding q to the network (see :mod:`redsdf.fields.kinematic`); such a field has one
-    network per link, ``link_layers`` x ``link_hidden``, in place of ``layers`` x ``hidden``.
+    ``layers`` left None take that model's defaults. The ReDSDF-only settings (encoding, gate,
+    far field, kinematics, ``loss``) do not affect the baselines. ``far_field="auto"`` is the
+    link-box prior for kinematic fields and the oriented box otherwise; ``kinematics`` (robot
+    datasets only) builds a :class:`~redsdf.fields.kinematic.KinematicReDSDF`, one network of
+    ``link_layers`` x ``link_hidden`` per link on the point in its frame, instead of one network
+    fed q.
     """
 
-    model: str = "redsdf"
-    max_minutes: float | None = 10.0
-    epochs: int | None = None
-    batch_size: int = 4096
-    lr: float | None = None
-    gate_lr_factor: float = 10.0
-    gate_warmup: float = 0.1
-    val_fraction: float = 0.05
-    val_every_epochs: int = 5
-    patience: int = 20
-    seed: int = 0
-    hidden: int | None = None
-    layers: int | None = None
-    fourier_frequencies: int = 6
-    grid_levels: int = 0
-    grid_max_resolution: int = 96
-    grid_features: int = 2
-    grid_padding: float = 0.3
-    grid_lr_factor: float = 10.0
-    far_field: str = "auto"
-    kinematics: bool = True
-    link_hidden: int = 32
-    link_layers: int = 2
-    alpha_min: float = 8.0
-    rho_min: float = 0.0
-    rho_max: float | None = 1.6
+    model: str = setting("redsdf", "redsdf, or a baseline: deepsdf, ecomann", choices=tuple(MODELS))
+    max_minutes: float | None = setting(10.0, "training time budget, minutes (none: no limit)")
+    epochs: int | None = setting(None, "epoch budget (an epoch = one pass worth of batches; none: no limit)")
+    batch_size: int = setting(4096, "points per training step")
+    lr: float | None = setting(None, f"learning rate (none: the model's: {_per_model('lr')})")
+    gate_lr_factor: float = setting(10.0, "the gate head learns this many times faster than the trunk")
+    gate_warmup: float = setting(0.1, "fraction of the budget before the gate starts to learn")
+    val_fraction: float = setting(0.05, "share of the data held out for validation")
+    val_every_epochs: int = setting(5, "epochs between validations")
+    patience: int = setting(20, "early stopping: validations without improvement")
+    seed: int = setting(0, "seed of the split, the batches and the initial weights")
+    hidden: int | None = setting(None, f"trunk width (none: the model's: {_per_model('hidden')})")
+    layers: int | None = setting(None, f"trunk depth (none: the model's: {_per_model('layers')})")
+    grid_padding: float = setting(0.3, "feature grids cover the oriented box grown by this much, m")
+    grid_lr_factor: float = setting(10.0, "the feature grids learn this many times faster than the trunk")
+    far_field: str = setting("auto", "far prior: auto (links for robot datasets, box otherwise), box (conservative), "
+                             "sphere (||x-c||-r), point (the paper's ||x-c||), links (posed link boxes)",
+                             choices=("auto", "box", "sphere", "point", "links"))
+    kinematics: bool = setting(True, "robot datasets: one network per link on the point in its frame, not one "
+                               "network fed the raw q")
     loss: LossWeights = field(default_factory=LossWeights)
-    accelerator: str = "auto"
-    devices: str | int = "auto"
-    strategy: str = "auto"
-    num_nodes: int = 1
-    threads: int | None = None
+    accelerator: str = setting("auto", "Lightning accelerator (cpu, gpu, auto)")
+    devices: str | int = setting("auto", "Lightning devices (e.g. 1, 4, auto)")
+    strategy: str = setting("auto", "Lightning strategy (e.g. ddp)")
+    num_nodes: int = setting(1, "Lightning nodes")
+    threads: int | None = setting(None, "torch CPU threads (none: torch's default)")
 
     def __post_init__(self):
         for key, value in model_spec(self.model).defaults.items():
             if getattr(self, key) is None:
                 setattr(self, key, value)
         if self.max_minutes is None and self.epochs is None:
-            raise RedsdfError("give a budget: --max-minutes M and/or --epochs E")
-        if self.max_minutes is not None and self.max_minutes <= 0:
-            raise RedsdfError(f"--max-minutes must be positive, got {self.max_minutes}")
-        if self.epochs is not None and self.epochs <= 0:
-            raise RedsdfError(f"--epochs must be positive, got {self.epochs}")
+            raise RedsdfError("give a budget: max_minutes and/or epochs", params=("max_minutes", "epochs"))
+        for name in ("max_minutes", "epochs"):
+            value = getattr(self, name)
+            if value is not None and value <= 0:
+                raise RedsdfError(f"{name} must be positive, got {value}", params=(name,))
         if not 0 < self.val_fraction < 1:
-            raise RedsdfError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
-        for flag, value in (("--hidden", self.hidden), ("--layers", self.layers),
-                            ("--link-hidden", self.link_hidden), ("--link-layers", self.link_layers)):
-            if value < 1:
-                raise RedsdfError(f"{flag} must be a positive number of units or layers, got {value}")
+            raise RedsdfError(f"val_fraction must be in (0, 1), got {self.val_fraction}", params=("val_fraction",))
+        for part in (NetworkConfig, EncodingConfig, GateConfig):  # building each checks its settings
+            pick(part, self)
+
+    @property
+    def network(self) -> NetworkConfig:
+        """The network sizes of the field (``hidden`` and ``layers`` after the model's defaults)."""
+        return pick(NetworkConfig, self)
+
+    @property
+    def encoding(self) -> EncodingConfig:
+        return pick(EncodingConfig, self)
+
+    @property
+    def gate(self) -> GateConfig:
+        return pick(GateConfig, self)

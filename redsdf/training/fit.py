@@ -50,7 +50,7 @@ def build_field(data: PointDataset, config: TrainConfig) -> DistanceField:
 def _pose_table(field: DistanceField, data: PointDataset) -> torch.Tensor | None:
     """Link poses (C, L, 3, 4) of each dataset configuration for a kinematic field (FK once, not
     in every training step); None for other fields."""
-    if getattr(field, "links", None) is None:
+    if not field.has_link_poses:
         return None
     with torch.no_grad():
         return field.link_poses(torch.as_tensor(data.configs, dtype=torch.float32))
@@ -67,7 +67,8 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     run_dir = Path(run_dir) if run_dir else default_run_dir(output)
     last_ckpt = run_dir / "checkpoints" / "last.ckpt"
     if resume and not last_ckpt.is_file():
-        raise RedsdfError(f"nothing to resume: '{last_ckpt}' does not exist (train once without --resume)")
+        raise RedsdfError(f"nothing to resume: '{last_ckpt}' does not exist (train once without resume=True)",
+                          params=("resume",))
     if config.threads:
         torch.set_num_threads(config.threads)
     data = read_dataset(dataset_path)
@@ -109,7 +110,7 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
                     ckpt_path=str(last_ckpt) if resume else None)
     wall_seconds = time.perf_counter() - started
     if trainer.interrupted:
-        raise RedsdfError(f"training interrupted: continue it with `redsdf train {dataset_path} -o {output} --resume`")
+        raise RedsdfError(f"training interrupted: continue it from '{last_ckpt}' with resume=True", params=("resume",))
     if best.best_model_path:
         state = torch.load(best.best_model_path, map_location="cpu", weights_only=True)["state_dict"]
         module.load_state_dict(state)

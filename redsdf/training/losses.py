@@ -30,16 +30,19 @@ from dataclasses import asdict, dataclass
 
 import torch
 
+from redsdf.fields.config import setting
+
 
 @dataclass(frozen=True)
 class LossWeights:
     """Weights of the loss terms (see the module docstring)."""
 
-    distance_weight: float = 1.0
-    normal_weight: float = 0.01
-    rho_weight: float = 1e-4
-    overestimate_weight: float = 10.0
-    overestimate_band: float = 0.05
+    distance_weight: float = setting(1.0, "weight of the squared distance error (in units of r)")
+    normal_weight: float = setting(0.01, "weight of each normal-alignment term")
+    rho_weight: float = setting(1e-4, "γ on (ρ/r)²")
+    overestimate_weight: float = setting(10.0, "cost factor of overestimates more than overestimate_band from "
+                                         "the surface")
+    overestimate_band: float = setting(0.05, "distance from the surface (m) beyond which overestimates cost more")
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -24,9 +24,17 @@ import torch
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.fields.baselines import DeepSDF, ECoMaNN
+from redsdf.fields.config import NetworkConfig
+from redsdf.fields.kinematic import KinematicReDSDF
 from redsdf.fields.redsdf import ReDSDF
-from redsdf.training.baseline_losses import (DeepSDFLoss, ECoMaNNWeights, deepsdf_loss, ecomann_loss, reflect,
-                                             reflection_mask)
+from redsdf.training.baseline_losses import (
+    DeepSDFLoss,
+    ECoMaNNWeights,
+    deepsdf_loss,
+    ecomann_loss,
+    reflect,
+    reflection_mask,
+)
 from redsdf.training.losses import LossWeights, redsdf_loss
 
 if TYPE_CHECKING:
@@ -40,10 +48,11 @@ def _q(batch: Batch, field: DistanceField) -> torch.Tensor | None:
     return batch["q"] if field.q_dim else None
 
 
-def redsdf_step_loss(batch: Batch, field: ReDSDF, settings: LossWeights) -> dict[str, torch.Tensor]:
-    """ReDSDF's loss on one batch."""
+def redsdf_step_loss(batch: Batch, field: ReDSDF | KinematicReDSDF, settings: LossWeights) -> dict[str, torch.Tensor]:
+    """ReDSDF's loss on one batch (a kinematic field's batch may carry the link ``poses`` (B, L, 3, 4))."""
     x = batch["points"].requires_grad_(True)
-    parts = field.components(x, _q(batch, field), poses=batch.get("poses"))
+    poses = batch.get("poses")
+    parts = field.components(x, _q(batch, field)) if poses is None else field.components(x, poses=poses)
     (grad,) = torch.autograd.grad(parts["d"].sum(), x, create_graph=True)
     return redsdf_loss(parts["d"], grad, parts["rho"], batch["distance"], batch["normal"], batch["weight"],
                        field.radius, settings)
@@ -87,24 +96,32 @@ def _kinematics(data: PointDataset) -> dict:
     return {"robot": source, **link_boxes(robot)}
 
 
-def build_redsdf(data: PointDataset, config: TrainConfig) -> ReDSDF:
-    """A fresh ReDSDF sized to the dataset's object (centre, radius, oriented box); for a robot
-    dataset (with ``config.kinematics``) a union of per-link networks of ``config.link_hidden`` x
+def build_redsdf(data: PointDataset, config: TrainConfig) -> ReDSDF | KinematicReDSDF:
+    """A fresh ReDSDF sized to the dataset's object (centre, radius, oriented box) with the
+    config's network, encoding and gate; for a robot dataset (with ``config.kinematics``) a
+    :class:`KinematicReDSDF`, a union of per-link networks of ``config.link_hidden`` x
     ``config.link_layers``.
 
     Feature grids, if any, cover the axis-aligned bounds of the oriented box grown by
     ``config.grid_padding`` metres.
     """
     a = data.attrs
-    kinematics = _kinematics(data) if data.q_dim and config.kinematics else None
-    far_field = config.far_field if config.far_field != "auto" else ("links" if kinematics else "box")
+    hyper = {"network": config.network, "encoding": config.encoding, "gate": config.gate}
+    if data.q_dim and config.kinematics:
+        if config.far_field not in ("auto", "links"):
+            raise RedsdfError(f"a kinematic field's prior is its links' boxes, not far_field='{config.far_field}': "
+                              "use far_field='links' or 'auto', or kinematics=False",
+                              params=("far_field", "kinematics"))
+        if config.grid_levels:
+            raise RedsdfError("feature grids cover a fixed box of space: use them with kinematics=False, or "
+                              "grid_levels=0", params=("kinematics", "grid_levels"))
+        return KinematicReDSDF(a["centre"], a["bounding_radius"], data.q_dim, _kinematics(data), **hyper)
+    if config.far_field == "links":
+        raise RedsdfError("far_field='links' needs the kinematics of an articulated object: train a kinematic "
+                          "field on a robot dataset", params=("far_field",))
+    far_field = "box" if config.far_field == "auto" else config.far_field
     return ReDSDF(a["centre"], a["bounding_radius"], a["box_center"], a["box_half_extents"], a["box_rotation"],
-                  q_dim=data.q_dim, hidden=config.link_hidden if kinematics else config.hidden,
-                  layers=config.link_layers if kinematics else config.layers,
-                  fourier_frequencies=config.fourier_frequencies, far_field=far_field, kinematics=kinematics,
-                  alpha_min=config.alpha_min, rho_min=config.rho_min, rho_max=config.rho_max,
-                  grid_levels=config.grid_levels, grid_max_resolution=config.grid_max_resolution,
-                  grid_features=config.grid_features, grid_bounds=_box_grid_bounds(a, config.grid_padding))
+                  q_dim=data.q_dim, far_field=far_field, grid_bounds=_box_grid_bounds(a, config.grid_padding), **hyper)
 
 
 def build_deepsdf(data: PointDataset, config: TrainConfig) -> DeepSDF:
@@ -123,13 +140,13 @@ def build_ecomann(data: PointDataset, config: TrainConfig) -> ECoMaNN:
 class ModelSpec:
     """One trainable model.
 
-    field_class: the saved class (a key of :data:`redsdf.fields.io.FIELD_CLASSES`).
+    field_classes: the classes it builds (keys of :data:`redsdf.fields.io.FIELD_CLASSES`).
     build(data, config): a fresh field for a dataset. loss_settings(config): the settings
     object (with ``as_dict()``) handed to ``step_loss(batch, field, settings)``.
     defaults: values of the TrainConfig fields left None (lr, hidden, layers).
     """
 
-    field_class: type[DistanceField]
+    field_classes: tuple[type[DistanceField], ...]
     build: Callable[[Any, Any], DistanceField]
     step_loss: Callable[[Batch, Any, Any], dict[str, torch.Tensor]]
     loss_settings: Callable[[Any], Any]
@@ -137,13 +154,13 @@ class ModelSpec:
 
 
 MODELS: dict[str, ModelSpec] = {
-    "redsdf": ModelSpec(ReDSDF, build_redsdf, redsdf_step_loss, lambda config: config.loss,
-                        {"lr": 2e-3, "hidden": 128, "layers": 4}),
+    "redsdf": ModelSpec((ReDSDF, KinematicReDSDF), build_redsdf, redsdf_step_loss, lambda config: config.loss,
+                        {"lr": 2e-3, "hidden": NetworkConfig.hidden, "layers": NetworkConfig.layers}),
     # DeepSDF's decoder: 8 x 512, learning rate 5e-4 in the original's specs
-    "deepsdf": ModelSpec(DeepSDF, build_deepsdf, deepsdf_step_loss, lambda config: DeepSDFLoss(),
+    "deepsdf": ModelSpec((DeepSDF,), build_deepsdf, deepsdf_step_loss, lambda config: DeepSDFLoss(),
                          {"lr": 5e-4, "hidden": 512, "layers": 8}),
     # ECoMaNN: learning rate 1e-3 as in the reference code; width see redsdf.fields.baselines
-    "ecomann": ModelSpec(ECoMaNN, build_ecomann, ecomann_step_loss, lambda config: ECoMaNNWeights(),
+    "ecomann": ModelSpec((ECoMaNN,), build_ecomann, ecomann_step_loss, lambda config: ECoMaNNWeights(),
                          {"lr": 1e-3, "hidden": 128, "layers": 4}),
 }
 

@@ -98,7 +98,7 @@ def test_every_registry_model_round_trips_through_save_and_load(model, tmp_path)
     from redsdf.training.fit import build_field
     torch.manual_seed(0)
     field = build_field(tiny_dataset(), TrainConfig(model=model, max_minutes=1, hidden=32, layers=4))
-    assert isinstance(field, MODELS[model].field_class)
+    assert isinstance(field, MODELS[model].field_classes)
     field(torch.randn(128, 3))  # one train-mode pass: batch-norm running statistics are no longer the init
     field.eval()
     save_field(field, tmp_path / "f.pt", {"object": "test"})
@@ -146,7 +146,7 @@ def test_baseline_trains_in_seconds_on_a_sphere_and_its_error_drops(model, spher
     meta = train_field(sphere_dataset, tmp_path / "f.pt", config, progress=False)
     field = load_field(tmp_path / "f.pt")
     after = near_error(field)
-    assert type(field).__name__ == MODELS[model].field_class.__name__
+    assert type(field).__name__ in [cls.__name__ for cls in MODELS[model].field_classes]
     assert meta["train"]["model"] == model and meta["train"]["steps"] > 600
     assert after < 0.8 * before, (before, after)  # short runs: dropout / batch norm keep the baselines slow
 

@@ -6,11 +6,10 @@ import torch
 
 from redsdf import RedsdfError, load_field, save_field
 from redsdf.data.articulated import PosedRobot, union_signed_distance
-from redsdf.fields import NativePrecision
-from redsdf.fields.kinematic import LinkFrames, link_boxes
+from redsdf.fields import NativePrecision, NetworkConfig
+from redsdf.fields.kinematic import KinematicReDSDF, LinkFrames, link_boxes
 from redsdf.fields.linkwise import LinkwiseLinear
 from redsdf.fields.redsdf import ReDSDF
-
 
 
 @pytest.fixture(scope="module")
@@ -22,8 +21,8 @@ def panda():
 @pytest.fixture(scope="module")
 def field(panda):
     torch.manual_seed(0)
-    field = ReDSDF([0.0, 0.0, 0.5], 1.0, q_dim=panda.num_joints, hidden=32, layers=2, far_field="links",
-                   kinematics={"robot": "panda_arm", **link_boxes(panda)})
+    field = KinematicReDSDF([0.0, 0.0, 0.5], 1.0, panda.num_joints, {"robot": "panda_arm", **link_boxes(panda)},
+                            network=NetworkConfig(link_hidden=32, link_layers=2))
     torch.nn.init.normal_(field.distance_head[-1].weight, std=0.3)  # as if trained: not the bare box prior
     return field
 
@@ -53,7 +52,7 @@ def test_precomputed_poses_give_the_same_field(panda, field):
 
 def test_gradient_matches_finite_differences(panda, field):
     q = panda.sample_configurations(1, generator=torch.Generator().manual_seed(3))[0]
-    field64 = ReDSDF(**field.config).double()
+    field64 = KinematicReDSDF(**field.config).double()
     field64.load_state_dict(field.state_dict())
     x = torch.tensor([[0.3, 0.1, 0.6], [-0.2, 0.4, 0.2], [2.0, -1.0, 1.5]], dtype=torch.float64)
     _, grad = field64.distance_and_gradient(x, q.double())
@@ -80,11 +79,11 @@ def test_unknown_links_or_robot_are_clear_errors(panda):
         wrong.poses(torch.zeros(1, 7))
     with pytest.raises(RedsdfError, match="neither a named model"):
         LinkFrames("not_a_robot", **boxes).poses(torch.zeros(1, 7))
-    with pytest.raises(RedsdfError, match="needs the kinematics"):
+    with pytest.raises(RedsdfError, match="prior of a kinematic field: build a KinematicReDSDF"):
         ReDSDF([0.0, 0.0, 0.0], 1.0, far_field="links")
-    with pytest.raises(RedsdfError, match="prior is its links' boxes"):
-        ReDSDF([0.0, 0.0, 0.0], 1.0, q_dim=7, far_field="box", box_center=[0, 0, 0], box_half_extents=[1, 1, 1],
-               kinematics={"robot": "panda_arm", **link_boxes(panda)})
+    with pytest.raises(RedsdfError, match="a kinematic field takes none"):
+        KinematicReDSDF([0.0, 0.0, 0.0], 1.0, 7, {"robot": "panda_arm", **link_boxes(panda)},
+                        encoding={"grid_levels": 2})
 
 
 def test_linkwise_layer_is_one_affine_map_per_link():

@@ -2,6 +2,7 @@ import pytest
 import torch
 
 from redsdf import RedsdfError
+from redsdf.fields import EncodingConfig, NetworkConfig
 from redsdf.fields.io import load_field, save_field
 from redsdf.fields.primitives import Box
 from redsdf.fields.redsdf import ReDSDF
@@ -11,7 +12,8 @@ BOX = dict(box_center=(0.5, -1.0, 0.2), box_half_extents=(0.3, 0.2, 0.1))
 
 def make_field(far_field="box", **kw):
     torch.manual_seed(0)
-    return ReDSDF(centre=(0.5, -1.0, 0.2), bounding_radius=0.4, far_field=far_field, hidden=32, layers=2, **BOX, **kw)
+    return ReDSDF(centre=(0.5, -1.0, 0.2), bounding_radius=0.4, far_field=far_field,
+                  network=NetworkConfig(hidden=32, layers=2), **BOX, **kw)
 
 
 def test_gradient_matches_finite_differences_float64():
@@ -40,14 +42,16 @@ def test_box_prior_is_the_oriented_box_distance():
 
 
 def test_centre_of_any_sign_and_shapes():
-    field = ReDSDF(centre=(-3.0, 2.0, -7.5), bounding_radius=1.0, far_field="point", hidden=16, layers=2)
+    field = ReDSDF(centre=(-3.0, 2.0, -7.5), bounding_radius=1.0, far_field="point",
+                   network=NetworkConfig(hidden=16, layers=2))
     d = field(torch.randn(2, 5, 3))
     assert d.shape == (2, 5)
     assert torch.isfinite(d).all()
 
 
 def test_articulated_field_needs_and_broadcasts_q():
-    field = ReDSDF(centre=(0, 0, 0), bounding_radius=1.0, far_field="sphere", q_dim=2, hidden=16, layers=2)
+    field = ReDSDF(centre=(0, 0, 0), bounding_radius=1.0, far_field="sphere", q_dim=2,
+                   network=NetworkConfig(hidden=16, layers=2))
     x, q = torch.randn(4, 6, 3), torch.randn(4, 1, 2)
     assert field(x, q).shape == (4, 6)
     with pytest.raises(RedsdfError, match="articulated"):
@@ -76,7 +80,7 @@ def test_bad_configuration_is_refused():
 
 def grid_field():
     torch.manual_seed(1)
-    field = make_field(grid_levels=3, grid_max_resolution=16, grid_features=2,
+    field = make_field(encoding=EncodingConfig(grid_levels=3, grid_max_resolution=16, grid_features=2),
                        grid_bounds=[[0.1, -1.4, -0.2], [0.9, -0.6, 0.6]]).double()
     for table in field.grid_parameters():
         table.data.uniform_(-1, 1)

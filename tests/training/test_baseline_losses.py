@@ -4,8 +4,14 @@ import pytest
 import torch
 
 from redsdf.fields.base import DistanceField
-from redsdf.training.baseline_losses import (DeepSDFLoss, ECoMaNNWeights, deepsdf_loss, ecomann_loss, reflect,
-                                             reflection_mask)
+from redsdf.training.baseline_losses import (
+    DeepSDFLoss,
+    ECoMaNNWeights,
+    deepsdf_loss,
+    ecomann_loss,
+    reflect,
+    reflection_mask,
+)
 from redsdf.training.models import ecomann_step_loss
 
 
