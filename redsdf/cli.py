@@ -262,10 +262,10 @@ def in_cli_terms(err: RedsdfError, parser: argparse.ArgumentParser, args: argpar
         if action is None:
             continue
         flag = max(action.option_strings, key=len)
-        if action.nargs == 0:  # a switch: name=<what the switch sets> is the switch
+        if action.nargs == 0:  # a switch: only name=<what the switch sets> is the switch
             message = re.sub(rf"(?<![\w-]){name}={action.const}(?!\w)", flag, message)
-        else:
-            message = re.sub(rf"(?<![\w-]){name}=(['\"]?)([^'\"\s,)]+)\1", lambda m: f"{flag} {m.group(2)}", message)
+            continue
+        message = re.sub(rf"(?<![\w-]){name}=(['\"]?)([^'\"\s,)]+)\1", lambda m: f"{flag} {m.group(2)}", message)
         message = re.sub(rf"(?<![\w-]){name}(?![\w=])", flag, message)
     return message
 

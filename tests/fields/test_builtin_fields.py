@@ -1,0 +1,189 @@
+"""The pretrained builtin fields load from their shipped files and give the values they gave
+before the rigid and the kinematic ReDSDF were two classes (regression values below), and
+distances near the exact geometry."""
+
+import numpy as np
+import pytest
+import torch
+
+from redsdf import KinematicReDSDF, ReDSDF, load_field
+from redsdf.fields.io import BUILTIN_FIELDS, builtin_field_path, read_field_file
+
+#: d (m), the screened d at a cutoff of 0.2 m and the gradient at fixed points x (m) and
+#: configurations q (rad), computed by the single-class ReDSDF of field format 1 from these files
+EXPECTED = {'table': {'x': [[0.081, 0.163, 0.294],
+                 [0.406, -0.244, 0.538],
+                 [-0.569, 0.325, 0.863],
+                 [0.894, 0.0, 0.375],
+                 [0.0, 0.0, 2.407],
+                 [2.438, 0.813, -0.438]],
+           'q': None,
+           'd': [0.413853, 0.107451, 0.112956, 0.439319, 1.656999, 1.934077],
+           'screened': [0.413853, 0.107451, 0.112956, 0.293999, 1.656999, 1.934076],
+           'grad': [[-0.26746, 0.0069, -0.7166],
+                    [-0.87507, 0.44099, -0.08566],
+                    [-0.00046, -4e-05, 0.99901],
+                    [0.5337, 0.01098, -0.35125],
+                    [0.0, 0.0, 1.0],
+                    [0.95032, 0.21354, -0.22646]]},
+ 'shelf': {'x': [[0.075, 0.15, 0.525],
+                 [0.374, -0.224, 0.75],
+                 [-0.524, 0.299, 1.049],
+                 [0.823, 0.0, 0.6],
+                 [0.0, 0.0, 2.471],
+                 [2.245, 0.748, -0.148]],
+           'q': None,
+           'd': [0.064088, 0.023981, 0.158683, 0.422963, 1.270999, 1.930344],
+           'screened': [0.064088, 0.023981, 0.158683, 0.422999, 1.270999, 1.930344],
+           'grad': [[0.05547, -0.00565, -0.93554],
+                    [-0.02471, -0.99369, -0.0023],
+                    [-0.78168, 0.62473, -0.00018],
+                    [0.99988, -2e-05, 0.00018],
+                    [0.0, 0.0, 1.0],
+                    [0.95579, 0.28389, -0.07667]]},
+ 'panda': {'x': [[0.164, 0.326, 0.287],
+                 [0.809, -0.48, 0.771],
+                 [-1.126, 0.649, 1.416],
+                 [1.777, 0.003, 0.449],
+                 [0.003, 0.003, 4.481],
+                 [4.842, 1.616, -1.164],
+                 [-0.011, -0.028, 0.11],
+                 [0.276, -0.28, 0.486],
+                 [0.202, -0.398, 0.206]],
+           'q': [-2.7, -0.752, 1.581, -2.547, 1.48, 2.276, -1.746],
+           'd': [0.235139, 0.621263, 1.556495, 1.412857, 3.802099, 5.038369, -0.02448, -0.010353, 0.007732],
+           'screened': [0.235138, 0.496444, 1.537234, 1.363462, 3.757154, 5.020545, -0.02448, -0.010353, 0.007732],
+           'grad': [[0.21434, 0.66074, -0.71929],
+                    [0.82678, -0.33448, 0.45229],
+                    [-0.65211, 0.34894, 0.67305],
+                    [0.99485, -0.01114, -0.10077],
+                    [-0.0863, 0.01382, 0.99617],
+                    [0.89306, 0.29745, -0.33758],
+                    [-0.0687, -0.14129, 0.55622],
+                    [0.38573, -0.36577, 0.62284],
+                    [0.92924, 0.31641, 0.14339]]},
+ 'human': {'x': [[0.441, 0.169, 0.775],
+                 [0.919, -0.428, 1.133],
+                 [-0.513, 0.408, 1.61],
+                 [1.635, -0.07, 0.894],
+                 [0.322, -0.07, 3.877],
+                 [3.902, 1.124, -0.299],
+                 [0.021, -0.018, 1.048],
+                 [0.093, -0.065, 1.62],
+                 [0.294, 0.743, 1.342]],
+           'q': [-0.904,
+                 -0.297,
+                 0.453,
+                 0.55,
+                 0.209,
+                 0.273,
+                 -0.005,
+                 -0.105,
+                 0.19,
+                 0.583,
+                 -0.657,
+                 0.297,
+                 -0.166,
+                 -0.497,
+                 1.005,
+                 -2.595,
+                 -0.566,
+                 0.942,
+                 2.484,
+                 0.095,
+                 0.501,
+                 0.073,
+                 -0.28,
+                 -1.476,
+                 0.801,
+                 -1.172,
+                 1.132,
+                 1.64,
+                 0.205,
+                 0.336,
+                 2.466,
+                 -0.938,
+                 -1.56,
+                 0.307,
+                 -1.26,
+                 0.603],
+           'd': [0.360291, 0.836595, 0.583092, 1.415644, 2.120939, 3.882868, -0.040908, -0.003556, 0.035056],
+           'screened': [0.203456, 0.731943, 0.428807, 1.277923, 2.109633, 3.760992, -0.040908, -0.003556, 0.035056],
+           'grad': [[0.91271, 0.14662, -0.38139],
+                    [0.92714, -0.37461, 0.00849],
+                    [-0.2335, 0.76219, 0.60378],
+                    [0.9577, -0.22141, -0.18384],
+                    [0.11269, 0.05345, 0.99219],
+                    [0.90245, 0.07233, -0.42469],
+                    [0.12043, -0.15879, 0.23048],
+                    [0.17974, -0.719, 0.89475],
+                    [0.50175, -0.47508, 0.37566]]}}
+
+CLASSES = {"table": ReDSDF, "shelf": ReDSDF, "panda": KinematicReDSDF, "human": KinematicReDSDF}
+
+
+@pytest.fixture(scope="module", params=BUILTIN_FIELDS)
+def builtin(request):
+    return request.param, load_field(f"builtin:{request.param}")
+
+
+def test_every_builtin_is_a_format_1_file_read_as_the_current_classes(builtin):
+    name, field = builtin
+    assert torch.load(builtin_field_path(name), weights_only=True)["format_version"] == 1  # the shipped file
+    assert type(field) is CLASSES[name] and read_field_file(f"builtin:{name}")["class"] == CLASSES[name].__name__
+    assert field.q_dim == (len(EXPECTED[name]["q"]) if EXPECTED[name]["q"] else 0)
+
+
+def test_builtins_give_the_values_they_gave_before_the_split(builtin):
+    name, field = builtin
+    ref = EXPECTED[name]
+    x = torch.tensor(ref["x"])
+    q = None if ref["q"] is None else torch.tensor(ref["q"])
+    d, grad = field.distance_and_gradient(x, q)
+    with torch.no_grad():
+        screened = field.screened_distance(x, q, cutoff=0.2)
+    torch.testing.assert_close(d, torch.tensor(ref["d"]), atol=2e-6, rtol=0)
+    torch.testing.assert_close(screened, torch.tensor(ref["screened"]), atol=2e-6, rtol=0)
+    torch.testing.assert_close(grad, torch.tensor(ref["grad"]), atol=2e-5, rtol=0)
+
+
+def test_a_round_trip_through_the_current_format_keeps_every_value(builtin, tmp_path):
+    from redsdf import save_field
+    name, field = builtin
+    save_field(field, tmp_path / "f.pt", field.metadata)
+    again = load_field(tmp_path / "f.pt")
+    assert torch.load(tmp_path / "f.pt", weights_only=True)["format_version"] == 2
+    assert type(again) is type(field) and again.config == field.config
+    x = torch.tensor(EXPECTED[name]["x"])
+    q = None if EXPECTED[name]["q"] is None else torch.tensor(EXPECTED[name]["q"])
+    assert torch.equal(again(x, q), field(x, q))
+
+
+def test_builtins_are_near_the_exact_distance_close_to_the_object(builtin):
+    name, field = builtin
+    rng = np.random.default_rng(0)
+    if field.q_dim:
+        from redsdf.data.articulated import PosedRobot, union_signed_distance
+        robot = field.links.robot
+        q = torch.tensor(EXPECTED[name]["q"], dtype=torch.float64)
+        posed = PosedRobot.of(robot)
+        poses = posed.poses(robot, q)
+        # points around the posed links: their box centres in the world, jittered by up to 15 cm
+        centres = poses[:, :3, :3] @ np.stack([link.center for link in posed.links])[..., None]
+        centres = centres[..., 0] + poses[:, :3, 3]
+        x = centres[rng.integers(len(centres), size=400)] + rng.uniform(-0.15, 0.15, (400, 3))
+        exact, _ = union_signed_distance(posed.links, poses, x)
+        q_field = q.float()
+    else:
+        from redsdf.data.labels import exact_signed_distance
+        from redsdf.data.meshes import load_mesh
+        mesh = load_mesh(f"builtin:{name}")
+        lower, upper = mesh.bounds
+        x = rng.uniform(lower - 0.1, upper + 0.1, (400, 3))
+        exact, _ = exact_signed_distance(mesh, x)
+        q_field = None
+    with torch.no_grad():
+        d = field(torch.tensor(x, dtype=torch.float32), q_field).numpy()
+    near = np.abs(exact) < 0.1
+    assert near.sum() > 100
+    assert np.abs(d - exact)[near].mean() < 0.01  # the shipped fields: 1.5-6 mm near the surface
