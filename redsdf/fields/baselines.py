@@ -118,10 +118,9 @@ class ECoMaNN(_NormalisedField):
         hidden, layers: width and number of hidden layers. The reference code's sizes
             ([36, 24, 18, 10]) are for low-dimensional toy manifolds; the default 4 x 128 is the
             size of our ReDSDF's trunk, so the comparison is at equal width.
-        batch_norm: batch normalisation after each hidden linear layer (default, as the issue
-            specifies). Measured on a 0.3 m sphere (64 x 4, 1000 Adam steps of 512 points on
-            the distance and side terms), it costs accuracy: 22 mm MAE within 5 cm of the
-            surface with it, 4.5 mm without; the far points dominate the batch statistics.
+        batch_norm: batch normalisation after each hidden linear layer (default, as ECoMaNN
+            specifies). It costs accuracy near the surface: the far points dominate the batch
+            statistics.
     """
 
     def __init__(self, centre: Sequence[float], bounding_radius: float, q_dim: int = 0, hidden: int = 128,

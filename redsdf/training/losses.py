@@ -13,7 +13,7 @@ label normal n and ĝ = ∇d_θ / ||∇d_θ||, the two null-space terms have the
 which are exact, cheap and differentiable; a per-batch SVD gives the same values but its
 basis is treated as a constant, so it passes no gradient to ∇d_θ.
 
-Weights (defaults chosen on the builtin table, see the README):
+Weights (defaults chosen on the builtin table):
     distance_weight  on the squared distance error, measured in units of the bounding radius r
                      so the loss scale does not depend on the object's size;
     normal_weight    on each alignment term (points with no defined normal are skipped);

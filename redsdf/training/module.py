@@ -21,9 +21,8 @@ class FieldModule(L.LightningModule):
     ``gate_lr_factor`` times faster than the trunk (at the trunk's rate the gate barely moves),
     its feature grids (``grid_parameters()``) ``grid_lr_factor`` times faster (each table entry
     sees few points). The gate stays frozen for the first ``gate_warmup`` of the budget, so f
-    learns first: on a 0.3 m sphere, a gate trained from the first step closed (ρ → 0, σ → 1
-    everywhere, so f got no gradient) and the near error stayed at 51 mm; with a 10 % warm-up
-    it fell to 5.5 mm in the same 720 steps (the builtin table: unchanged, 2.4 mm at 1,270 steps).
+    learns first: a gate trained from the first step can close (ρ → 0, σ → 1 everywhere) before
+    f has learned anything, and then f gets no gradient.
     """
 
     def __init__(self, field: DistanceField, loss: Callable[[dict, DistanceField], dict[str, torch.Tensor]],
