@@ -115,3 +115,69 @@ def test_show_reads_field_files_and_builtin_names(trained, capsys):
         assert main(["show", path]) == 0
         shown = json.loads(capsys.readouterr().out)
         assert shown["class"] == "ReDSDF" and shown["metadata"]["train"]["steps"] > 0
+
+
+def test_train_options_are_built_from_train_config():
+    import dataclasses
+
+    from redsdf.cli import build_parser, config_from_args, option_flag
+    from redsdf.training.config import TrainConfig
+    from redsdf.training.losses import LossWeights
+
+    parser = build_parser()
+    assert config_from_args(TrainConfig, parser.parse_args(["train", "d.h5", "-o", "f.pt"])) == TrainConfig()
+    train_help = parser._subparsers._group_actions[0].choices["train"].format_help()
+    settings = [f for f in dataclasses.fields(TrainConfig) if f.name != "loss"] + list(dataclasses.fields(LossWeights))
+    for field in settings:
+        assert option_flag(field) in train_help and field.metadata["help"].split()[0] in train_help, field.name
+    argv = ["train", "d.h5", "-o", "f.pt", "--rho-max", "none", "--no-kinematics", "--devices", "2",
+            "--alpha-min", "4", "--link-hidden", "16", "--overestimate-band", "0.1", "--epochs", "3"]
+    assert config_from_args(TrainConfig, parser.parse_args(argv)) == TrainConfig(
+        rho_max=None, kinematics=False, devices=2, alpha_min=4.0, link_hidden=16, epochs=3,
+        loss=LossWeights(overestimate_band=0.1))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--max-minutes", "0"], "--max-minutes must be positive, got 0.0"),
+    (["--max-minutes", "none"], "give a budget: --max-minutes and/or --epochs"),
+    (["--val-fraction", "1"], "--val-fraction must be in (0, 1)"),
+    (["--rho-min", "2"], "the gate radius needs 0 <= --rho-min < --rho-init < --rho-max, got 2.0, 1.3, 1.6"),
+    (["--hidden", "0"], "--hidden must be a positive number of units or layers"),
+])
+def test_settings_errors_name_the_flags(tmp_path, capsys, argv, message):
+    expect_one_line_error(capsys, ["train", str(tmp_path / "d.h5"), "-o", str(tmp_path / "f.pt"), *argv], message)
+
+
+def test_the_cli_spells_the_parameters_a_library_error_names_as_its_flags():
+    from redsdf.cli import build_parser, in_cli_terms
+
+    parser = build_parser()
+    args = parser.parse_args(["train", "d.h5", "-o", "f.pt"])
+    err = redsdf_error("a kinematic field's prior is its links' boxes, not far_field='box': use far_field='links' "
+                       "or 'auto', or kinematics=False", ("far_field", "kinematics"))
+    assert in_cli_terms(err, parser, args) == ("a kinematic field's prior is its links' boxes, not --far-field box: "
+                                               "use --far-field links or 'auto', or --no-kinematics")
+    err = redsdf_error("nothing to resume: train once without resume=True", ("resume",))
+    assert in_cli_terms(err, parser, args) == "nothing to resume: train once without --resume"
+    generate = parser.parse_args(["generate", "m.stl", "-o", "d.h5"])
+    err = redsdf_error("need 0 < near_sigma < mid_max, and some near points", ("near_sigma", "mid_max", "near"))
+    assert in_cli_terms(err, parser, generate) == "need 0 < --near-sigma < --mid-max, and some --near points"
+
+
+def redsdf_error(message, params):
+    import redsdf
+    return redsdf.RedsdfError(message, params)
+
+
+def test_library_errors_name_no_command_line_flags():
+    """Errors raised in the library name parameters (max_minutes), never the CLI's flags (--max-minutes)."""
+    import re
+    from pathlib import Path
+
+    import redsdf
+    root = Path(redsdf.__file__).parent
+    for package in ("fields", "training", "data", "evaluation"):
+        for path in (root / package).glob("*.py"):
+            source = path.read_text()
+            for call in re.finditer(r"RedsdfError\((.*?)\)\s*(?:from|$)", source, re.S | re.M):
+                assert not re.search(r"--[a-z]", call.group(1)), f"{path.name}: {call.group(1)[:80]}"
