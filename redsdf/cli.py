@@ -159,11 +159,13 @@ def cmd_show(args) -> int:
     if args.path.endswith((".h5", ".hdf5")):
         from redsdf.data.dataset import read_dataset
         data = read_dataset(args.path)
-        print(json.dumps({"points": len(data), "configs": len(data.configs), "q_dim": data.q_dim, **data.attrs}, indent=2))
+        print(json.dumps({"points": len(data), "configs": len(data.configs), "q_dim": data.q_dim, **data.attrs},
+                         indent=2))
     else:
         from redsdf.fields.io import read_field_file
         payload = read_field_file(args.path)
-        print(json.dumps({"class": payload["class"], "config": payload["config"], "metadata": payload["metadata"]}, indent=2))
+        print(json.dumps({"class": payload["class"], "config": payload["config"], "metadata": payload["metadata"]},
+                         indent=2))
     return 0
 
 
@@ -275,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     from redsdf.data.sampling import SamplingConfig as S
     from redsdf.training.config import TrainConfig
 
-    parser = argparse.ArgumentParser(prog="redsdf", description="Regularized deep signed distance fields for safe robot learning.")
+    parser = argparse.ArgumentParser(prog="redsdf",
+                                     description="Regularized deep signed distance fields for safe robot learning.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     g = sub.add_parser("generate", help="sample and exactly label points around a mesh, write HDF5")
@@ -283,15 +286,19 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--robot", help="a named robot model instead of a mesh: panda, panda_arm, tiago, iiwa, human")
     g.add_argument("--urdf", help="any robot URDF instead of a mesh")
     g.add_argument("--configs", type=int, default=1000, help="configurations of the robot (default 1000)")
-    g.add_argument("--motion", help="take the configurations from a generated human motion (walk, reach, handover, bend, random)")
+    g.add_argument("--motion",
+                   help="take the configurations from a generated human motion (walk, reach, handover, bend, random)")
     g.add_argument("-o", "--output", required=True, help="dataset file to write (.h5)")
-    g.add_argument("--surface", type=int, default=None, help=f"points on the surface (default {S.surface}; per configuration for robots: {R.surface})")
+    g.add_argument("--surface", type=int, default=None,
+                   help=f"points on the surface (default {S.surface}; per configuration for robots: {R.surface})")
     g.add_argument("--near", type=int, default=None,
                    help=f"points offset along the normal by N(0, near-sigma) (default {S.near}; robots {R.near})")
     g.add_argument("--mid", type=int, default=None,
-                   help=f"points near-sigma .. mid-max off the surface, and in the grown box (default {S.mid}; robots {R.mid})")
+                   help=f"points near-sigma .. mid-max off the surface, and in the grown box (default {S.mid}; "
+                        f"robots {R.mid})")
     g.add_argument("--far", type=int, default=None, help=f"points in the far shell (default {S.far}; robots {R.far})")
-    g.add_argument("--near-sigma", type=float, default=S.near_sigma, help=f"std of near offsets, m (default {S.near_sigma})")
+    g.add_argument("--near-sigma", type=float, default=S.near_sigma,
+                   help=f"std of near offsets, m (default {S.near_sigma})")
     g.add_argument("--mid-max", type=float, default=S.mid_max, help=f"largest mid offset, m (default {S.mid_max})")
     g.add_argument("--far-radius", type=float, default=S.far_radius,
                    help=f"the far shell reaches this far beyond the bounding sphere, m (default {S.far_radius})")
@@ -317,7 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print one JSON object {near, mid, far, beyond}")
     e.add_argument("--plot", default=None, help="write a slice plot (PNG) here")
     e.add_argument("--slice-axis", choices=["x", "y", "z"], default="y", help="normal of the slice plane (default y)")
-    e.add_argument("--slice-at", type=float, default=None, help="coordinate of the slice plane, m (default: the centre)")
+    e.add_argument("--slice-at", type=float, default=None,
+                   help="coordinate of the slice plane, m (default: the centre)")
     e.add_argument("--points", type=int, default=20_000, help="test points per shell (default 20000)")
     e.add_argument("--seed", type=int, default=12345)
     e.set_defaults(func=cmd_eval)

@@ -84,7 +84,8 @@ class BenchSettings:
     eval_configs: int = 200
 
     @classmethod
-    def quick_run(cls, objects: tuple[str, ...] = OBJECTS, minutes: float | None = None, threads: int = 2) -> "BenchSettings":
+    def quick_run(cls, objects: tuple[str, ...] = OBJECTS, minutes: float | None = None,
+                  threads: int = 2) -> "BenchSettings":
         """Settings of a smoke run (about 10 s of training per model, 2000 test points per shell,
         40 / 20 panda / human configurations, 10 held-out ones)."""
         return cls(objects=objects, minutes=1 / 6 if minutes is None else minutes, quick=True, threads=threads,
@@ -184,8 +185,8 @@ def bench_object(name: str, settings: BenchSettings, workdir: Path, log: Callabl
         log(f"{name}: training {model} for {settings.minutes:.3g} min")
         out = workdir / f"{name}_{model}.pt"
         started = time.perf_counter()
-        meta = train_field(data_path, out, TrainConfig(model=model, max_minutes=settings.minutes, threads=settings.threads),
-                           progress=False)
+        config = TrainConfig(model=model, max_minutes=settings.minutes, threads=settings.threads)
+        meta = train_field(data_path, out, config, progress=False)
         train_seconds = time.perf_counter() - started
         field = load_field(out)
         pairs = test.predictions(field)

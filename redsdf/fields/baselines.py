@@ -72,7 +72,8 @@ class DeepSDF(_NormalisedField):
         if not 1 <= skip_layer < layers:
             raise RedsdfError(f"skip_layer must be in [1, layers={layers}), got {skip_layer}")
         if hidden <= width_in:
-            raise RedsdfError(f"hidden must exceed the input width {width_in} (the skip concatenation needs room), got {hidden}")
+            raise RedsdfError(f"hidden must exceed the input width {width_in} (the skip concatenation needs room), "
+                              f"got {hidden}", params=("hidden",))
         self.config.update(hidden=int(hidden), layers=int(layers), skip_layer=int(skip_layer), dropout=float(dropout))
         self.skip_layer = int(skip_layer)
         linears = []

@@ -83,8 +83,8 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     steps_per_epoch = len(train_set)
     max_steps = config.epochs * steps_per_epoch if config.epochs else None
     max_seconds = config.max_minutes * 60 if config.max_minutes else None
-    module = FieldModule(field_model, make_loss(config), lr=config.lr, gate_lr_factor=config.gate_lr_factor, gate_warmup=config.gate_warmup,
-                         grid_lr_factor=config.grid_lr_factor,
+    module = FieldModule(field_model, make_loss(config), lr=config.lr, gate_lr_factor=config.gate_lr_factor,
+                         gate_warmup=config.gate_warmup, grid_lr_factor=config.grid_lr_factor,
                          max_steps=max_steps, max_seconds=max_seconds)
     best = ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best", monitor="val/mae_mm", mode="min",
                            save_top_k=1, save_last=True, enable_version_counter=False)
@@ -100,7 +100,8 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
         trainer = L.Trainer(
             max_epochs=config.epochs if config.epochs else -1,
             max_time={"seconds": max_seconds} if max_seconds else None,
-            accelerator=config.accelerator, devices=config.devices, strategy=config.strategy, num_nodes=config.num_nodes,
+            accelerator=config.accelerator, devices=config.devices, strategy=config.strategy,
+            num_nodes=config.num_nodes,
             callbacks=callbacks, logger=loggers, check_val_every_n_epoch=config.val_every_epochs,
             log_every_n_steps=50, enable_progress_bar=progress, enable_model_summary=False,
             num_sanity_val_steps=0, default_root_dir=run_dir,
@@ -123,7 +124,8 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
         "object": str(data.attrs["source"]), "source_hash": str(data.attrs["source_hash"]),
         "centre": list(data.attrs["centre"]), "bounding_radius": float(data.attrs["bounding_radius"]),
         "training_data": str(Path(dataset_path).name), "training_data_sha256": file_sha256(Path(dataset_path)),
-        "train": {**{k: v for k, v in asdict(config).items() if k != "loss"}, "loss": model_spec(config.model).loss_settings(config).as_dict(),
+        "train": {**{k: v for k, v in asdict(config).items() if k != "loss"},
+                  "loss": model_spec(config.model).loss_settings(config).as_dict(),
                   "steps": int(trainer.global_step), "wall_seconds_this_run": wall_seconds,
                   "best_val_mae_mm": val_mae},
     }

@@ -48,7 +48,8 @@ class LossWeights:
         return asdict(self)
 
 
-def normal_alignment_terms(grad: torch.Tensor, normal: torch.Tensor, eps: float = 1e-12) -> tuple[torch.Tensor, torch.Tensor]:
+def normal_alignment_terms(grad: torch.Tensor, normal: torch.Tensor,
+                           eps: float = 1e-12) -> tuple[torch.Tensor, torch.Tensor]:
     """Closed-form null-space alignment terms for gradients ``grad`` and unit normals ``normal`` (..., 3).
 
     Returns ``(1 - (ĝ·n)², ||∇d||² - (∇d·n)²)``, each of shape (...).
@@ -87,4 +88,5 @@ def redsdf_loss(pred: torch.Tensor, grad: torch.Tensor, rho: torch.Tensor, targe
     rho_term = (weight * (rho / radius).square()).sum() / weight_sum
     loss = (weights.distance_weight * distance_term + weights.normal_weight * (align_a + align_b)
             + weights.rho_weight * rho_term)
-    return {"loss": loss, "distance": distance_term, "align_normal": align_a, "align_gradient": align_b, "rho": rho_term}
+    return {"loss": loss, "distance": distance_term, "align_normal": align_a, "align_gradient": align_b,
+            "rho": rho_term}

@@ -79,7 +79,8 @@ def ecomann_step_loss(batch: Batch, field: ECoMaNN, settings: ECoMaNNWeights) ->
 
 def _box_grid_bounds(attrs: dict, padding: float) -> list[list[float]]:
     """Axis-aligned bounds ((3,), (3,)) in metres of the dataset's oriented box grown by ``padding``."""
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(attrs["box_half_extents"])
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners = signs * np.asarray(attrs["box_half_extents"])
     world = corners @ np.asarray(attrs["box_rotation"]).T + np.asarray(attrs["box_center"])
     return [(world.min(0) - padding).tolist(), (world.max(0) + padding).tolist()]
 

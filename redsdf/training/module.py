@@ -68,7 +68,8 @@ class FieldModule(L.LightningModule):
 
     def training_step(self, batch, batch_idx):
         terms = self.loss_fn(batch, self.field)
-        self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()}, prog_bar=False, on_step=True, on_epoch=False)
+        self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()}, prog_bar=False, on_step=True,
+                      on_epoch=False)
         self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], on_step=True, on_epoch=False)
         return terms["loss"]
 

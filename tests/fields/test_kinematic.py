@@ -90,7 +90,7 @@ def test_linkwise_layer_is_one_affine_map_per_link():
     torch.manual_seed(5)
     layer = LinkwiseLinear(3, 4, 2)
     x = torch.randn(3, 10, 4)
-    expected = torch.stack([x[l] @ layer.weight[l] + layer.bias[l] for l in range(3)])
+    expected = torch.stack([x[k] @ layer.weight[k] + layer.bias[k] for k in range(3)])
     assert torch.allclose(layer(x), expected, atol=1e-6)
 
 
@@ -100,9 +100,11 @@ def test_a_link_only_changes_the_field_where_it_is_nearest(panda, field):
     q = panda.sample_configurations(1, generator=torch.Generator().manual_seed(6))[0]
     turned = q.clone()
     turned[6] += 0.8
-    x = torch.rand(500, 3, generator=torch.Generator().manual_seed(7)) * torch.tensor([0.6, 0.6, 0.4]) - torch.tensor([0.3, 0.3, 0.0])
+    x = (torch.rand(500, 3, generator=torch.Generator().manual_seed(7)) * torch.tensor([0.6, 0.6, 0.4])
+         - torch.tensor([0.3, 0.3, 0.0]))
     before, after = field.components(x, q), field.components(x, turned)
-    moving = [field.links.links.index(n) for n in ("panda_link7", "panda_hand", "panda_leftfinger", "panda_rightfinger")]
+    moving = [field.links.links.index(n)
+              for n in ("panda_link7", "panda_hand", "panda_leftfinger", "panda_rightfinger")]
     static = ~torch.isin(before["link"], torch.tensor(moving)) & ~torch.isin(after["link"], torch.tensor(moving))
     assert static.sum() > 100
     assert torch.equal(before["d"][static], after["d"][static])
@@ -144,9 +146,9 @@ def test_screened_distance_is_exact_where_a_link_box_is_near(panda, field):
         torch.testing.assert_close(field.screened_distance(twice, repeated, 0.2), screened.repeat_interleave(2, 0))
     repeated.requires_grad_(True)
     with torch.enable_grad():
-        (screened_grad,) = torch.autograd.grad(field.screened_distance(twice, repeated, 0.2)[near.repeat_interleave(2, 0)]
-                                               .sum(), repeated)
-        (exact_grad,) = torch.autograd.grad(field.distance(twice, repeated)[near.repeat_interleave(2, 0)].sum(), repeated)
+        rows = near.repeat_interleave(2, 0)
+        (screened_grad,) = torch.autograd.grad(field.screened_distance(twice, repeated, 0.2)[rows].sum(), repeated)
+        (exact_grad,) = torch.autograd.grad(field.distance(twice, repeated)[rows].sum(), repeated)
     assert exact_grad.abs().max() > 0
     torch.testing.assert_close(screened_grad, exact_grad, atol=1e-3, rtol=1e-3)  # float32 sums of many points
 

@@ -68,7 +68,8 @@ class PlaneH(DistanceField):
 
 def plane_batch(n: int = 64) -> dict:
     x = torch.randn(n, 3, dtype=torch.float64) * 0.1
-    return {"points": x, "distance": x[:, 2].clone(), "normal": torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(n, 3),
+    return {"points": x, "distance": x[:, 2].clone(),
+            "normal": torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(n, 3),
             "weight": torch.ones(n, dtype=torch.float64), "q": torch.zeros(n, 0, dtype=torch.float64)}
 
 
