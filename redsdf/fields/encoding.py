@@ -41,11 +41,13 @@ class GridFeatures(nn.Module):
     Args:
         lower, upper: corners (3,) of the box in the coordinates the module is called with.
         levels: number of resolutions; base_resolution, max_resolution: cells along the
-            longest side at the coarsest and finest level; features: values per vertex.
+            longest side at the coarsest and finest level; features: values per vertex (a
+            ReDSDF takes levels, max_resolution and features from its
+            :class:`~redsdf.fields.config.EncodingConfig`).
     """
 
-    def __init__(self, lower: Sequence[float], upper: Sequence[float], levels: int = 6,
-                 base_resolution: int = 8, max_resolution: int = 128, features: int = 4):
+    def __init__(self, lower: Sequence[float], upper: Sequence[float], *, levels: int, max_resolution: int,
+                 features: int, base_resolution: int = 8):
         super().__init__()
         lower_t, upper_t = torch.tensor(lower, dtype=torch.float32), torch.tensor(upper, dtype=torch.float32)
         self.register_buffer("lower", lower_t)
