@@ -181,8 +181,8 @@ def option_flag(field: dataclasses.Field) -> str:
 def _value_parser(hint) -> typing.Callable[[str], object]:
     """argparse's ``type`` for a field annotated ``hint``: int, float, str, ``str | int`` (a
     number if it is one), and for an optional field "none" -> None."""
-    parts = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union \
-        else (hint,)
+    union = isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union
+    parts = typing.get_args(hint) if union else (hint,)
     kinds = [p for p in parts if p is not type(None)]
     if set(kinds) == {str, int}:
         def base(text: str) -> object:

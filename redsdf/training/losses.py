@@ -35,7 +35,9 @@ from redsdf.fields.config import setting
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Weights of the loss terms (see the module docstring)."""
+    """Weights of the ReDSDF loss terms.
+
+    The module docstring explains each term."""
 
     distance_weight: float = setting(1.0, "weight of the squared distance error (in units of r)")
     normal_weight: float = setting(0.01, "weight of each normal-alignment term")
