@@ -19,6 +19,8 @@ import warnings
 
 from redsdf.errors import RedsdfError
 
+T = typing.TypeVar("T")
+
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
     return f"redsdf: warning: {message}\n"
@@ -178,7 +180,7 @@ def option_flag(field: dataclasses.Field) -> str:
     return f"--no-{name}" if field.default is True else f"--{name}"
 
 
-def _value_parser(hint) -> typing.Callable[[str], object]:
+def _value_parser(hint: object) -> typing.Callable[[str], object]:
     """argparse's ``type`` for a field annotated ``hint``: int, float, str, ``str | int`` (a
     number if it is one), and for an optional field "none" -> None."""
     union = isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union
@@ -199,25 +201,26 @@ def _value_parser(hint) -> typing.Callable[[str], object]:
     return optional
 
 
-def _settings_groups(cls) -> list[tuple[type, list[tuple[dataclasses.Field, object]]]]:
+def _settings_groups(cls: type) -> list[tuple[type, list[tuple[dataclasses.Field, object]]]]:
     """The settings of the dataclass ``cls`` as ``(declaring class, [(field, type hint)])``, ``cls``'s
-    own first, then those it inherits, then those of its dataclass-valued fields."""
+    own first, then those it inherits, then those of its dataclass-valued fields; each group in
+    the order its class declares them."""
     hints = typing.get_type_hints(cls)
-    owners = [c for c in cls.__mro__ if dataclasses.is_dataclass(c)]
-    groups: dict[type, list] = {c: [] for c in owners}
+    declared = {c: list(c.__dict__.get("__annotations__", {})) for c in cls.__mro__ if dataclasses.is_dataclass(c)}
+    groups: dict[type, list] = {c: [] for c in declared}
     nested = []
     for field in dataclasses.fields(cls):
         hint = hints[field.name]
         if dataclasses.is_dataclass(hint):
             nested += _settings_groups(hint)
         else:
-            groups[next(c for c in owners if field.name in c.__dict__.get("__annotations__", {}))].append((field, hint))
+            groups[next(c for c, names in declared.items() if field.name in names)].append((field, hint))
     for c, members in groups.items():
-        members.sort(key=lambda member: list(c.__annotations__).index(member[0].name))
+        members.sort(key=lambda member: declared[c].index(member[0].name))
     return [(c, members) for c, members in groups.items() if members] + nested
 
 
-def add_config_options(parser: argparse.ArgumentParser, cls) -> None:
+def add_config_options(parser: argparse.ArgumentParser, cls: type) -> None:
     """One option per setting of the dataclass ``cls`` (see :func:`option_flag`), its type, default,
     help and choices taken from the field, grouped by the dataclass that declares it; the
     option's dest is the field's name."""
@@ -238,11 +241,15 @@ def add_config_options(parser: argparse.ArgumentParser, cls) -> None:
                                choices=field.metadata.get("choices"), help=f"{help_text} (default {shown})")
 
 
-def config_from_args(cls, args: argparse.Namespace):
+def config_from_args(cls: type[T], args: argparse.Namespace) -> T:
     """The dataclass ``cls`` (nested dataclasses included) from options added by :func:`add_config_options`."""
     hints = typing.get_type_hints(cls)
-    return cls(**{field.name: config_from_args(hints[field.name], args) if dataclasses.is_dataclass(hints[field.name])
-                  else getattr(args, field.name) for field in dataclasses.fields(cls)})
+    values = {}
+    for field in dataclasses.fields(cls):
+        hint = hints[field.name]
+        nested = dataclasses.is_dataclass(hint)
+        values[field.name] = config_from_args(hint, args) if nested else getattr(args, field.name)
+    return cls(**values)
 
 
 def _chosen_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
@@ -267,7 +274,7 @@ def in_cli_terms(err: RedsdfError, parser: argparse.ArgumentParser, args: argpar
         if action.nargs == 0:  # a switch: only name=<what the switch sets> is the switch
             message = re.sub(rf"(?<![\w-]){name}={action.const}(?!\w)", flag, message)
             continue
-        message = re.sub(rf"(?<![\w-]){name}=(['\"]?)([^'\"\s,)]+)\1", lambda m: f"{flag} {m.group(2)}", message)
+        message = re.sub(rf"(?<![\w-]){name}=(['\"]?)([^'\"\s,;:)]+)\1", lambda m: f"{flag} {m.group(2)}", message)
         message = re.sub(rf"(?<![\w-]){name}(?![\w=])", flag, message)
     return message
 

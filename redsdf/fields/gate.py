@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict
+from typing import Sequence
 
 import torch
 from torch import nn
@@ -87,7 +88,7 @@ class GatedField(DistanceField):
     #: the far-field prior: "box", "sphere", "point" (rigid fields) or "links" (kinematic fields)
     far_field: str
 
-    def __init__(self, centre, bounding_radius: float, q_dim: int, network: NetworkConfig,
+    def __init__(self, centre: Sequence[float], bounding_radius: float, q_dim: int, network: NetworkConfig,
                  encoding: EncodingConfig, gate: GateConfig):
         super().__init__()
         if not bounding_radius > 0:
