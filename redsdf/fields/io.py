@@ -73,8 +73,8 @@ def builtin_field_path(name: str) -> Path:
                           f"{', '.join(BUILTIN_PREFIX + n for n in BUILTIN_FIELDS)}")
     path = BUILTIN_DIR / f"{name}.pt"
     if not path.is_file():
-        raise RedsdfError(f"pretrained field '{BUILTIN_PREFIX}{name}' is missing ({path} not found): reinstall "
-                          f"redsdf, or make it again as {BUILTIN_DIR / 'README.md'} describes")
+        raise RedsdfError(f"pretrained field '{BUILTIN_PREFIX}{name}' is missing ({path} not found): make it with "
+                          f"`python benchmarks/pretrained.py --only {name}` (commands in {BUILTIN_DIR / 'README.md'})")
     return path
 
 
