@@ -36,8 +36,15 @@ from redsdf.data.generate import generate_mesh_dataset
 from redsdf.data.meshes import load_mesh
 from redsdf.data.sampling import SamplingConfig
 from redsdf.errors import RedsdfError
-from redsdf.evaluation.shells import (SHELLS, ShellPairs, metrics_per_shell, predict_articulated, predict_shells,
-                                     sample_articulated_shells, sample_shell_points)
+from redsdf.evaluation.shells import (
+    SHELLS,
+    ShellPairs,
+    metrics_per_shell,
+    predict_articulated,
+    predict_shells,
+    sample_articulated_shells,
+    sample_shell_points,
+)
 from redsdf.kinematics import load_robot
 
 #: builtin meshes the benchmark runs on
@@ -77,7 +84,8 @@ class BenchSettings:
     eval_configs: int = 200
 
     @classmethod
-    def quick_run(cls, objects: tuple[str, ...] = OBJECTS, minutes: float | None = None, threads: int = 2) -> "BenchSettings":
+    def quick_run(cls, objects: tuple[str, ...] = OBJECTS, minutes: float | None = None,
+                  threads: int = 2) -> "BenchSettings":
         """Settings of a smoke run (about 10 s of training per model, 2000 test points per shell,
         40 / 20 panda / human configurations, 10 held-out ones)."""
         return cls(objects=objects, minutes=1 / 6 if minutes is None else minutes, quick=True, threads=threads,
@@ -92,7 +100,7 @@ def parse_objects(text: str) -> tuple[str, ...]:
     """``"table,shelf"`` -> ("table", "shelf"); raises :class:`RedsdfError` for an unsupported name."""
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     if not names:
-        raise RedsdfError(f"--objects is empty: give a comma-separated list of {', '.join(OBJECTS)}")
+        raise RedsdfError(f"objects is empty: give a comma-separated list of {', '.join(OBJECTS)}", params=("objects",))
     for name in names:
         if name not in OBJECTS:
             raise RedsdfError(f"unknown object '{name}': choose from {', '.join(OBJECTS)}")
@@ -177,8 +185,8 @@ def bench_object(name: str, settings: BenchSettings, workdir: Path, log: Callabl
         log(f"{name}: training {model} for {settings.minutes:.3g} min")
         out = workdir / f"{name}_{model}.pt"
         started = time.perf_counter()
-        meta = train_field(data_path, out, TrainConfig(model=model, max_minutes=settings.minutes, threads=settings.threads),
-                           progress=False)
+        config = TrainConfig(model=model, max_minutes=settings.minutes, threads=settings.threads)
+        meta = train_field(data_path, out, config, progress=False)
         train_seconds = time.perf_counter() - started
         field = load_field(out)
         pairs = test.predictions(field)
@@ -263,9 +271,9 @@ def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress:
     for name in RESULT_FILES:
         check_output_path(output_dir / name)
     if not settings.minutes > 0:
-        raise RedsdfError(f"--minutes must be positive, got {settings.minutes}")
+        raise RedsdfError(f"minutes must be positive, got {settings.minutes}", params=("minutes",))
     if settings.threads < 1:
-        raise RedsdfError(f"--threads must be at least 1, got {settings.threads}")
+        raise RedsdfError(f"threads must be at least 1, got {settings.threads}", params=("threads",))
 
     def log(message: str) -> None:
         if progress:

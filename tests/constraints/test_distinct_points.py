@@ -6,11 +6,10 @@ import torch
 from redsdf.constraints import FieldConstraint
 from redsdf.constraints.distinct import DistinctPoints, distinct_points
 from redsdf.errors import RedsdfError
-from redsdf.fields import NativePrecision
+from redsdf.fields import KinematicReDSDF, NativePrecision, NetworkConfig
 from redsdf.fields.base import DistanceField
 from redsdf.fields.kinematic import link_boxes
 from redsdf.fields.primitives import Sphere
-from redsdf.fields.redsdf import ReDSDF
 from tests.helpers import MovingSphere, fd_jacobian
 
 # 2 groups of 4 slots: group 0 holds points 0, 1, 2 and repeats 0; group 1 holds 3 and repeats it
@@ -94,10 +93,10 @@ def test_a_kinematic_field_runs_its_kinematics_per_group_with_the_same_rows_and_
 
     panda = load_robot("panda_arm")
     torch.manual_seed(0)
-    field = ReDSDF([0.0, 0.0, 0.5], 1.0, q_dim=7, hidden=16, layers=2, far_field="links",
-                   kinematics={"robot": "panda_arm", **link_boxes(panda)})
+    field = KinematicReDSDF([0.0, 0.0, 0.5], 1.0, 7, {"robot": "panda_arm", **link_boxes(panda)},
+                            network=NetworkConfig(link_hidden=16, link_layers=2))
     torch.nn.init.normal_(field.distance_head[-1].weight, std=0.3)
-    posed = NativePrecision(ReDSDF(**field.config).double())
+    posed = NativePrecision(KinematicReDSDF(**field.config).double())
     posed.field.load_state_dict(field.state_dict())
     assert posed.has_link_poses and not WithoutPoses(posed).has_link_poses
     kwargs = dict(margin=0.05, groups=2, state_dim=3, reduce="softmin", temperature=0.02, point_ids=IDS,
