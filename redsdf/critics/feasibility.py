@@ -1,0 +1,140 @@
+"""A distributional critic of the feasibility value: ``V_F(s) ~ N(μ_F(s), Σ_F(s))`` per constraint row.
+
+:class:`FeasibilityNetwork` maps a state (and optionally an action) to ``μ_F ≥ 0`` (softplus)
+and ``Σ_F > 0`` (softplus plus a floor) for each of the ``N`` rows. :class:`FeasibilityCritic`
+holds the online network, its Polyak-averaged target network and their optimiser, and trains
+on sampled transitions with :func:`~redsdf.critics.feasibility_targets` (least squares on the
+mean and on the variance). Replay data stays with the agent that calls :meth:`FeasibilityCritic.update`.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Sequence
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from redsdf.critics.targets import check_discount, feasibility_targets
+from redsdf.errors import RedsdfError
+
+
+def mlp(sizes: Sequence[int]) -> nn.Sequential:
+    """Linear layers of ``sizes`` with SiLU between them (none after the last)."""
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(nn.SiLU())
+    return nn.Sequential(*layers)
+
+
+class FeasibilityNetwork(nn.Module):
+    """``(s (B, S)[, a (B, A)]) -> (μ (B, N), Σ (B, N))``, ``μ ≥ 0`` and ``Σ ≥ min_var``.
+
+    Args:
+        state_dim: ``S``.
+        rows: ``N``, one Gaussian per constraint row.
+        action_dim: ``A`` (0: a function of the state alone, as a constraint needs).
+        hidden: widths of the hidden layers.
+        min_var: the variance floor (units of k squared).
+    """
+
+    def __init__(self, state_dim: int, rows: int, action_dim: int = 0, hidden: Sequence[int] = (256, 256),
+                 min_var: float = 1e-6):
+        super().__init__()
+        for name, value, low in (("state_dim", state_dim, 1), ("rows", rows, 1), ("action_dim", action_dim, 0)):
+            if not isinstance(value, int) or value < low:
+                raise RedsdfError(f"FeasibilityNetwork {name} must be an integer >= {low}, got {value!r}")
+        if not min_var > 0:
+            raise RedsdfError(f"min_var must be positive, got {min_var!r}")
+        self.state_dim, self.rows, self.action_dim, self.min_var = state_dim, rows, action_dim, float(min_var)
+        self.body = mlp([state_dim + action_dim, *hidden, 2 * rows])
+
+    def forward(self, s: torch.Tensor, a: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        if (a is None) != (self.action_dim == 0):
+            raise RedsdfError("this critic takes " + ("an action too: pass a (B, A)" if self.action_dim
+                                                      else "the state alone: drop the action"))
+        if s.shape[-1] != self.state_dim:
+            raise RedsdfError(f"states must have {self.state_dim} entries in the last dimension, got {tuple(s.shape)}")
+        raw = self.body(s if a is None else torch.cat([s, a], dim=-1))
+        mu, var = raw.chunk(2, dim=-1)
+        return F.softplus(mu), F.softplus(var) + self.min_var
+
+
+@dataclass
+class FeasibilityBatch:
+    """Sampled transitions for :meth:`FeasibilityCritic.update`.
+
+    Attributes:
+        state: ``s`` ``(B, S)``.
+        k: the constraint rows at ``s`` ``(B, N)`` (``k < 0`` safe).
+        next_state: ``s'`` ``(B, S)``.
+        done: ``(B,)`` true where ``s'`` is terminal.
+        action, next_action: ``(B, A)`` for a critic of state and action (``a'`` from the
+            current policy at ``s'``), else ``None``.
+    """
+
+    state: torch.Tensor
+    k: torch.Tensor
+    next_state: torch.Tensor
+    done: torch.Tensor
+    action: torch.Tensor | None = None
+    next_action: torch.Tensor | None = None
+
+
+class FeasibilityCritic(nn.Module):
+    """The online :class:`FeasibilityNetwork`, its target network and the training step.
+
+    Args:
+        network: the online network; the target starts as its copy.
+        gamma: discount in [0, 1) of the feasibility value.
+        lr: Adam's learning rate.
+        tau: Polyak rate of the target: ``θ' ← (1 − τ) θ' + τ θ`` after every update.
+    """
+
+    def __init__(self, network: FeasibilityNetwork, gamma: float = 0.99, lr: float = 3e-4, tau: float = 0.005):
+        super().__init__()
+        if not isinstance(network, FeasibilityNetwork):
+            raise RedsdfError(f"FeasibilityCritic needs a FeasibilityNetwork, got {type(network).__name__}")
+        if not 0 < tau <= 1:
+            raise RedsdfError(f"the Polyak rate tau must be in (0, 1], got {tau!r}")
+        self.gamma = check_discount(gamma)
+        self.tau = float(tau)
+        self.online = network
+        self.target = copy.deepcopy(network).requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=lr)
+
+    @property
+    def rows(self) -> int:
+        """N, the constraint rows."""
+        return self.online.rows
+
+    def forward(self, s: torch.Tensor, a: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The online network's ``(μ, Σ)`` ``(B, N)`` at ``s`` (and ``a``)."""
+        return self.online(s, a)
+
+    def loss(self, batch: FeasibilityBatch) -> torch.Tensor:
+        """Mean squared errors of the mean and of the variance against their targets, summed."""
+        if batch.k.shape[-1] != self.rows:
+            raise RedsdfError(f"the batch has {batch.k.shape[-1]} constraint rows but the critic predicts "
+                              f"{self.rows}: build the critic with rows={batch.k.shape[-1]}")
+        mu, var = self.online(batch.state, batch.action)
+        with torch.no_grad():
+            mu_next, var_next = self.target(batch.next_state, batch.next_action)
+            mu_target, var_target = feasibility_targets(batch.k, mu.detach(), mu_next, var_next, self.gamma,
+                                                        batch.done)
+        return F.mse_loss(mu, mu_target) + F.mse_loss(var, var_target)
+
+    def update(self, batch: FeasibilityBatch) -> float:
+        """One gradient step on :meth:`loss` and one Polyak step of the target; returns the loss."""
+        loss = self.loss(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        with torch.no_grad():
+            for online, target in zip(self.online.parameters(), self.target.parameters()):
+                target.lerp_(online, self.tau)
+        return float(loss.detach())
