@@ -2,14 +2,13 @@
 
 :class:`FeasibilityNetwork` maps a state (and optionally an action) to ``μ_F ≥ 0`` (softplus)
 and ``Σ_F > 0`` (softplus plus a floor) for each of the ``N`` rows. :class:`FeasibilityCritic`
-holds the online network, its Polyak-averaged target network and their optimiser, and trains
+holds the online network, its Polyak-averaged target network and the optimiser, and trains
 on sampled transitions with :func:`~redsdf.critics.feasibility_targets` (least squares on the
 mean and on the variance). Replay data stays with the agent that calls :meth:`FeasibilityCritic.update`.
 """
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -17,18 +16,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from redsdf.critics.targets import check_discount, feasibility_targets
+from redsdf.critics.base import TargetCritic, check_dims, mlp
+from redsdf.critics.targets import feasibility_targets
 from redsdf.errors import RedsdfError
-
-
-def mlp(sizes: Sequence[int]) -> nn.Sequential:
-    """Linear layers of ``sizes`` with SiLU between them (none after the last)."""
-    layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
-        layers.append(nn.Linear(a, b))
-        if i < len(sizes) - 2:
-            layers.append(nn.SiLU())
-    return nn.Sequential(*layers)
 
 
 class FeasibilityNetwork(nn.Module):
@@ -45,9 +35,7 @@ class FeasibilityNetwork(nn.Module):
     def __init__(self, state_dim: int, rows: int, action_dim: int = 0, hidden: Sequence[int] = (256, 256),
                  min_var: float = 1e-6):
         super().__init__()
-        for name, value, low in (("state_dim", state_dim, 1), ("rows", rows, 1), ("action_dim", action_dim, 0)):
-            if not isinstance(value, int) or value < low:
-                raise RedsdfError(f"FeasibilityNetwork {name} must be an integer >= {low}, got {value!r}")
+        check_dims("FeasibilityNetwork", state_dim=(state_dim, 1), rows=(rows, 1), action_dim=(action_dim, 0))
         if not min_var > 0:
             raise RedsdfError(f"min_var must be positive, got {min_var!r}")
         self.state_dim, self.rows, self.action_dim, self.min_var = state_dim, rows, action_dim, float(min_var)
@@ -85,27 +73,21 @@ class FeasibilityBatch:
     next_action: torch.Tensor | None = None
 
 
-class FeasibilityCritic(nn.Module):
-    """The online :class:`FeasibilityNetwork`, its target network and the training step.
+class FeasibilityCritic(TargetCritic):
+    """The online :class:`FeasibilityNetwork`, its target network and the training step
+    (:class:`~redsdf.critics.base.TargetCritic`).
 
     Args:
         network: the online network; the target starts as its copy.
         gamma: discount in [0, 1) of the feasibility value.
         lr: Adam's learning rate.
-        tau: Polyak rate of the target: ``θ' ← (1 − τ) θ' + τ θ`` after every update.
+        tau: Polyak rate of the target.
     """
 
     def __init__(self, network: FeasibilityNetwork, gamma: float = 0.99, lr: float = 3e-4, tau: float = 0.005):
-        super().__init__()
         if not isinstance(network, FeasibilityNetwork):
             raise RedsdfError(f"FeasibilityCritic needs a FeasibilityNetwork, got {type(network).__name__}")
-        if not 0 < tau <= 1:
-            raise RedsdfError(f"the Polyak rate tau must be in (0, 1], got {tau!r}")
-        self.gamma = check_discount(gamma)
-        self.tau = float(tau)
-        self.online = network
-        self.target = copy.deepcopy(network).requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=lr)
+        super().__init__(network, gamma, lr, tau)
 
     @property
     def rows(self) -> int:
@@ -127,14 +109,3 @@ class FeasibilityCritic(nn.Module):
             mu_target, var_target = feasibility_targets(batch.k, mu.detach(), mu_next, var_next, self.gamma,
                                                         batch.done)
         return F.mse_loss(mu, mu_target) + F.mse_loss(var, var_target)
-
-    def update(self, batch: FeasibilityBatch) -> float:
-        """One gradient step on :meth:`loss` and one Polyak step of the target; returns the loss."""
-        loss = self.loss(batch)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.optimizer.step()
-        with torch.no_grad():
-            for online, target in zip(self.online.parameters(), self.target.parameters()):
-                target.lerp_(online, self.tau)
-        return float(loss.detach())
