@@ -147,19 +147,50 @@ def cmd_bench_extrapolation(args) -> int:
     return 0
 
 
-def cmd_bench_safe_rl(args) -> int:
-    from redsdf.rl.bench import run_safe_rl, summary_table
+def _names(text: str, check) -> list[str]:
+    """The comma-separated names in ``text``, each checked by ``check`` (which raises on a bad one)."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise RedsdfError(f"no name given in {text!r}: pass one or more, comma-separated")
+    for name in names:
+        check(name)
+    return names
 
-    doc = run_safe_rl(args.task, args.algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
-                      fields=args.fields, compile_atacom=args.compile, first_seed=args.first_seed,
-                      atacom_overrides=atacom_overrides(args))
-    if args.json:
-        print(json.dumps(doc))
-    else:
-        print(summary_table(doc), end="")
-    if doc["interrupted"]:
-        print(f"redsdf: interrupted: wrote what was logged to {doc['files']['json']}", file=sys.stderr)
-        return 130
+
+def _env_args(items: list[str]) -> dict:
+    """``NAME=VALUE`` task constructor arguments; a value is read as JSON when it parses (numbers,
+    booleans), else kept as a string (e.g. a field file)."""
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise RedsdfError(f"--env-arg takes NAME=VALUE, e.g. --env-arg human_margin=0.08; got {item!r}")
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
+    return out
+
+
+def cmd_bench_safe_rl(args) -> int:
+    from redsdf.rl.algorithms import check_algorithm
+    from redsdf.rl.bench import run_safe_rl, summary_table
+    from redsdf.rl.tasks import check_task
+
+    tasks, algos = _names(args.task, check_task), _names(args.algo, check_algorithm)
+    env_kwargs = _env_args(args.env_arg)
+    for task in tasks:
+        for algo in algos:
+            doc = run_safe_rl(task, algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
+                              fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile,
+                              first_seed=args.first_seed, atacom_overrides=atacom_overrides(args))
+            if args.json:
+                print(json.dumps(doc), flush=True)
+            else:
+                print(summary_table(doc), end="", flush=True)
+            if doc["interrupted"]:
+                print(f"redsdf: interrupted: wrote what was logged to {doc['files']['json']}", file=sys.stderr)
+                return 130
     return 0
 
 
@@ -333,8 +364,8 @@ def _add_bench_safe_rl(benchmarks) -> None:
 
     r = benchmarks.add_parser("safe-rl", help="safe RL: learning curves, exact contacts and margin violations, "
                                               "ATACOM overhead")
-    r.add_argument("--task", required=True, help=f"one of {', '.join(TASK_NAMES)}")
-    r.add_argument("--algo", required=True, help=f"one of {', '.join(ALGORITHMS)}")
+    r.add_argument("--task", required=True, help=f"comma-separated, of {', '.join(TASK_NAMES)} (each task in turn)")
+    r.add_argument("--algo", required=True, help=f"comma-separated, of {', '.join(ALGORITHMS)} (each on every task)")
     r.add_argument("--steps", type=int, default=None,
                    help=f"training env steps per seed (default {DEFAULT_STEPS}; --quick: {QUICK_STEPS})")
     r.add_argument("--seeds", type=int, default=3, help="seeds FIRST .. FIRST+K-1 (default %(default)s)")
@@ -346,8 +377,11 @@ def _add_bench_safe_rl(benchmarks) -> None:
     r.add_argument("--compile", action="store_true",
                    help="atacom-sac: torch.compile each ATACOM step (2.4-2.7x faster on the arm tasks; "
                         "the first step compiles, up to 45 s; needs a C++ compiler)")
+    r.add_argument("--env-arg", action="append", default=[], metavar="NAME=VALUE",
+                   help="task constructor argument, repeatable (e.g. human_margin=0.08; JSON values, else a string)")
     add_atacom_override_options(r)
-    r.add_argument("--json", action="store_true", help="print the JSON document instead of the summary table")
+    r.add_argument("--json", action="store_true",
+                   help="print each run's JSON document (one line per task and algorithm) instead of its summary table")
     r.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for safe_rl_TASK_ALGO.json and .png (must exist; default %(default)s)")
     r.set_defaults(func=cmd_bench_safe_rl)

@@ -6,6 +6,7 @@ import pytest
 
 from redsdf.cli import main
 from redsdf.evaluation.shells import SHELLS
+from redsdf.provenance import FIELDS as PROVENANCE_FIELDS
 from redsdf.training.models import MODELS
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -19,7 +20,8 @@ def run_quick(tmp_path, capsys, obj: str, minutes: str) -> tuple[dict, str, str]
     assert code == 0, out.err
     results = json.loads(out.out)  # exactly one JSON document on stdout, progress on stderr
     assert json.loads((tmp_path / "extrapolation.json").read_text()) == results
-    assert set(results) == {obj} and set(results[obj]) == set(MODELS)
+    assert set(results) == {"provenance", obj} and set(results[obj]) == set(MODELS)
+    assert set(results["provenance"]) == set(PROVENANCE_FIELDS) and results["provenance"]["torch_threads"] == 1
     for model, r in results[obj].items():
         assert set(r) == {*SHELLS, "train_seconds", "steps", "throughput_pps"}, model
         for shell in SHELLS:

@@ -2,14 +2,14 @@
 
 For each object: one dataset (for the builtin meshes table and shelf, generated as by
 `redsdf generate`; for the robots panda and human, collision-free configurations labelled
-exactly as in benchmarks/articulated.py), every model of :data:`redsdf.training.models.MODELS`
+exactly as in the articulated-fields benchmark), every model of :data:`redsdf.training.models.MODELS`
 trained on it with the same wall-clock budget through `redsdf train`'s code path, saved and
 loaded back, then evaluated on the same fresh test points in the shells of `redsdf eval`
 (near, mid, far, beyond; for a robot, posed at held-out random collision-free configurations)
 and timed for value + gradient queries at a fixed batch. The result is one JSON document
 
-    {OBJECT: {MODEL: {SHELL: {n, mae_mm, p95_mm, max_mm, over_1cm_frac},
-                      "train_seconds": s, "steps": n, "throughput_pps": points/s}}}
+    {"provenance": {...}, OBJECT: {MODEL: {SHELL: {n, mae_mm, p95_mm, max_mm, over_1cm_frac},
+                                           "train_seconds": s, "steps": n, "throughput_pps": points/s}}}
 
 written with a Markdown table and a plot of absolute error against true distance (log-log) to
 an output folder as extrapolation.json, extrapolation.md and extrapolation.png.
@@ -17,7 +17,6 @@ an output folder as extrapolation.json, extrapolation.md and extrapolation.png.
 
 from __future__ import annotations
 
-import json
 import platform
 import sys
 import tempfile
@@ -39,6 +38,7 @@ from redsdf.errors import RedsdfError
 from redsdf.evaluation.shells import (SHELLS, ShellPairs, metrics_per_shell, predict_articulated, predict_shells,
                                      sample_articulated_shells, sample_shell_points)
 from redsdf.kinematics import load_robot
+from redsdf.provenance import write_result_json
 
 #: builtin meshes the benchmark runs on
 MESHES = ("table", "shelf")
@@ -216,6 +216,8 @@ def markdown_table(results: dict, settings: BenchSettings) -> str:
              "| beyond MAE (mm) | beyond over 1 cm | value + grad points/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for obj, models in results.items():
+        if obj == "provenance":
+            continue
         for model, r in models.items():
             lines.append(f"| {obj} | {model} | {r['steps']} | {r['train_seconds']:.0f} | {r['near']['mae_mm']:.2f} / "
                          f"{r['near']['p95_mm']:.2f} | {r['mid']['mae_mm']:.2f} | {r['far']['mae_mm']:.1f} | "
@@ -278,8 +280,7 @@ def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress:
     with tempfile.TemporaryDirectory(prefix="redsdf_extrapolation_") as tmp:
         for name in settings.objects:
             results[name], errors[object_title(name, settings)] = bench_object(name, settings, Path(tmp), log)
-    with atomic_path(output_dir / "extrapolation.json") as tmp:
-        tmp.write_text(json.dumps(results, indent=2))
+    results = write_result_json(output_dir / "extrapolation.json", results)
     with atomic_path(output_dir / "extrapolation.md") as tmp:
         tmp.write_text(markdown_table(results, settings))
     plot_errors(errors, output_dir / "extrapolation.png")

@@ -3,7 +3,7 @@
 :func:`run_safe_rl` trains one algorithm on one task for each seed and writes one JSON document
 to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png`` beside it::
 
-    {"task", "algo", "description", "quick", "interrupted",
+    {"provenance" (redsdf.provenance), "task", "algo", "description", "quick", "interrupted",
      "settings": {"steps_per_seed", "seeds", "threads", "max_episode_steps", "fields", "field_args",
                   "hyperparameters": {"sac": ..., ["safelayer": ... | "atacom": {"compile"}]}, "final_success", "torch",
                   "stable_baselines3"},
@@ -42,7 +42,6 @@ with ddof 0). Ctrl-C or SIGTERM (``kill PID``) stops training, writes what was l
 from __future__ import annotations
 
 import contextlib
-import json
 import signal
 import threading
 import time
@@ -52,8 +51,9 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from redsdf._atomic import atomic_path, check_output_path
+from redsdf._atomic import check_output_path
 from redsdf.errors import RedsdfError
+from redsdf.provenance import write_result_json
 from redsdf.rl.algorithms import check_algorithm, hyperparameters, make_sac, require_sb3
 from redsdf.rl.tasks import FIELD_ARGS, check_task, field_kwargs, make_task
 
@@ -241,8 +241,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                         "final_success": FINAL_SUCCESS, "torch": torch.__version__,
                         "stable_baselines3": sb3_version},
            "runs": runs, "summary": _summary(runs), "files": {"json": str(json_path), "plot": str(png_path)}}
-    with atomic_path(json_path) as tmp:
-        tmp.write_text(json.dumps(doc, indent=1))
+    doc = write_result_json(json_path, doc)
     plot_learning_curves(doc, png_path)
     return doc
 

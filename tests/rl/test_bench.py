@@ -14,7 +14,7 @@ from redsdf.rl.bench import QUICK_STEPS, SUMMARY_KEYS, run_safe_rl
 from redsdf.rl.callbacks import CURVE_KEYS
 from redsdf.rl.tasks import TASK_NAMES, field_kwargs
 
-DOC_KEYS = {"task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs", "summary", "files"}
+DOC_KEYS = {"provenance", "task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs", "summary", "files"}
 RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_success_rate", "final_return",
             "total_contacts", "total_margin_violations", "contact_events", "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s", "ms_per_step",
             "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step"}
@@ -96,6 +96,27 @@ def test_cli_quick_json(tmp_path, capsys):
     assert doc["runs"][0]["env_steps"] == 150 and doc["settings"]["fields"].startswith("none")
     assert doc["runs"][0]["seed"] == 4 and doc["settings"]["seeds"] == [4]
     assert (tmp_path / "safe_rl_navigation_atacom-sac.json").exists()
+    assert doc["provenance"]["command"] and doc["provenance"]["torch_threads"] == 1
+
+
+def test_cli_runs_every_task_and_algorithm_given_with_task_arguments(tmp_path, capsys):
+    code = main(["bench", "safe-rl", "--task", "navigation", "--algo", "sac,atacom-sac", "--seeds", "1", "--steps", "120",
+                 "--quick", "--json", "--env-arg", "margin=0.06", "--output-dir", str(tmp_path)])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    docs = [json.loads(line) for line in out.out.splitlines()]  # one JSON document per line
+    assert [d["algo"] for d in docs] == ["sac", "atacom-sac"]
+    assert all((tmp_path / f"safe_rl_navigation_{algo}.json").exists() for algo in ("sac", "atacom-sac"))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--task", ",", "--algo", "sac"], "no name given in ','"),
+    (["--task", "navigation", "--algo", "sac", "--env-arg", "human_margin"], "--env-arg takes NAME=VALUE"),
+])
+def test_cli_bad_lists_and_task_arguments_exit_2_before_any_work(tmp_path, capsys, argv, message):
+    assert main(["bench", "safe-rl", *argv, "--quick", "--output-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err and list(tmp_path.iterdir()) == []
 
 
 class _CtrlC(BaseCallback):
