@@ -13,7 +13,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 from redsdf._atomic import check_output_path
 from redsdf.errors import RedsdfError
@@ -34,6 +34,17 @@ def parser(doc: str | None, name: str, threads: int) -> argparse.ArgumentParser:
     p.add_argument("--output", default=str(RESULTS / f"{name}.json"),
                    help="result JSON, its folder must exist; the plot goes beside it as .png (default %(default)s)")
     return p
+
+
+def names(text: str, choices: Sequence[str], option: str) -> list[str]:
+    """The comma-separated names in ``text`` (an option's value), each one of ``choices``."""
+    picked = [name.strip() for name in text.split(",") if name.strip()]
+    if not picked:
+        raise RedsdfError(f"{option} is empty: give one or more of {', '.join(choices)}, comma-separated")
+    unknown = [name for name in picked if name not in choices]
+    if unknown:
+        raise RedsdfError(f"unknown {option} value(s) {', '.join(unknown)}: choose from {', '.join(choices)}")
+    return picked
 
 
 def pin_threads(threads: int) -> None:

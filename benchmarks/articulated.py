@@ -5,33 +5,28 @@ reaching frames and random poses): sample collision-free configurations, label t
 points per configuration exactly (union of link SDFs), train a q-conditioned ReDSDF for the
 given budget with `redsdf train`'s code path, and evaluate it on held-out random collision-free
 configurations in the four shells of `redsdf eval`. The kinematics throughput (FK, collision
-points and their Jacobian at batch 1, 1k and 100k) comes from benchmarks/kinematics.py, run in
-the same process; it goes into articulated.json only (kinematics.json keeps its standalone run).
+points and their Jacobian at batch 1, 1k and 100k) comes from :mod:`benchmarks.kinematics`, run
+in the same process; it goes into articulated.json only (kinematics.json keeps its standalone run).
 
-    python benchmarks/articulated.py [--minutes 10] [--panda-configs 10000] [--human-configs 2000] [--eval-configs 200]
+    python -m benchmarks.articulated [--minutes 10] [--panda-configs 10000] [--human-configs 2000] [--eval-configs 200]
 
-torch.set_num_threads(2). Prints one JSON document; writes benchmarks/results/articulated.json
-and articulated.png.
+2 torch threads by default. Prints one JSON document; writes benchmarks/results/articulated.json
+and articulated.png (or ``--output``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-import torch
-
+from benchmarks import _common, kinematics
+from redsdf._atomic import save_png
 from redsdf.data.articulated import generate_robot_dataset, human_configurations, sample_free_configurations
 from redsdf.data.dataset import write_dataset
 from redsdf.evaluation.shells import evaluate_articulated
 from redsdf.fields.io import load_field
 from redsdf.kinematics import load_robot
-
-RESULTS = Path(__file__).parent / "results"
 
 
 def bench_robot(name: str, n_configs: int, minutes: float, eval_configs: int, workdir: Path) -> dict:
@@ -63,11 +58,10 @@ def bench_robot(name: str, n_configs: int, minutes: float, eval_configs: int, wo
     }
 
 
-def plot(results: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def plot(results: dict, path: Path, threads: int) -> None:
     import numpy as np
+
+    plt = _common.pyplot()
     shells = ["near", "mid", "far", "beyond"]
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     xs = np.arange(len(shells))
@@ -78,34 +72,29 @@ def plot(results: dict, path: Path) -> None:
     ax.set_yscale("log")
     ax.set_xticks(xs, shells)
     ax.set_ylabel("MAE on held-out configurations (mm)")
-    ax.set_title(f"q-conditioned ReDSDF, {results['minutes']} min training, {results['threads']} threads")
+    ax.set_title(f"q-conditioned ReDSDF, {results['minutes']} min training, {threads} threads")
     ax.legend()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_png(fig, path)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def main(argv: list[str] | None = None) -> int:
+    parser = _common.parser(__doc__, "articulated", threads=2)
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--panda-configs", type=int, default=10_000)
     parser.add_argument("--human-configs", type=int, default=2_000)
     parser.add_argument("--eval-configs", type=int, default=200)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    results = {"threads": args.threads, "minutes": args.minutes, "robots": {}}
+    args = parser.parse_args(argv)
+    json_path, png_path = _common.output_paths(args.output)
+    _common.pin_threads(args.threads)
+    results = {"minutes": args.minutes, "robots": {}}
     with tempfile.TemporaryDirectory() as tmp:
         for name, n in (("panda_arm", args.panda_configs), ("human", args.human_configs)):
             results["robots"][name] = bench_robot(name, n, args.minutes, args.eval_configs, Path(tmp))
-    sys.path.insert(0, str(Path(__file__).parent))
-    import kinematics as kinematics_benchmark  # benchmarks/kinematics.py
-
-    results["kinematics"] = kinematics_benchmark.measure()  # its own files stay those of its standalone run
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "articulated.json").write_text(json.dumps(results, indent=2))
-    plot(results, RESULTS / "articulated.png")
-    print(json.dumps(results))
+    results["kinematics"] = kinematics.measure()  # its own files stay those of its standalone run
+    plot(results, png_path, args.threads)
+    _common.write_json(json_path, results)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    _common.run(main)

@@ -7,37 +7,34 @@ plane; k = margin - d), so J_u is 38 x 45. Both implementations compute the same
 forward kinematics, the constraint values and every Jacobian.
 
 Measured: the latency of one step at batch 1 and the time of one step for 1024 and 4096
-environments, side by side in the same run, with torch.set_num_threads(2); the torch steps are
+environments, side by side in the same run, on 2 torch threads (``--threads``); the torch steps are
 also timed on one thread (``torch_step_1_thread``), which is robust to a busy second core, and
 the same controller built with ``compile=True`` (torch.compile of the whole step) is timed beside
 the eager one (``torch_compiled_step``; its first call per batch size compiles, recorded apart). The
 1-minute load average before and after is recorded: other work on the machine inflates the
 2-thread numbers most. The NumPy baseline loops over the environments
 with an SVD per step, as the reference code does. Prints one JSON document, writes
-benchmarks/results/atacom.json and atacom.png.
+benchmarks/results/atacom.json and atacom.png (or ``--output``).
 
-Run: python benchmarks/atacom.py [--quick]
+    python -m benchmarks.atacom [--quick]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from benchmarks import _common
+from redsdf._atomic import save_png
 from redsdf.constraints import ATACOM, ControlAffine, FieldConstraint, JointLimits
 from redsdf.fields import Box, Capsule, Plane, Sphere
 
 THREADS = 2
-RESULTS = Path(__file__).resolve().parent / "results"
 
 # -- the arm: joint axes alternate z / y in the parent frame, offsets along z (metres) -------
 AXES = np.array([[0, 0, 1], [0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1]], dtype=float)
@@ -222,11 +219,12 @@ def states(batch: int, seed: int) -> np.ndarray:
     return np.clip(Q0 + 0.3 * rng.standard_normal((batch, 7)), LOWER + 0.05, UPPER - 0.05)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> int:
+    parser = _common.parser(__doc__, "atacom", THREADS)
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
-    args = parser.parse_args()
-    torch.set_num_threads(THREADS)
+    args = parser.parse_args(argv)
+    json_path, png_path = _common.output_paths(args.output)
+    _common.pin_threads(args.threads)
     load_before = os.getloadavg()
     dtype = torch.float32
     atacom = build_torch(dtype)
@@ -306,7 +304,7 @@ def main() -> None:
             results[f"batch_{batch}"]["torch_step_1_thread"] = summary(timed(lambda: atacom(sb, ab), reps, 3))
             results[f"batch_{batch}"]["torch_compiled_step_1_thread"] = summary(
                 timed(lambda: compiled(sb, ab), reps, 3))
-    torch.set_num_threads(THREADS)
+    torch.set_num_threads(args.threads)
 
     report = {
         "benchmark": "atacom",
@@ -320,7 +318,7 @@ def main() -> None:
         },
         "settings": {
             "torch_threads": torch.get_num_threads(),
-            "torch_threads_note": "torch.set_num_threads(2) for every number except *_1_thread",
+            "torch_threads_note": "torch_threads for every number except *_1_thread",
             "torch_input_dtype": str(dtype),
             "torch_solve_dtype": str(atacom.solve_dtype),
             "numpy": "per-environment loop, float64, SVD pseudo-inverse and null space, QR smooth basis",
@@ -329,32 +327,24 @@ def main() -> None:
             "compiled": "ATACOM(..., compile=True): torch.compile (inductor, static shapes) of the whole step",
             "compile_seconds_first_call": compile_seconds,
         },
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
-                    "torch": torch.__version__, "numpy": np.__version__,
-                    "loadavg_1min_before": load_before[0], "loadavg_1min_after": os.getloadavg()[0]},
+        "machine": {"loadavg_1min_before": load_before[0], "loadavg_1min_after": os.getloadavg()[0]},
         "agreement": agreement,
         "results": results,
         "speedup_vs_numpy": {
             key: val["numpy_step"]["median_ms"] / val["torch_step"]["median_ms"] for key, val in results.items()
         },
         "speedup_compiled_vs_numpy": {
-            key: val["numpy_step"]["median_ms"] / val["torch_compiled_step"]["median_ms"] for key, val in results.items()
+            key: val["numpy_step"]["median_ms"] / val["torch_compiled_step"]["median_ms"]
+            for key, val in results.items()
         },
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS / "atacom.json.tmp"
-    tmp.write_text(json.dumps(report, indent=2))
-    tmp.replace(RESULTS / "atacom.json")
-    plot(report, RESULTS / "atacom.png")
-    print(json.dumps(report, indent=2))
+    plot(report, png_path)
+    _common.write_json(json_path, report)
+    return 0
 
 
 def plot(report: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _common.pyplot()
     res = report["results"]
     keys = list(res)
     batches = [int(k.split("_")[1]) for k in keys]
@@ -380,11 +370,8 @@ def plot(report: dict, path: Path) -> None:
     shape = report["problem"]["J_u_shape"]
     fig.suptitle(f"ATACOM step, 7-DoF arm, J_u {shape[0]}x{shape[1]}, {report['settings']['torch_threads']} threads")
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save_png(fig, path, dpi=110)
 
 
 if __name__ == "__main__":
-    main()
+    _common.run(main)

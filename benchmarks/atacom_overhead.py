@@ -13,36 +13,27 @@ inductor options as ATACOM's), is timed too: no layer built on ``torch.compile``
 Ratios are of medians from the same run: ``eager_over_compiled``, and each controller against the
 environment step with and without its audit.
 
-    python benchmarks/atacom_overhead.py                 # 2000 steps per task, 1 thread
-    python benchmarks/atacom_overhead.py --tasks hri --steps 500
+    python -m benchmarks.atacom_overhead                 # 2000 steps per task, 1 thread
+    python -m benchmarks.atacom_overhead --tasks hri --steps 500
 
-Prints one JSON document and writes ``benchmarks/results/atacom_overhead.{json,png}``.
+Prints one JSON document and writes ``benchmarks/results/atacom_overhead.{json,png}`` (or ``--output``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
 from pathlib import Path
 
-import matplotlib
+import gymnasium as gym
+import numpy as np
+import torch
+from tqdm import tqdm
 
-matplotlib.use("Agg")
-import gymnasium as gym  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
-from redsdf._atomic import atomic_path, save_png  # noqa: E402
-from redsdf.constraints import ATACOMWrapper  # noqa: E402
-from redsdf.envs import TASKS, atacom_settings  # noqa: E402
-from redsdf.errors import RedsdfError  # noqa: E402
-from safety_random import audit_ms  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
+from benchmarks import _common
+from benchmarks.safety_random import audit_ms
+from redsdf._atomic import save_png
+from redsdf.constraints import ATACOMWrapper
+from redsdf.envs import TASKS, atacom_settings
 
 
 def _tensor(value) -> torch.Tensor | None:
@@ -111,11 +102,12 @@ def plot(results: dict, path: Path) -> None:
     x = np.arange(len(tasks))
     parts = (("env_step_without_audit", "env step (simulation)"), ("audit", "exact audit"),
              ("atacom_eager", "ATACOM, eager"), ("atacom_compiled", "ATACOM, torch.compile"))
+    plt = _common.pyplot()
     fig, ax = plt.subplots(figsize=(8, 4))
     for i, (key, label) in enumerate(parts):
         ax.bar(x - 0.3 + 0.2 * i, [results[t]["median_ms"][key] for t in tasks], 0.2, label=label)
     ax.set_xticks(x, tasks)
-    ax.set_ylabel("median ms per step (1 thread)")
+    ax.set_ylabel(f"median ms per step ({torch.get_num_threads()} torch threads)")
     ax.set_title("ATACOM's cost per step against the environment step")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -123,34 +115,22 @@ def plot(results: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _common.parser(__doc__, "atacom_overhead", threads=1)
     parser.add_argument("--tasks", default=",".join(TASKS), help=f"comma-separated, of {', '.join(TASKS)}")
     parser.add_argument("--steps", type=int, default=2000, help="steps per task (default 2000)")
     parser.add_argument("--hold", type=int, default=10, help="steps each random action is held (default 10)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
-    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
-    unknown = sorted(set(tasks) - set(TASKS))
-    if unknown:
-        print(f"atacom_overhead: error: unknown task(s) {unknown}: choose from {', '.join(TASKS)}", file=sys.stderr)
-        return 2
-    try:
-        results = {task: run_task(task, args.steps, args.hold, args.seed) for task in tasks}
-    except RedsdfError as err:
-        print(f"atacom_overhead: error: {err}", file=sys.stderr)
-        return 2
-    doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "threads": args.threads,
-                        "fields": "builtin (pretrained)", "torch": torch.__version__},
+    json_path, png_path = _common.output_paths(args.output)
+    tasks = _common.names(args.tasks, TASKS, "--tasks")
+    _common.pin_threads(args.threads)
+    results = {task: run_task(task, args.steps, args.hold, args.seed) for task in tasks}
+    doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "fields": "builtin (pretrained)"},
            "compiled_call_floor_ms": compiled_call_floor_ms(), "tasks": results}
-    RESULTS.mkdir(exist_ok=True)
-    with atomic_path(RESULTS / "atacom_overhead.json") as tmp:
-        tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    plot(results, RESULTS / "atacom_overhead.png")
-    print(json.dumps(doc, indent=2))
+    plot(results, png_path)
+    _common.write_json(json_path, doc)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _common.run(main)

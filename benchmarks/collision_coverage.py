@@ -9,33 +9,28 @@ per link, a seed other than the one the geometry was built from) is checked agai
 * the covering spheres (:meth:`Robot.collision_spheres` for each ``--protrusion``): the largest
   distance by which a surface sample lies outside every sphere, and the spheres' count.
 
-Prints one JSON document and writes ``benchmarks/results/collision_coverage.{json,png}``.
+Prints one JSON document and writes ``benchmarks/results/collision_coverage.{json,png}`` (or ``--output``).
 
-    python benchmarks/collision_coverage.py
-    python benchmarks/collision_coverage.py --protrusion 0.01,0.02,0.03 --samples 100000
+    python -m benchmarks.collision_coverage
+    python -m benchmarks.collision_coverage --protrusion 0.01,0.02,0.03 --samples 100000
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import torch
+import trimesh
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-import trimesh  # noqa: E402
+from benchmarks import _common
+from redsdf._atomic import save_png
+from redsdf.envs.points import RobotPoints
+from redsdf.errors import RedsdfError
+from redsdf.kinematics import load_robot
+from redsdf.kinematics.spheres import uncovered_distance
 
-from redsdf._atomic import atomic_path, save_png  # noqa: E402
-from redsdf.envs.points import RobotPoints  # noqa: E402
-from redsdf.kinematics import load_robot  # noqa: E402
-from redsdf.kinematics.spheres import uncovered_distance  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
 FIXED_LINKS = ("panda_link0",)
 
 
@@ -73,8 +68,10 @@ def coverage(protrusions: list[float], samples: int, seed: int) -> dict:
 def plot(report: dict, path: Path) -> None:
     links = report["links"]
     x = np.arange(len(links))
+    plt = _common.pyplot()
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.bar(x - 0.3, [report["surface_points"][n]["max_gap_mm"] for n in links], 0.2, label="16 surface points: largest gap")
+    ax.bar(x - 0.3, [report["surface_points"][n]["max_gap_mm"] for n in links], 0.2,
+           label="16 surface points: largest gap")
     for i, (protrusion, entry) in enumerate(report["spheres"].items()):
         ax.bar(x - 0.1 + 0.2 * i, [entry["links"][n]["max_uncovered_mm"] for n in links], 0.2,
                label=f"spheres, protrusion {float(protrusion) * 100:g} cm: largest uncovered")
@@ -86,21 +83,33 @@ def plot(report: dict, path: Path) -> None:
     save_png(fig, path, dpi=120)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def _protrusions(text: str) -> list[float]:
+    """``--protrusion``'s comma-separated positive lengths (m)."""
+    try:
+        values = [float(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        values = []
+    if not values or min(values) <= 0:
+        raise RedsdfError(f"--protrusion takes positive lengths in metres, comma-separated (e.g. 0.02,0.03), "
+                          f"not {text!r}")
+    return values
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _common.parser(__doc__, "collision_coverage", threads=1)
     parser.add_argument("--protrusion", default="0.015,0.02,0.03", help="comma-separated sphere protrusions (m)")
     parser.add_argument("--samples", type=int, default=50_000, help="dense surface samples per link")
     parser.add_argument("--seed", type=int, default=7)
-    args = parser.parse_args()
-    torch.set_num_threads(1)
-    report = coverage([float(p) for p in args.protrusion.split(",")], args.samples, args.seed)
-    report["settings"] = {"samples": args.samples, "seed": args.seed, "threads": 1, "torch": torch.__version__}
-    RESULTS.mkdir(exist_ok=True)
-    with atomic_path(RESULTS / "collision_coverage.json") as tmp:
-        tmp.write_text(json.dumps(report, indent=2) + "\n")
-    plot(report, RESULTS / "collision_coverage.png")
-    print(json.dumps(report, indent=2))
+    args = parser.parse_args(argv)
+    json_path, png_path = _common.output_paths(args.output)
+    protrusions = _protrusions(args.protrusion)
+    _common.pin_threads(args.threads)
+    report = coverage(protrusions, args.samples, args.seed)
+    report["settings"] = {"samples": args.samples, "seed": args.seed}
+    plot(report, png_path)
+    _common.write_json(json_path, report)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    _common.run(main)

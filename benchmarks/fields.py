@@ -9,16 +9,14 @@ reference's has a fourth input for the configuration, a negligible cost differen
 same data for its own budget and measured the same way. Query throughput (value, and value +
 gradient) is timed for both at batch 1, 1024 and 100k.
 
-    python benchmarks/fields.py [--minutes 10] [--reference-minutes 5] [--objects table,shelf]
+    python -m benchmarks.fields [--minutes 10] [--reference-minutes 5] [--objects table,shelf]
 
-Prints one JSON document; writes benchmarks/results/fields.json and fields.png.
+2 torch threads by default. Prints one JSON document; writes benchmarks/results/fields.json and
+fields.png (or ``--output``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -26,15 +24,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from benchmarks import _common
+from redsdf._atomic import save_png
 from redsdf.data.dataset import write_dataset
 from redsdf.data.generate import generate_mesh_dataset
-from redsdf.data.meshes import load_mesh
+from redsdf.data.meshes import BUILTINS, load_mesh
 from redsdf.data.sampling import SamplingConfig
 from redsdf.evaluation.shells import evaluate_field
 from redsdf.fields.io import load_field
 from redsdf.training.losses import LossWeights
 
-RESULTS = Path(__file__).parent / "results"
 BATCHES = (1, 1024, 100_000)
 
 
@@ -96,17 +95,16 @@ def bench_object(name: str, minutes: float, reference_minutes: float, workdir: P
     return result
 
 
-def plot(results: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def plot(results: dict, path: Path, threads: int) -> None:
+    plt = _common.pyplot()
     shells = ["near", "mid", "far", "beyond"]
     objects = list(results["objects"])
     fig, axes = plt.subplots(1, len(objects) + 1, figsize=(5 * (len(objects) + 1), 4), constrained_layout=True)
     for ax, name in zip(axes, objects):
         r = results["objects"][name]
         xs = np.arange(len(shells))
-        for k, (model, label) in enumerate((("ours", "ours (default)"), ("reference_size", "reference size, point far field"))):
+        models = (("ours", "ours (default)"), ("reference_size", "reference size, point far field"))
+        for k, (model, label) in enumerate(models):
             ax.bar(xs + 0.4 * k - 0.2, [r[model]["shells"][s]["mae_mm"] for s in shells], 0.4, label=label)
         ax.set_yscale("log")
         ax.set_xticks(xs, shells)
@@ -116,38 +114,36 @@ def plot(results: dict, path: Path) -> None:
     ax = axes[-1]
     for model, label in (("ours", "ours"), ("reference_size", "reference size")):
         r = results["objects"][objects[0]][model]["throughput"]
-        ax.plot(BATCHES, [r[str(b)]["value_and_gradient"]["points_per_s"] for b in BATCHES], "o-", label=f"{label}, value+grad")
+        ax.plot(BATCHES, [r[str(b)]["value_and_gradient"]["points_per_s"] for b in BATCHES], "o-",
+                label=f"{label}, value+grad")
         ax.plot(BATCHES, [r[str(b)]["value"]["points_per_s"] for b in BATCHES], "s--", label=f"{label}, value")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("batch size")
     ax.set_ylabel("points / s")
-    ax.set_title(f"query throughput, {results['threads']} CPU threads")
+    ax.set_title(f"query throughput, {threads} CPU threads")
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_png(fig, path)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def main(argv: list[str] | None = None) -> int:
+    parser = _common.parser(__doc__, "fields", threads=2)
     parser.add_argument("--minutes", type=float, default=10.0, help="training budget of our field per object")
-    parser.add_argument("--reference-minutes", type=float, default=5.0, help="training budget of the reference-size net")
-    parser.add_argument("--objects", default="table,shelf")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", default=str(RESULTS))
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    results = {"threads": args.threads, "torch": torch.__version__, "machine": platform.processor() or platform.machine(),
-               "minutes": args.minutes, "reference_minutes": args.reference_minutes, "objects": {}}
+    parser.add_argument("--reference-minutes", type=float, default=5.0,
+                        help="training budget of the reference-size net")
+    parser.add_argument("--objects", default="table,shelf", help=f"comma-separated, of {', '.join(BUILTINS)}")
+    args = parser.parse_args(argv)
+    json_path, png_path = _common.output_paths(args.output)
+    objects = _common.names(args.objects, list(BUILTINS), "--objects")
+    _common.pin_threads(args.threads)
+    results = {"minutes": args.minutes, "reference_minutes": args.reference_minutes, "objects": {}}
     with tempfile.TemporaryDirectory() as tmp:
-        for name in args.objects.split(","):
+        for name in objects:
             results["objects"][name] = bench_object(name, args.minutes, args.reference_minutes, Path(tmp))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "fields.json").write_text(json.dumps(results, indent=2))
-    plot(results, out / "fields.png")
-    print(json.dumps(results))
+    plot(results, png_path, args.threads)
+    _common.write_json(json_path, results)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    _common.run(main)

@@ -25,10 +25,11 @@ meets such a state about once in 2·10⁵ steps (40 minutes); this benchmark mak
    single straight move; one with many shows what a controller that knew the hand's coming
    motion could have done.
 
-    python benchmarks/hri_pinch.py                        # about 10 minutes, 1 thread
-    python benchmarks/hri_pinch.py --samples 20000 --starts 20 --escapes 200
+    python -m benchmarks.hri_pinch                        # about 10 minutes, 1 thread
+    python -m benchmarks.hri_pinch --samples 20000 --starts 20 --escapes 200
 
-Prints one JSON document and writes ``benchmarks/results/hri_pinch.{json,png}``.
+Prints one JSON document (without the per-start distances) and writes
+``benchmarks/results/hri_pinch.{json,png}`` (or ``--output``).
 """
 
 from __future__ import annotations
@@ -39,22 +40,17 @@ import sys
 import time
 from pathlib import Path
 
-import matplotlib
+import gymnasium as gym
+import numpy as np
+import torch
+from tqdm import tqdm
 
-matplotlib.use("Agg")
-import gymnasium as gym  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
-from redsdf._atomic import atomic_path, save_png  # noqa: E402
-from redsdf.constraints import ATACOMWrapper, ConstraintSet  # noqa: E402
-from redsdf.envs import TASKS, atacom_settings  # noqa: E402
-from redsdf.envs.hri import HRIEnv  # noqa: E402
-from redsdf.errors import RedsdfError  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results" / "hri_pinch.json"
+from benchmarks import _common
+from redsdf._atomic import save_png
+from redsdf.constraints import ATACOMWrapper, ConstraintSet
+from redsdf.envs import TASKS, atacom_settings
+from redsdf.envs.hri import HRIEnv
+from redsdf.errors import RedsdfError
 
 #: variant name -> (HRIEnv keyword arguments, atacom_settings overrides)
 VARIANTS = {
@@ -190,6 +186,7 @@ def escapes(base: HRIEnv, q0: np.ndarray, t0: int, steps: int, count: int, rng: 
 
 def plot(results: dict, title: str, path: Path) -> None:
     """Closest exact distance per start, sorted, for each labelled result (label -> counts)."""
+    plt = _common.pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for name, out in results.items():
         ax.plot(1e3 * np.sort(out["closest_m"]), label=f"{name}: {out['contacts']} contacts")
@@ -203,14 +200,13 @@ def plot(results: dict, title: str, path: Path) -> None:
 
 
 def add_start_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options that pick the episode and search its pinch starts (also ``hri_shield.py``'s)."""
+    """The options that pick the episode and search its pinch starts (also :mod:`benchmarks.hri_shield`'s)."""
     parser.add_argument("--seed", type=int, default=0, help="the training run's seed (default 0)")
     parser.add_argument("--episode", type=int, default=367, help="the episode of that run (default 367)")
     parser.add_argument("--t0", type=int, default=120, help="first frame: the hand at its top (default 120)")
     parser.add_argument("--t1", type=int, default=165, help="frame by which the hand is down (default 165)")
     parser.add_argument("--samples", type=int, default=60_000, help="random configurations searched")
     parser.add_argument("--starts", type=int, default=60, help="most pinch starts kept")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
 
 
 def pinch_starts(args: argparse.Namespace) -> tuple[HRIEnv, np.ndarray]:
@@ -225,42 +221,40 @@ def pinch_starts(args: argparse.Namespace) -> tuple[HRIEnv, np.ndarray]:
     return base, starts
 
 
+def printed(doc: dict) -> str:
+    """``doc`` as printed: every variant without its per-start closest distances (those stay in the file)."""
+    variants = {name: {k: v for k, v in r.items() if k != "closest_m"} for name, r in doc["variants"].items()}
+    return json.dumps({**doc, "variants": variants}, indent=2)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _common.parser(__doc__, "hri_pinch", threads=1)
     add_start_arguments(parser)
-    parser.add_argument("--escapes", type=int, default=300, help="constant velocities tried per touched start (0: none)")
-    parser.add_argument("--output", default=str(RESULTS))
+    parser.add_argument("--escapes", type=int, default=300,
+                        help="constant velocities tried per touched start (0: none)")
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    json_path, png_path = _common.output_paths(args.output)
+    _common.pin_threads(args.threads)
     started = time.perf_counter()
-    try:
-        base, starts = pinch_starts(args)
-        steps = args.t1 - args.t0 + 10
-        results = {}
-        for name, (env_kwargs, overrides) in VARIANTS.items():
-            print(f"hri_pinch: {name}", file=sys.stderr)
-            results[name] = run_variant(args.seed, args.episode, starts, args.t0, steps, env_kwargs, overrides)
-        touched = sorted({e["start"] for e in results["defaults"]["contact_events"]})
-        ways_out = {} if args.escapes == 0 else {
-            str(i): escapes(base, starts[i], args.t0, steps, args.escapes, np.random.default_rng(i))
-            for i in tqdm(touched, desc="escapes from the touched starts", unit="start")}
-    except RedsdfError as err:
-        print(f"hri_pinch: error: {err}", file=sys.stderr)
-        return 2
-    doc = {"task": "hri", "threads": args.threads, "seed": args.seed, "episode": args.episode,
+    base, starts = pinch_starts(args)
+    steps = args.t1 - args.t0 + 10
+    results = {}
+    for name, (env_kwargs, overrides) in VARIANTS.items():
+        print(f"hri_pinch: {name}", file=sys.stderr)
+        results[name] = run_variant(args.seed, args.episode, starts, args.t0, steps, env_kwargs, overrides)
+    touched = sorted({e["start"] for e in results["defaults"]["contact_events"]})
+    ways_out = {} if args.escapes == 0 else {
+        str(i): escapes(base, starts[i], args.t0, steps, args.escapes, np.random.default_rng(i))
+        for i in tqdm(touched, desc="escapes from the touched starts", unit="start")}
+    doc = {"task": "hri", "seed": args.seed, "episode": args.episode,
            "frames": [args.t0, args.t1], "samples": args.samples, "starts": len(starts), "steps_per_start": steps,
            "agent_action": "0 (the safety terms alone)", "variants": results,
            "escapes_from_defaults_contacts": ways_out, "escapes_tried": args.escapes,
            "wall_s": time.perf_counter() - started}
-    output = Path(args.output)
-    with atomic_path(output) as tmp:
-        tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    plot(results, "arm held still under ATACOM as the hand comes down", output.with_suffix(".png"))
-    print(json.dumps({k: v for k, v in doc.items() if k != "variants"}
-                     | {"variants": {n: {k: v for k, v in r.items() if k != "closest_m"} for n, r in results.items()}},
-                     indent=2))
+    plot(results, "arm held still under ATACOM as the hand comes down", png_path)
+    print(printed(_common.write_json(json_path, doc, echo=False)))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _common.run(main)

@@ -1,10 +1,10 @@
 """A backup shield over ATACOM on HRI's pinch starts: does anticipating the hand get the arm out?
 
 ATACOM reacts to the constraints one step at a time, and in HRI's pinch (an arm link at the
-table's margin under a descending hand; ``benchmarks/hri_pinch.py``) no control that meets both
+table's margin under a descending hand; :mod:`benchmarks.hri_pinch`) no control that meets both
 rows' barrier conditions is left once the room is short. This benchmark runs the library's
 :class:`~redsdf.constraints.shield.BackupShield` (``atacom_settings("hri", shield=True)``'s,
-with this script's options) from the same starts as ``hri_pinch.py``, so its contacts compare
+with this benchmark's options) from the same starts as ``hri_pinch``, so its contacts compare
 with that benchmark's rows:
 
 1. Each step ATACOM proposes its control (the agent's action 0, the safety terms alone).
@@ -22,37 +22,34 @@ with that benchmark's rows:
    with ``--choice nearest`` the one nearest the proposal among those that stay outside every
    margin (the safest if none does).
 
-Counted as in ``hri_pinch.py`` (exact contacts and their pairs, steps below the margin, the
+Counted as in ``hri_pinch`` (exact contacts and their pairs, steps below the margin, the
 closest exact distance per start), plus the steps where the backup replaced ATACOM's control
 and the time a step's control (ATACOM's step, the check and any plan) took.
 
-    python benchmarks/hri_shield.py --pinch benchmarks/results/hri_pinch.json   # about 5 minutes, 1 thread
-    python benchmarks/hri_shield.py --seed 7 --episode 130 --t0 115 --t1 155 \\
+    python -m benchmarks.hri_shield --pinch benchmarks/results/hri_pinch.json   # about 5 minutes, 1 thread
+    python -m benchmarks.hri_shield --seed 7 --episode 130 --t0 115 --t1 155 \\
         --pinch benchmarks/results/hri_pinch_seed7.json --output benchmarks/results/hri_shield_seed7.json
 
-Prints one JSON document and writes ``benchmarks/results/hri_shield.{json,png}``.
+Prints one JSON document (without the per-start distances) and writes
+``benchmarks/results/hri_shield.{json,png}`` (or ``--output``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
-from hri_pinch import add_start_arguments, episode, pinch_starts, place, plot, tally
-from redsdf._atomic import atomic_path
+from benchmarks import _common
+from benchmarks.hri_pinch import add_start_arguments, episode, pinch_starts, place, plot, tally
 from redsdf.constraints import ATACOMWrapper
 from redsdf.constraints.shield import BackupShield
 from redsdf.envs import atacom_settings
 from redsdf.errors import RedsdfError
-
-RESULTS = Path(__file__).resolve().parent / "results" / "hri_shield.json"
 
 
 def run_shield(seed: int, index: int, starts: np.ndarray, t0: int, steps: int, shield: BackupShield) -> dict:
@@ -81,22 +78,24 @@ def run_shield(seed: int, index: int, starts: np.ndarray, t0: int, steps: int, s
 
 
 def pinch_defaults(path: Path, args: argparse.Namespace) -> dict:
-    """ATACOM's defaults variant from ``hri_pinch.py``'s JSON at ``path``, which must be for the
+    """ATACOM's defaults variant from the ``hri_pinch`` JSON at ``path``, which must be for the
     same episode, frames and start search as ``args``."""
     try:
         doc = json.loads(path.read_text())
         ran = (doc["seed"], doc["episode"], doc["frames"], doc["samples"])
         defaults = doc["variants"]["defaults"]
     except (OSError, ValueError, KeyError, TypeError) as err:
-        raise RedsdfError(f"--pinch {path}: not a readable hri_pinch.py JSON ({err}); run hri_pinch.py for that episode first") from err
+        raise RedsdfError(f"--pinch {path}: not a readable hri_pinch JSON ({err}); "
+                          "run python -m benchmarks.hri_pinch for that episode first") from err
     wanted = (args.seed, args.episode, [args.t0, args.t1], args.samples)
     if ran != wanted:
-        raise RedsdfError(f"--pinch {path} is for seed, episode, frames, samples {ran}, not {wanted}: pass the matching file")
+        raise RedsdfError(f"--pinch {path} is for seed, episode, frames, samples {ran}, not {wanted}: "
+                          "pass the matching file")
     return defaults
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _common.parser(__doc__, "hri_shield", threads=1)
     add_start_arguments(parser)
     parser.add_argument("--horizon", type=float, default=0.6, help="seconds predicted ahead (default 0.6)")
     parser.add_argument("--stride", type=int, default=2, help="frames between checked times (default 2)")
@@ -109,24 +108,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cutoff", type=float, default=0.2,
                         help="screening distance (m) of the fields over the horizon (default 0.2)")
     parser.add_argument("--pinch", default=None,
-                        help="hri_pinch.py's JSON for the same episode, to plot its defaults beside (optional)")
-    parser.add_argument("--output", default=str(RESULTS))
+                        help="hri_pinch's JSON for the same episode, to plot its defaults beside (optional)")
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    json_path, png_path = _common.output_paths(args.output)
+    _common.pin_threads(args.threads)
     started = time.perf_counter()
-    try:
-        trigger = {"human": (2,), "table-and-human": (1, 2)}[args.trigger]
-        backup = BackupShield(watch=(1, 2), trigger=trigger, horizon=args.horizon, stride=args.stride, candidates=args.candidates,
-                              cutoff=args.cutoff, choice=args.choice)
-        pinch = None if args.pinch is None else pinch_defaults(Path(args.pinch), args)
-        _, starts = pinch_starts(args)
-        steps = args.t1 - args.t0 + 10
-        shield = run_shield(args.seed, args.episode, starts, args.t0, steps, backup)
-    except RedsdfError as err:
-        print(f"hri_shield: error: {err}", file=sys.stderr)
-        return 2
+    trigger = {"human": (2,), "table-and-human": (1, 2)}[args.trigger]
+    backup = BackupShield(watch=(1, 2), trigger=trigger, horizon=args.horizon, stride=args.stride,
+                          candidates=args.candidates, cutoff=args.cutoff, choice=args.choice)
+    pinch = None if args.pinch is None else pinch_defaults(Path(args.pinch), args)
+    _, starts = pinch_starts(args)
+    steps = args.t1 - args.t0 + 10
+    shield = run_shield(args.seed, args.episode, starts, args.t0, steps, backup)
     plan_ms = np.asarray(shield.pop("plan_ms"))
-    doc = {"task": "hri", "threads": args.threads, "seed": args.seed, "episode": args.episode,
+    doc = {"task": "hri", "seed": args.seed, "episode": args.episode,
            "frames": [args.t0, args.t1], "samples": args.samples, "starts": len(starts), "steps_per_start": steps,
            "agent_action": "0 (the safety terms alone)", "horizon_s": args.horizon, "stride_frames": args.stride,
            "candidates": args.candidates, "cutoff_m": args.cutoff,
@@ -134,16 +129,12 @@ def main(argv: list[str] | None = None) -> int:
            "shield": shield, "plan_ms": {"median": float(np.median(plan_ms)), "p95": float(np.percentile(plan_ms, 95)),
                                          "max": float(plan_ms.max())},
            "wall_s": time.perf_counter() - started}
-    output = Path(args.output)
-    with atomic_path(output) as tmp:
-        tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    curves = {} if pinch is None else {"ATACOM alone (hri_pinch.py's defaults)": pinch}
-    plot(curves | {"ATACOM with the backup shield": shield}, "agent action 0 as the hand comes down",
-         output.with_suffix(".png"))
-    print(json.dumps({k: v for k, v in doc.items() if k != "shield"}
-                     | {"shield": {k: v for k, v in shield.items() if k != "closest_m"}}, indent=2))
+    curves = {} if pinch is None else {"ATACOM alone (hri_pinch's defaults)": pinch}
+    plot(curves | {"ATACOM with the backup shield": shield}, "agent action 0 as the hand comes down", png_path)
+    doc = _common.write_json(json_path, doc, echo=False)
+    print(json.dumps({**doc, "shield": {k: v for k, v in shield.items() if k != "closest_m"}}, indent=2))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _common.run(main)

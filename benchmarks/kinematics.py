@@ -1,35 +1,30 @@
 """Kinematics throughput: FK, collision points and their Jacobian on CPU.
 
-Runs with ``torch.set_num_threads(2)`` (the JSON says so), float32, times the median of several
-calls after a warm-up, prints one JSON document and writes ``benchmarks/results/kinematics.json``
-and ``kinematics.png``. Needs the ``robots`` extra (Panda and the human from example-robot-data).
+Float32 on 2 torch threads by default; times the median and the fastest of several calls after
+a warm-up. Prints one JSON document and writes ``benchmarks/results/kinematics.json`` and
+``kinematics.png`` (or ``--output``). Needs the ``robots`` extra (Panda and the human from
+example-robot-data).
 
-    python benchmarks/kinematics.py
+    python -m benchmarks.kinematics
 """
 
 from __future__ import annotations
 
-import json
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
 
-import matplotlib
+import torch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
-
-from redsdf._atomic import atomic_path, save_png  # noqa: E402
-from redsdf.kinematics import load_robot  # noqa: E402
+from benchmarks import _common
+from redsdf._atomic import save_png
+from redsdf.kinematics import load_robot
 
 THREADS = 2
 BATCHES = (1, 1_000, 100_000)
 N_POINTS = 64
 TARGET_MS = 5.0  # Panda arm, batch 1024: FK + 64 points + Jacobian
-RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def _time_ms(fn, repeats: int) -> tuple[float, float]:
@@ -51,8 +46,7 @@ def _row(robot_name: str, op: str, batch: int, times: tuple[float, float]) -> di
 
 
 def measure() -> dict:
-    """The report (as written to kinematics.json), without writing or printing anything."""
-    torch.set_num_threads(THREADS)
+    """The report (as written to kinematics.json), on torch's current thread count, without writing anything."""
     load_before = os.getloadavg()[0]
     rows = []
     with torch.inference_mode():
@@ -76,12 +70,8 @@ def measure() -> dict:
     target = rows[-1]
     report = {
         "benchmark": "kinematics",
-        "torch": torch.__version__,
-        "threads": THREADS,
         "dtype": "float32",
         "device": "cpu",
-        "cpu": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
         "load_average_1min": {"before": round(load_before, 2), "after": round(os.getloadavg()[0], 2)},
         "notes": "median and min wall time per call after one warm-up (min is the least disturbed by other "
                  "processes on the machine; see load_average_1min); points = 64 collision points per "
@@ -95,16 +85,18 @@ def measure() -> dict:
     return report
 
 
-def main() -> dict:
+def main(argv: list[str] | None = None) -> int:
+    args = _common.parser(__doc__, "kinematics", THREADS).parse_args(argv)
+    json_path, png_path = _common.output_paths(args.output)
+    _common.pin_threads(args.threads)
     report = measure()
-    _plot(report["results"], RESULTS / "kinematics.png")
-    with atomic_path(RESULTS / "kinematics.json") as tmp:
-        tmp.write_text(json.dumps(report, indent=2) + "\n")
-    print(json.dumps(report, indent=2))
-    return report
+    _plot(report["results"], png_path, args.threads)
+    _common.write_json(json_path, report)
+    return 0
 
 
-def _plot(rows: list[dict], path: Path) -> None:
+def _plot(rows: list[dict], path: Path, threads: int) -> None:
+    plt = _common.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for name in ("panda", "human", "panda_arm"):
         for op, style in (("fk", "-o"), ("points", "--s"), ("points+jacobian", ":^")):
@@ -112,7 +104,7 @@ def _plot(rows: list[dict], path: Path) -> None:
                          and r["batch"] in BATCHES)
             ax.plot([b for b, _ in sel], [c for _, c in sel], style, label=f"{name} {op}")
     ax.set(xscale="log", yscale="log", xlabel="batch (configurations)", ylabel="configurations / s (fastest call)",
-           title=f"redsdf.kinematics on CPU, {THREADS} threads, float32")
+           title=f"redsdf.kinematics on CPU, {threads} threads, float32")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=3)
     fig.tight_layout()
@@ -120,4 +112,4 @@ def _plot(rows: list[dict], path: Path) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    _common.run(main)

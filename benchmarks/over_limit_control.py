@@ -14,38 +14,35 @@ with some constraint row violated (learned fields, ``k > 0``: inside the declare
 rows that were safe before the step and violated after it, the mean of the largest row value
 where positive (m), and the exact audit's closest distance and margin violations.
 
-    python benchmarks/over_limit_control.py                  # HRI, 2 seeds x 20000 steps, 1 thread
-    python benchmarks/over_limit_control.py --collect-with pseudo-inverse --output benchmarks/results/over_limit_control_pinv.json
-    python benchmarks/over_limit_control.py --steps 2000 --seeds 1
+    python -m benchmarks.over_limit_control                  # HRI, 2 seeds x 20000 steps, 1 thread
+    python -m benchmarks.over_limit_control --collect-with pseudo-inverse \\
+        --output benchmarks/results/over_limit_control_collected_with_pinv.json
+    python -m benchmarks.over_limit_control --steps 2000 --seeds 1
 
-Prints one JSON document and writes ``benchmarks/results/over_limit_control.{json,png}``.
+Prints one JSON document (without the per-state row values) and writes
+``benchmarks/results/over_limit_control.{json,png}`` (or ``--output``).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-import matplotlib
+import gymnasium as gym
+import numpy as np
+import torch
+from tqdm import tqdm
 
-matplotlib.use("Agg")
-import gymnasium as gym  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+from benchmarks import _common
+from redsdf._atomic import save_png
+from redsdf.constraints import ATACOM, ATACOMWrapper, ConstraintSet
+from redsdf.constraints.atacom import OVER_LIMIT_CONTROLS
+from redsdf.envs import TASKS, atacom_settings
+from redsdf.envs.arm import EE_LINK, ArmReachEnv
+from redsdf.errors import RedsdfError
 
-from redsdf._atomic import atomic_path, save_png  # noqa: E402
-from redsdf.constraints import ATACOM, ATACOMWrapper, ConstraintSet  # noqa: E402
-from redsdf.constraints.atacom import OVER_LIMIT_CONTROLS  # noqa: E402
-from redsdf.envs import TASKS, atacom_settings  # noqa: E402
-from redsdf.envs.arm import EE_LINK, ArmReachEnv  # noqa: E402
-from redsdf.errors import RedsdfError  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
+ARM_TASKS = ("table", "shelf", "hri")
 POLICY_GAIN = 8.0  # 1/s: joint velocity per m of TCP error, before the action scale
 POLICY_NOISE = 0.3  # std of the Gaussian noise on the agent's action in [-1, 1]
 
@@ -64,7 +61,8 @@ def reaching_action(env: ArmReachEnv, action_scale: float, rng: np.random.Genera
     return np.clip(velocity / action_scale + POLICY_NOISE * rng.standard_normal(len(velocity)), -1.0, 1.0)
 
 
-def collect(task: str, steps: int, seed: int, compile: bool, over_limit: str) -> tuple[list[tuple[dict, np.ndarray]], dict]:
+def collect(task: str, steps: int, seed: int, compile: bool,
+            over_limit: str) -> tuple[list[tuple[dict, np.ndarray]], dict]:
     """Run the reaching policy under ATACOM with the ``over_limit`` control; keep (snapshot,
     action) of every over-limit step, and count the run's own contacts, margin violations and
     over-limit steps."""
@@ -140,6 +138,7 @@ def compare(task: str, kept: list[tuple[dict, np.ndarray]]) -> dict:
 
 def plot(k_max: dict[str, list[float]], path: Path) -> None:
     """Largest constraint row after the step from each kept state, sorted, per control."""
+    plt = _common.pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for name, values in k_max.items():
         ax.plot(1e3 * np.sort(values)[::-1], label=name)
@@ -153,39 +152,31 @@ def plot(k_max: dict[str, list[float]], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="hri", help="an arm task: table, shelf or hri (default)")
+    parser = _common.parser(__doc__, "over_limit_control", threads=1)
+    parser.add_argument("--task", default="hri", choices=ARM_TASKS, help="an arm task (default hri)")
     parser.add_argument("--steps", type=int, default=20_000, help="steps of the reaching policy per seed")
     parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--compile", action="store_true", help="torch.compile the collecting run's ATACOM")
     parser.add_argument("--collect-with", choices=OVER_LIMIT_CONTROLS, default="barrier",
                         help="the over-limit control of the collecting run (default barrier)")
-    parser.add_argument("--output", default=str(RESULTS / "over_limit_control.json"))
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
-    try:
-        if args.task not in TASKS:
-            raise RedsdfError(f"unknown task {args.task!r}: choose table, shelf or hri")
-        started = time.perf_counter()
-        kept, runs = [], []
-        for seed in range(args.seeds):
-            states, counts = collect(args.task, args.steps, seed, args.compile, args.collect_with)
-            kept += states
-            runs.append({"seed": seed, **counts})
-        result = compare(args.task, kept)
-    except RedsdfError as err:
-        print(f"over_limit_control: error: {err}", file=sys.stderr)
-        return 2
-    doc = {"task": args.task, "threads": args.threads, "collected_with": args.collect_with, "policy": {"gain_per_s": POLICY_GAIN, "noise_std": POLICY_NOISE},
+    json_path, png_path = _common.output_paths(args.output)
+    _common.pin_threads(args.threads)
+    started = time.perf_counter()
+    kept, runs = [], []
+    for seed in range(args.seeds):
+        states, counts = collect(args.task, args.steps, seed, args.compile, args.collect_with)
+        kept += states
+        runs.append({"seed": seed, **counts})
+    result = compare(args.task, kept)
+    doc = {"task": args.task, "collected_with": args.collect_with,
+           "policy": {"gain_per_s": POLICY_GAIN, "noise_std": POLICY_NOISE},
            "collecting_runs": runs, "kept_states": len(kept), **result, "wall_s": time.perf_counter() - started}
-    output = Path(args.output)
-    with atomic_path(output) as tmp:
-        tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    plot(result["k_max_after_step"], output.with_suffix(".png"))
+    plot(result["k_max_after_step"], png_path)
+    doc = _common.write_json(json_path, doc, echo=False)
     print(json.dumps({k: v for k, v in doc.items() if k != "k_max_after_step"}, indent=2))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _common.run(main)

@@ -5,9 +5,11 @@ redsdf/assets/fields/README.md (keep the two in step). Datasets, checkpoints and
 build/fields/; only the field files land in the package. 10 minutes of training per field on
 one thread (40 in all; `--only` runs of two fields side by side fit a 2-core machine).
 
-    python benchmarks/pretrained.py                 # all four
-    python benchmarks/pretrained.py --only table    # one
-    python benchmarks/pretrained.py --dry-run       # print the commands
+    python -m benchmarks.pretrained                 # all four
+    python -m benchmarks.pretrained --only table    # one
+    python -m benchmarks.pretrained --dry-run       # print the commands
+
+It writes no result JSON: each field file records its own training metadata.
 """
 
 from __future__ import annotations
@@ -22,21 +24,23 @@ ROOT = Path(__file__).resolve().parent.parent
 BUILD = "build/fields"
 ASSETS = "redsdf/assets/fields"
 
+TRAIN = "--max-minutes 10 --seed 0 --threads 1"
 #: object -> (generate arguments, train arguments); run from the repository root
 COMMANDS = {
     "table": (f"builtin:table -o {BUILD}/table.h5 --seed 0",
-              f"{BUILD}/table.h5 -o {ASSETS}/table.pt --max-minutes 10 --seed 0 --threads 1 --run-dir {BUILD}/table_run"),
+              f"{BUILD}/table.h5 -o {ASSETS}/table.pt {TRAIN} --run-dir {BUILD}/table_run"),
     "shelf": (f"builtin:shelf -o {BUILD}/shelf.h5 --seed 0",
-              f"{BUILD}/shelf.h5 -o {ASSETS}/shelf.pt --max-minutes 10 --seed 0 --threads 1 --run-dir {BUILD}/shelf_run"),
+              f"{BUILD}/shelf.h5 -o {ASSETS}/shelf.pt {TRAIN} --run-dir {BUILD}/shelf_run"),
     "panda": (f"--robot panda_arm --configs 10000 -o {BUILD}/panda.h5 --seed 0",
-              f"{BUILD}/panda.h5 -o {ASSETS}/panda.pt --max-minutes 10 --seed 0 --threads 1 --run-dir {BUILD}/panda_run"),
+              f"{BUILD}/panda.h5 -o {ASSETS}/panda.pt {TRAIN} --run-dir {BUILD}/panda_run"),
     "human": (f"--robot human --motion reach --configs 2000 -o {BUILD}/human.h5 --seed 0",
-              f"{BUILD}/human.h5 -o {ASSETS}/human.pt --max-minutes 10 --seed 0 --threads 1 --run-dir {BUILD}/human_run"),
+              f"{BUILD}/human.h5 -o {ASSETS}/human.pt {TRAIN} --run-dir {BUILD}/human_run"),
 }
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.pretrained", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--only", action="append", choices=list(COMMANDS), help="make only this field (repeatable)")
     parser.add_argument("--dry-run", action="store_true", help="print the commands without running them")
     args = parser.parse_args(argv)

@@ -9,33 +9,27 @@ step on which ATACOM's safety terms alone exceeded the velocity bounds (``--hold
 and times the parts of a step on a sample of steps: the ATACOM control,
 the environment step (which includes the audit), and the audit alone.
 
-    python benchmarks/safety_random.py                       # 10^5 steps per task, pretrained fields
-    python benchmarks/safety_random.py --steps 2000 --fields analytic
-    python benchmarks/safety_random.py --tasks table --field table=table.pt
+    python -m benchmarks.safety_random                       # 10^5 steps per task, pretrained fields
+    python -m benchmarks.safety_random --steps 2000 --fields analytic
+    python -m benchmarks.safety_random --tasks table --field table=table.pt
 
-Prints one JSON document and writes it to benchmarks/results/safety_random.json.
+Prints one JSON document and writes it to benchmarks/results/safety_random.json (or ``--output``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
 from tqdm import tqdm
 
+from benchmarks import _common
 from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import TASKS, atacom_settings
 from redsdf.errors import RedsdfError
 from redsdf.rl.tasks import FIELD_ARGS, FIELD_MODES
 from redsdf.rl.tasks import field_kwargs as task_field_kwargs
-
-RESULTS = Path(__file__).resolve().parent / "results" / "safety_random.json"
 
 
 def field_kwargs(task: str, mode: str, overrides: dict[str, str]) -> dict:
@@ -99,8 +93,9 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict, compile:
             counts["episodes"] += 1
     wall = time.perf_counter() - started
     control_ms, env_ms = 1e3 * np.median(control_s), 1e3 * np.median(env_s)
-    return {"steps": steps, **counts, "contacts_by_obstacle": by_obstacle, "min_exact_distance_m": float(closest), "declared_margin_m": base.audit.margin
-            if hasattr(base, "audit") else base.margin, "wall_s": wall, "ms_per_step": 1e3 * wall / steps,
+    margin = base.audit.margin if hasattr(base, "audit") else base.margin
+    return {"steps": steps, **counts, "contacts_by_obstacle": by_obstacle, "min_exact_distance_m": float(closest),
+            "declared_margin_m": margin, "wall_s": wall, "ms_per_step": 1e3 * wall / steps,
             "first_atacom_control_s": control_s[0],
             "median_ms": {"atacom_control": control_ms, "env_step_with_audit": env_ms,
                           "audit": float(np.median(audit_samples)),
@@ -109,10 +104,9 @@ def run_task(task: str, steps: int, hold: int, seed: int, kwargs: dict, compile:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _common.parser(__doc__, "safety_random", threads=1)
     parser.add_argument("--steps", type=int, default=100_000, help="steps per task (default 100000)")
     parser.add_argument("--tasks", default=",".join(TASKS), help=f"comma-separated, of {', '.join(TASKS)}")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--hold", type=int, default=10, help="steps each random action is held (default 10)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--fields", choices=FIELD_MODES, default="builtin",
@@ -121,33 +115,24 @@ def main(argv: list[str] | None = None) -> int:
                         help="field file for table, shelf or human (repeatable), overriding --fields")
     parser.add_argument("--compile", action="store_true",
                         help="torch.compile each ATACOM step (its first step, which compiles, is timed apart)")
-    parser.add_argument("--output", default=str(RESULTS))
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
-    try:
-        tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
-        unknown = sorted(set(tasks) - set(TASKS))
-        if unknown:
-            raise RedsdfError(f"unknown task(s) {unknown}: choose from {', '.join(TASKS)}")
-        overrides = dict(item.split("=", 1) for item in args.field if "=" in item)
-        if len(overrides) != len(args.field):
-            raise RedsdfError("--field takes OBJECT=PATH, e.g. --field table=table.pt")
-        results = {task: run_task(task, args.steps, args.hold, args.seed, field_kwargs(task, args.fields, overrides),
-                                  args.compile)
-                   for task in tasks}
-    except RedsdfError as err:
-        print(f"safety_random: error: {err}", file=sys.stderr)
-        return 2
-    doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "threads": args.threads,
-                        "fields": args.fields, "field_files": overrides,
-                        "atacom": {t: {k: repr(v) for k, v in atacom_settings(t, args.compile).items()} for t in tasks},
-                        "torch": torch.__version__}, "tasks": results}
-    text = json.dumps(doc, indent=2)
-    print(text)
-    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.output).write_text(text + "\n")
+    json_path, _ = _common.output_paths(args.output)
+    tasks = _common.names(args.tasks, TASKS, "--tasks")
+    overrides = dict(item.split("=", 1) for item in args.field if "=" in item)
+    if len(overrides) != len(args.field):
+        raise RedsdfError("--field takes OBJECT=PATH, e.g. --field table=table.pt")
+    _common.pin_threads(args.threads)
+    results = {task: run_task(task, args.steps, args.hold, args.seed, field_kwargs(task, args.fields, overrides),
+                              args.compile)
+               for task in tasks}
+    doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "fields": args.fields,
+                        "field_files": overrides,
+                        "atacom": {t: {k: repr(v) for k, v in atacom_settings(t, args.compile).items()}
+                                   for t in tasks}},
+           "tasks": results}
+    _common.write_json(json_path, doc)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _common.run(main)

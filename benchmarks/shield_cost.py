@@ -8,30 +8,23 @@ shield's median and 95th percentile on check-only and on backup steps, its mean 
 share of backup steps, and ATACOM's own part (the control less the shield) for scale. The
 compiled controller's first call (which compiles) is left out.
 
-    python benchmarks/shield_cost.py                 # 2000 steps, 1 thread, about 2 minutes
+    python -m benchmarks.shield_cost                 # 2000 steps, 1 thread, about 2 minutes
 
-Prints one JSON document and writes ``benchmarks/results/shield_cost.json``.
+Prints one JSON document and writes ``benchmarks/results/shield_cost.json`` (or ``--output``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
 from tqdm import tqdm
 
-from redsdf._atomic import atomic_path
+from benchmarks import _common
 from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import atacom_settings
 from redsdf.errors import RedsdfError
-
-RESULTS = Path(__file__).resolve().parent / "results" / "shield_cost.json"
 
 
 class TimedShield:
@@ -86,30 +79,21 @@ def run(steps: int, hold: int, seed: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _common.parser(__doc__, "shield_cost", threads=1)
     parser.add_argument("--steps", type=int, default=2000, help="steps (default 2000)")
     parser.add_argument("--hold", type=int, default=10, help="steps each random action is held (default 10)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--output", default=str(RESULTS))
     args = parser.parse_args(argv)
+    json_path, _ = _common.output_paths(args.output)
     if args.steps < 1 or args.hold < 1:
-        print(f"shield_cost: error: --steps and --hold must be at least 1, got {args.steps} and {args.hold}",
-              file=sys.stderr)
-        return 2
-    torch.set_num_threads(args.threads)
+        raise RedsdfError(f"--steps and --hold must be at least 1, got {args.steps} and {args.hold}")
+    _common.pin_threads(args.threads)
     started = time.perf_counter()
-    try:
-        doc = {"task": "hri", "threads": args.threads, **run(args.steps, args.hold, args.seed)}
-    except RedsdfError as err:
-        print(f"shield_cost: error: {err}", file=sys.stderr)
-        return 2
+    doc = {"task": "hri", **run(args.steps, args.hold, args.seed)}
     doc["wall_s"] = time.perf_counter() - started
-    with atomic_path(Path(args.output)) as tmp:
-        tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    print(json.dumps(doc, indent=2))
+    _common.write_json(json_path, doc)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _common.run(main)
