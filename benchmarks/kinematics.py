@@ -5,7 +5,8 @@ a warm-up. Prints one JSON document and writes ``benchmarks/results/kinematics.j
 ``kinematics.png`` (or ``--output``). Needs the ``robots`` extra (Panda and the human from
 example-robot-data).
 
-    python -m benchmarks.kinematics
+    python -m benchmarks.kinematics            # about 1 minute on 2 idle cores
+    python -m benchmarks.kinematics --quick    # without the 100k batch
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from redsdf.kinematics import load_robot
 
 THREADS = 2
 BATCHES = (1, 1_000, 100_000)
+QUICK_BATCHES = (1, 1_000)  # --quick: leaves out the 100k batch, which takes most of the time
 N_POINTS = 64
 TARGET_MS = 5.0  # Panda arm, batch 1024: FK + 64 points + Jacobian
 
@@ -45,15 +47,16 @@ def _row(robot_name: str, op: str, batch: int, times: tuple[float, float]) -> di
             "configs_per_s": round(batch / median * 1e3, 1), "configs_per_s_best": round(batch / fastest * 1e3, 1)}
 
 
-def measure() -> dict:
-    """The report (as written to kinematics.json), on torch's current thread count, without writing anything."""
+def measure(batches: tuple[int, ...] = BATCHES) -> dict:
+    """The report (as written to kinematics.json) for configuration batches ``batches``, on torch's
+    current thread count, without writing anything."""
     load_before = os.getloadavg()[0]
     rows = []
     with torch.inference_mode():
         for name in ("panda", "human", "panda_arm"):
             robot = load_robot(name)
             generator = torch.Generator().manual_seed(0)
-            for batch in BATCHES:
+            for batch in batches:
                 q = robot.sample_configurations(batch, generator)
                 repeats = 5 if batch >= 100_000 else 50
                 ops = {
@@ -72,6 +75,7 @@ def measure() -> dict:
         "benchmark": "kinematics",
         "dtype": "float32",
         "device": "cpu",
+        "batches": list(batches),
         "load_average_1min": {"before": round(load_before, 2), "after": round(os.getloadavg()[0], 2)},
         "notes": "median and min wall time per call after one warm-up (min is the least disturbed by other "
                  "processes on the machine; see load_average_1min); points = 64 collision points per "
@@ -86,22 +90,24 @@ def measure() -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _common.parser(__doc__, "kinematics", THREADS).parse_args(argv)
+    parser = _common.parser(__doc__, "kinematics", THREADS)
+    parser.add_argument("--quick", action="store_true", help=f"batches {QUICK_BATCHES} only (a smoke run)")
+    args = parser.parse_args(argv)
     json_path, png_path = _common.output_paths(args.output)
     _common.pin_threads(args.threads)
-    report = measure()
-    _plot(report["results"], png_path, args.threads)
+    report = measure(QUICK_BATCHES if args.quick else BATCHES)
+    _plot(report["results"], report["batches"], png_path, args.threads)
     _common.write_json(json_path, report)
     return 0
 
 
-def _plot(rows: list[dict], path: Path, threads: int) -> None:
+def _plot(rows: list[dict], batches: list[int], path: Path, threads: int) -> None:
     plt = _common.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for name in ("panda", "human", "panda_arm"):
         for op, style in (("fk", "-o"), ("points", "--s"), ("points+jacobian", ":^")):
             sel = sorted((r["batch"], r["configs_per_s_best"]) for r in rows if r["robot"] == name and r["op"] == op
-                         and r["batch"] in BATCHES)
+                         and r["batch"] in batches)
             ax.plot([b for b, _ in sel], [c for _, c in sel], style, label=f"{name} {op}")
     ax.set(xscale="log", yscale="log", xlabel="batch (configurations)", ylabel="configurations / s (fastest call)",
            title=f"redsdf.kinematics on CPU, {threads} threads, float32")
