@@ -24,16 +24,18 @@ demo: venv
 	$(BIN)/redsdf train demo_out/table.h5 -o demo_out/table_field.pt --max-minutes 10
 	$(BIN)/redsdf eval demo_out/table_field.pt --mesh builtin:table --plot demo_out/table_slice.png --slice-at 0.325
 
-## bench: the quick benchmarks, written to $(BENCH_OUT)/ (never to benchmarks/results); see benchmarks/README.md
+## bench: the quick benchmarks into $(BENCH_OUT)/, never benchmarks/results (about 11 min on 2 cores, THREADS=1)
 bench: venv
 	mkdir -p $(BENCH_OUT)
+	$(BIN)/python -m benchmarks.kinematics --quick --threads $(THREADS) --output $(BENCH_OUT)/kinematics.json
 	$(BIN)/python -m benchmarks.atacom --quick --threads $(THREADS) --output $(BENCH_OUT)/atacom.json
 	$(BIN)/python -m benchmarks.collision_coverage --threads $(THREADS) --output $(BENCH_OUT)/collision_coverage.json
 	$(BIN)/python -m benchmarks.safety_random --steps 2000 --threads $(THREADS) --output $(BENCH_OUT)/safety_random.json
 	$(BIN)/python -m benchmarks.atacom_overhead --steps 300 --threads $(THREADS) --output $(BENCH_OUT)/atacom_overhead.json
 	$(BIN)/python -m benchmarks.shield_cost --steps 300 --threads $(THREADS) --output $(BENCH_OUT)/shield_cost.json
 	$(BIN)/redsdf bench extrapolation --quick --threads $(THREADS) --output-dir $(BENCH_OUT)
-	$(BIN)/redsdf bench safe-rl --task navigation,table --algo sac,atacom-sac --seeds 1 --quick --threads $(THREADS) --output-dir $(BENCH_OUT)
+	$(BIN)/redsdf bench safe-rl --task navigation,table --algo sac,atacom-sac --seeds 1 --quick --fields analytic \
+		--threads $(THREADS) --output-dir $(BENCH_OUT)
 
 ## test: the default test suite (slow tests excluded)
 test: venv
