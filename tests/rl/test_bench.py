@@ -100,8 +100,8 @@ def test_cli_quick_json(tmp_path, capsys):
 
 
 def test_cli_runs_every_task_and_algorithm_given_with_task_arguments(tmp_path, capsys):
-    code = main(["bench", "safe-rl", "--task", "navigation", "--algo", "sac,atacom-sac", "--seeds", "1", "--steps", "120",
-                 "--quick", "--json", "--env-arg", "margin=0.06", "--output-dir", str(tmp_path)])
+    code = main(["bench", "safe-rl", "--task", "navigation", "--algo", "sac,atacom-sac", "--seeds", "1",
+                 "--steps", "120", "--quick", "--json", "--env-arg", "margin=0.06", "--output-dir", str(tmp_path)])
     out = capsys.readouterr()
     assert code == 0, out.err
     docs = [json.loads(line) for line in out.out.splitlines()]  # one JSON document per line
