@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from types import ModuleType
 from typing import Any, Callable, Sequence
 
 from redsdf._atomic import check_output_path
@@ -64,7 +65,7 @@ def output_paths(output: str) -> tuple[Path, Path]:
     return path, path.with_suffix(".png")
 
 
-def pyplot():
+def pyplot() -> ModuleType:
     """``matplotlib.pyplot`` on the non-interactive Agg backend (no display needed)."""
     import matplotlib
 

@@ -3,8 +3,8 @@
 For every moving Panda link, a dense area-weighted sample of its collision mesh (``--samples``
 per link, a seed other than the one the geometry was built from) is checked against
 
-* the surface points the arm tasks used before (16 per link of 512, :class:`RobotPoints` with
-  ``spheres=None``): the largest distance from a surface sample to the nearest point, which an
+* surface points (16 per link of 512, :class:`RobotPoints` with ``spheres=None``, the
+  alternative to spheres): the largest distance from a surface sample to the nearest point, which an
   obstacle's edge can reach into without any point seeing it;
 * the covering spheres (:meth:`Robot.collision_spheres` for each ``--protrusion``): the largest
   distance by which a surface sample lies outside every sphere, and the spheres' count.

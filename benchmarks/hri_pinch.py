@@ -1,7 +1,7 @@
 """HRI's pinch on purpose: an arm link at the table's margin under a human hand about to come down.
 
-Every contact of ATACOM-SAC training on HRI at 10⁵ steps so far was one pinch: a link of the
-arm near the table's margin while the human's hand came down on it at about 1.2 m/s. Training
+ATACOM-SAC's contacts in HRI training at 10⁵ steps come from one kind of pinch: a link of the
+arm near the table's margin while the human's hand comes down on it at about 1.2 m/s. Training
 meets such a state about once in 2·10⁵ steps (40 minutes); this benchmark makes it in seconds:
 
 1. The human motion and target of one HRI episode as a training run meets it: ``reset(seed=S)``
