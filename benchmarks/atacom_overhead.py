@@ -32,8 +32,8 @@ from tqdm import tqdm
 from benchmarks import _common
 from benchmarks.safety_random import audit_ms
 from redsdf._atomic import save_png
-from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import TASKS, atacom_settings
+from redsdf.wrappers import ATACOMWrapper
 
 
 def _tensor(value) -> torch.Tensor | None:

@@ -26,9 +26,8 @@ import trimesh
 
 from benchmarks import _common
 from redsdf._atomic import save_png
-from redsdf.envs.points import RobotPoints
 from redsdf.errors import RedsdfError
-from redsdf.kinematics import load_robot
+from redsdf.kinematics import RobotPoints, load_robot
 from redsdf.kinematics.spheres import uncovered_distance
 
 FIXED_LINKS = ("panda_link0",)

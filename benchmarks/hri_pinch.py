@@ -47,10 +47,10 @@ from tqdm import tqdm
 
 from benchmarks import _common
 from redsdf._atomic import save_png
-from redsdf.constraints import ATACOMWrapper, ConstraintSet
 from redsdf.envs import TASKS, atacom_settings
 from redsdf.envs.hri import HRIEnv
 from redsdf.errors import RedsdfError
+from redsdf.wrappers import ATACOMWrapper
 
 #: variant name -> (HRIEnv keyword arguments, atacom_settings overrides)
 VARIANTS = {
@@ -86,15 +86,14 @@ def place(base: HRIEnv, q: np.ndarray, frame: int) -> None:
 
 
 def row_blocks(base: HRIEnv) -> tuple[slice, slice]:
-    """The table's and the human's rows in :class:`ConstraintSet` order of ``base.constraints``."""
-    dims = np.cumsum([0] + [c.dim for c in base.constraints])
-    return slice(dims[1], dims[2]), slice(dims[2], dims[3])
+    """The table's and the human's rows in ``base.constraints``."""
+    return base.constraints.rows("table"), base.constraints.rows("human")
 
 
 def find_starts(base: HRIEnv, t0: int, t1: int, samples: int, keep: int, rng: np.random.Generator) -> np.ndarray:
     """Arm configurations ``(K, 7)`` (rad) with a link near the table that the hand, coming down
     between frames ``t0`` and ``t1``, would reach were the arm to hold still; see the docstring."""
-    constraints = ConstraintSet(base.constraints)
+    constraints = base.constraints
     table, human = row_blocks(base)
     q = torch.as_tensor(rng.uniform(base.lower + 0.1, base.upper - 0.1, (samples, len(base.lower))))
     z = human_configuration(base, t0)
@@ -106,7 +105,7 @@ def find_starts(base: HRIEnv, t0: int, t1: int, samples: int, keep: int, rng: np
     reached = torch.zeros_like(near)
     with torch.no_grad():
         for t in range(t0, t1):
-            reached |= base.constraints[-1].value(q, human_configuration(base, t).expand(len(q), -1)) > 0
+            reached |= base.constraints["human"].value(q, human_configuration(base, t).expand(len(q), -1)) > 0
     return q[(reached & near).any(1)][:keep].numpy()
 
 
@@ -147,7 +146,7 @@ def worst_rows(base: HRIEnv, q0: np.ndarray, u: np.ndarray, offsets: np.ndarray,
     ``offsets`` (H,), the human at ``configs`` (H, 36) (rad) then; by the learned fields at the
     arm's covering spheres, per candidate the largest ``k`` over the rows and those frames (C,)
     (m; > 0: inside a margin) and the largest ``k`` less the row's margin (C,) (> 0: contact)."""
-    table, human = base.constraints[1], base.constraints[-1]
+    table, human = base.constraints["table"], base.constraints["human"]
     beyond_margin = np.full(len(u), -np.inf)
     beyond_contact = np.full(len(u), -np.inf)
     per_call = max(1, rows_per_call // len(u))

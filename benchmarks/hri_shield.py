@@ -3,7 +3,7 @@
 ATACOM reacts to the constraints one step at a time, and in HRI's pinch (an arm link at the
 table's margin under a descending hand; :mod:`benchmarks.hri_pinch`) no control that meets both
 rows' barrier conditions is left once the room is short. This benchmark runs the library's
-:class:`~redsdf.constraints.shield.BackupShield` (``atacom_settings("hri", shield=True)``'s,
+:class:`~redsdf.wrappers.BackupShield` (``atacom_settings("hri", shield=True)``'s,
 with this benchmark's options) from the same starts as ``hri_pinch``, so its contacts compare
 with that benchmark's rows:
 
@@ -46,10 +46,9 @@ from tqdm import tqdm
 
 from benchmarks import _common
 from benchmarks.hri_pinch import add_start_arguments, episode, pinch_starts, place, plot, tally
-from redsdf.constraints import ATACOMWrapper
-from redsdf.constraints.shield import BackupShield
 from redsdf.envs import atacom_settings
 from redsdf.errors import RedsdfError
+from redsdf.wrappers import ATACOMWrapper, BackupShield
 
 
 def run_shield(seed: int, index: int, starts: np.ndarray, t0: int, steps: int, shield: BackupShield) -> dict:
@@ -113,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     json_path, png_path = _common.output_paths(args.output)
     _common.pin_threads(args.threads)
     started = time.perf_counter()
-    trigger = {"human": (2,), "table-and-human": (1, 2)}[args.trigger]
-    backup = BackupShield(watch=(1, 2), trigger=trigger, horizon=args.horizon, stride=args.stride,
+    trigger = {"human": ("human",), "table-and-human": ("table", "human")}[args.trigger]
+    backup = BackupShield(watch=("table", "human"), trigger=trigger, horizon=args.horizon, stride=args.stride,
                           candidates=args.candidates, cutoff=args.cutoff, choice=args.choice)
     pinch = None if args.pinch is None else pinch_defaults(Path(args.pinch), args)
     _, starts = pinch_starts(args)

@@ -36,11 +36,12 @@ from tqdm import tqdm
 
 from benchmarks import _common
 from redsdf._atomic import save_png
-from redsdf.constraints import ATACOM, ATACOMWrapper, ConstraintSet
+from redsdf.constraints import ATACOM
 from redsdf.constraints.atacom import OVER_LIMIT_CONTROLS
 from redsdf.envs import TASKS, atacom_settings
 from redsdf.envs.arm import EE_LINK, ArmReachEnv
 from redsdf.errors import RedsdfError
+from redsdf.wrappers import ATACOMWrapper
 
 ARM_TASKS = ("table", "shelf", "hri")
 POLICY_GAIN = 8.0  # 1/s: joint velocity per m of TCP error, before the action scale
@@ -105,7 +106,7 @@ def compare(task: str, kept: list[tuple[dict, np.ndarray]]) -> dict:
     limits = torch.as_tensor(env.action_space.high, dtype=torch.float64)
     controllers = {name: ATACOM(env.constraints, env.dynamics, control_limits=limits, over_limit=name, **settings)
                    for name in OVER_LIMIT_CONTROLS}
-    constraints = ConstraintSet(env.constraints)
+    constraints = env.constraints
     outcomes: dict[str, dict[str, list]] = {name: {"k_max": [], "newly": [], "exact": [], "margin": []}
                                             for name in controllers}
     for snapshot, action in tqdm(kept, desc="both controls from the kept states", unit="state", mininterval=2.0):

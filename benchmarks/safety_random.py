@@ -25,11 +25,11 @@ import numpy as np
 from tqdm import tqdm
 
 from benchmarks import _common
-from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import TASKS, atacom_settings
 from redsdf.errors import RedsdfError
 from redsdf.rl.tasks import FIELD_ARGS, FIELD_MODES
 from redsdf.rl.tasks import field_kwargs as task_field_kwargs
+from redsdf.wrappers import ATACOMWrapper
 
 
 def field_kwargs(task: str, mode: str, overrides: dict[str, str]) -> dict:

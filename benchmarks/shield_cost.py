@@ -22,9 +22,9 @@ import numpy as np
 from tqdm import tqdm
 
 from benchmarks import _common
-from redsdf.constraints import ATACOMWrapper
 from redsdf.envs import atacom_settings
 from redsdf.errors import RedsdfError
+from redsdf.wrappers import ATACOMWrapper
 
 
 class TimedShield:
@@ -34,11 +34,14 @@ class TimedShield:
         self.shield = shield
         self.calls: list[tuple[float, bool]] = []
 
-    def __call__(self, env, proposal, limits):
+    def check(self, constraints) -> None:
+        self.shield.check(constraints)
+
+    def __call__(self, task, proposal, limits):
         started = time.perf_counter()
-        control, backup = self.shield(env, proposal, limits)
-        self.calls.append((time.perf_counter() - started, backup))
-        return control, backup
+        control, decision = self.shield(task, proposal, limits)
+        self.calls.append((time.perf_counter() - started, decision.backup))
+        return control, decision
 
     def reset(self, observed=None) -> None:
         self.shield.reset(observed)

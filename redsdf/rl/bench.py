@@ -10,7 +10,8 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
      "runs": [{"seed", "interrupted", "env_steps", "episodes",
                "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
                "final_success_rate", "final_return", "total_contacts", "total_margin_violations", "contact_events",
-               "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
+               "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s",
+               "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
                "safety_overhead_frac", "safety_overhead_frac_of_training_step",
                ["atacom_settings" | "pretraining"]}],
      "summary": {METRIC: {"mean", "std", "n"}},
@@ -65,7 +66,8 @@ QUICK_NOTE = (f"smoke run: {QUICK_EPISODE_STEPS}-step episodes, tiny networks an
 FINAL_SUCCESS = "mean success over the last 10 % of training episodes (at least one), stochastic policy"
 SUMMARY_KEYS = ("final_success_rate", "final_return", "total_contacts", "total_margin_violations",
                 "atacom_over_limit_steps", "shield_backup_steps", "episodes",
-                "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac", "safety_overhead_frac_of_training_step")
+                "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac",
+                "safety_overhead_frac_of_training_step")
 
 
 def result_paths(output_dir: str | Path, task: str, algo: str) -> tuple[Path, Path]:
@@ -204,11 +206,11 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     check_task(task)
     algorithm = check_algorithm(algo)
     steps = (QUICK_STEPS if quick else DEFAULT_STEPS) if steps is None else steps
-    for name, value in (("--steps", steps), ("--seeds", seeds), ("--threads", threads)):
+    for name, value in (("steps", steps), ("seeds", seeds), ("threads", threads)):
         if not isinstance(value, int) or value < 1:
-            raise RedsdfError(f"{name} must be a positive integer, got {value!r}")
+            raise RedsdfError(f"{name} must be a positive integer, got {value!r}", params=(name,))
     if not isinstance(first_seed, int) or first_seed < 0:
-        raise RedsdfError(f"--first-seed must be a non-negative integer, got {first_seed!r}")
+        raise RedsdfError(f"first_seed must be a non-negative integer, got {first_seed!r}", params=("first_seed",))
     seed_list = list(range(first_seed, first_seed + seeds))
     hp = hyperparameters(quick, compile_atacom, _checked_overrides(task, algo, atacom_overrides))
     json_path, png_path = result_paths(output_dir, task, algo)

@@ -168,7 +168,8 @@ def task_constraints(env: gym.Env) -> ConstraintSet:
 def action_bound(env: gym.Env) -> np.ndarray:
     """The symmetric bound ``(U,)`` of the environment's Box action space; one-line error otherwise."""
     space = env.action_space
-    symmetric = isinstance(space, gym.spaces.Box) and np.isfinite(space.high).all() and np.allclose(space.low, -space.high)
+    symmetric = (isinstance(space, gym.spaces.Box) and np.isfinite(space.high).all()
+                 and np.allclose(space.low, -space.high))
     if not symmetric:
         raise RedsdfError("SafeLayer needs a Box action space with finite symmetric bounds")
     return space.high.astype(np.float64)

@@ -51,7 +51,7 @@ def field_kwargs(task: str, fields: str) -> tuple[dict[str, Any], dict[str, str]
 
 
 def make_task(task: str, env_kwargs: dict[str, Any], max_episode_steps: int | None = None) -> gym.Env:
-    """``gymnasium.make`` of the task with ``env_kwargs``; a missing pretrained field names ``--fields analytic``."""
+    """``gymnasium.make`` of the task with ``env_kwargs``; a missing pretrained field names ``fields='analytic'``."""
     from redsdf.envs import TASKS
 
     steps = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
@@ -60,4 +60,4 @@ def make_task(task: str, env_kwargs: dict[str, Any], max_episode_steps: int | No
     except RedsdfError as err:
         if "pretrained field" not in str(err):
             raise
-        raise RedsdfError(f"{err}; or run with --fields analytic") from None
+        raise RedsdfError(f"{err}; or run with fields='analytic'", params=("fields",)) from None

@@ -14,9 +14,11 @@ from redsdf.rl.bench import QUICK_STEPS, SUMMARY_KEYS, run_safe_rl
 from redsdf.rl.callbacks import CURVE_KEYS
 from redsdf.rl.tasks import TASK_NAMES, field_kwargs
 
-DOC_KEYS = {"provenance", "task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs", "summary", "files"}
+DOC_KEYS = {"provenance", "task", "algo", "description", "quick", "quick_note", "interrupted", "settings", "runs",
+            "summary", "files"}
 RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_success_rate", "final_return",
-            "total_contacts", "total_margin_violations", "contact_events", "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s", "ms_per_step",
+            "total_contacts", "total_margin_violations", "contact_events", "atacom_over_limit_steps",
+            "shield_backup_steps", "wall_s", "setup_s", "ms_per_step",
             "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step"}
 EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"}}
 
@@ -43,7 +45,8 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert run["curves"]["env_steps"][-1] <= QUICK_STEPS and sum(run["curves"]["length"]) <= QUICK_STEPS
         assert run["total_contacts"] >= sum(run["curves"]["contacts"])
         assert len(run["contact_events"]) == run["total_contacts"]
-        assert 0 <= run["atacom_over_limit_steps"] <= QUICK_STEPS and (algo == "atacom-sac" or run["atacom_over_limit_steps"] == 0)
+        over_limit = run["atacom_over_limit_steps"]
+        assert 0 <= over_limit <= QUICK_STEPS and (algo == "atacom-sac" or over_limit == 0)
         assert run["shield_backup_steps"] == 0  # no shield without --shield
         assert all(e["exact_distance"] <= 0 and 0 < e["env_step"] <= QUICK_STEPS for e in run["contact_events"])
         assert 0.0 <= run["final_success_rate"] <= 1.0
@@ -63,10 +66,11 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
     ({"algo": "ppo"}, "unknown algorithm 'ppo': choose from sac, atacom-sac, safelayer"),
     ({"fields": "mesh"}, "unknown fields 'mesh'"),
     ({"steps": 0}, "--steps must be a positive integer"),
-    ({"first_seed": -1}, "--first-seed must be a non-negative integer"),
+    ({"first_seed": -1}, "first_seed must be a non-negative integer"),
     ({"atacom_overrides": {"action_scale": 1.0}}, "ATACOM settings apply to atacom-sac only, not 'sac'"),
     ({"algo": "atacom-sac", "atacom_overrides": {"contraction": 5.0}}, "unknown ATACOM setting contraction"),
-    ({"algo": "atacom-sac", "atacom_overrides": {"human_slack_beta": 2.0}}, "human_slack_beta applies to the hri task only"),
+    ({"algo": "atacom-sac", "atacom_overrides": {"human_slack_beta": 2.0}},
+     "human_slack_beta applies to the hri task only"),
     ({"algo": "atacom-sac", "atacom_overrides": {"action_scale": 0.0}}, "action_scale must be a positive number"),
 ])
 def test_bad_names_raise_one_line_errors_before_any_work(tmp_path, kwargs, message):
@@ -79,7 +83,9 @@ def test_bad_names_raise_one_line_errors_before_any_work(tmp_path, kwargs, messa
 @pytest.mark.parametrize("argv, message", [
     (["--task", "kitchen", "--algo", "sac"], "unknown task 'kitchen'"),
     (["--task", "table", "--algo", "dqn"], "unknown algorithm 'dqn'"),
-    (["--task", "table", "--algo", "atacom-sac", "--human-slack-beta", "2"], "human_slack_beta applies to the hri task only"),
+    (["--task", "table", "--algo", "sac", "--first-seed", "-1"], "--first-seed must be a non-negative integer"),
+    (["--task", "table", "--algo", "atacom-sac", "--human-slack-beta", "2"],
+     "human_slack_beta applies to the hri task only"),
 ])
 def test_cli_bad_names_exit_2_with_one_line(tmp_path, capsys, argv, message):
     assert main(["bench", "safe-rl", *argv, "--quick", "--output-dir", str(tmp_path)]) == 2
@@ -88,8 +94,8 @@ def test_cli_bad_names_exit_2_with_one_line(tmp_path, capsys, argv, message):
 
 
 def test_cli_quick_json(tmp_path, capsys):
-    code = main(["bench", "safe-rl", "--task", "navigation", "--algo", "atacom-sac", "--seeds", "1", "--first-seed", "4",
-                 "--steps", "150", "--quick", "--json", "--output-dir", str(tmp_path)])
+    code = main(["bench", "safe-rl", "--task", "navigation", "--algo", "atacom-sac", "--seeds", "1",
+                 "--first-seed", "4", "--steps", "150", "--quick", "--json", "--output-dir", str(tmp_path)])
     out = capsys.readouterr()
     assert code == 0, out.err
     doc = json.loads(out.out)

@@ -7,8 +7,9 @@ def feed(logger: EpisodeLogger, distances: list[float], contact_at_end: bool) ->
     """One episode of steps with the given exact distances; the last one ends it (with a contact or not)."""
     for i, distance in enumerate(distances):
         last = i == len(distances) - 1
-        info = {"exact_distance": distance, "closest_pair": ("panda_link5", "table"), "contact": last and contact_at_end,
-                "margin_violation": distance < 0.04, "atacom_max_violation": 0.0, "atacom_bounds_violated": i % 7 == 0,
+        info = {"exact_distance": distance, "closest_pair": ("panda_link5", "table"),
+                "contact": last and contact_at_end, "margin_violation": distance < 0.04,
+                "atacom_max_violation": 0.0, "atacom_bounds_violated": i % 7 == 0,
                 "shield_backup": i % 5 == 0}
         logger.locals = {"infos": [info], "dones": [last], "rewards": [1.0]}
         logger.num_timesteps += 1
