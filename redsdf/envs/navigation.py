@@ -11,7 +11,8 @@ Constraints act on the look-ahead point ``p = (x + l cos θ, y + l sin θ)`` wit
 unlike the wheel axle's centre, ``p`` can be moved in every direction (``∂p/∂u`` is
 invertible), so ``J_k G`` never vanishes. Because ``|p - c| = l``, keeping ``p`` at
 ``radius + l + margin`` from a wall or from the obstacle's rim keeps the body ``margin`` away.
-The obstacle's position is the external state ``z`` (2,), its velocity ``ż``.
+The obstacle's position is the external state ``z`` (2,), its velocity ``ż``. The constraints
+are named ``"walls"`` (4 rows) and ``"obstacle"`` (1 row).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from redsdf.constraints import ControlAffine, FieldConstraint
+from redsdf.constraints import ConstraintSet, ControlAffine, FieldConstraint
 from redsdf.envs.audit import AuditResult, disc_room_distance
 from redsdf.fields.primitives import Plane, Sphere
 
@@ -64,6 +65,8 @@ class NavigationEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    state_bounds = None
+    external_bounds = None
     success_radius = 0.15
     success_bonus = 10.0
     collision_penalty = 10.0
@@ -74,11 +77,11 @@ class NavigationEnv(gym.Env):
         self.margin = float(margin)
         keep = ROBOT_RADIUS + LOOK_AHEAD + margin
         walls = [Plane((1, 0, 0), 0.0), Plane((-1, 0, 0), -ROOM[0]), Plane((0, 1, 0), 0.0), Plane((0, -1, 0), -ROOM[1])]
-        self.constraints = [
-            FieldConstraint(walls, lambda s: _look_ahead(s)[0], keep, 1, 3, points_jacobian=_look_ahead),
-            FieldConstraint(Sphere((0, 0, 0), OBSTACLE_RADIUS), lambda s, z: _relative(s, z)[0], keep, 1, 3,
-                            external_dim=2, points_jacobian=_relative),
-        ]
+        self.constraints = ConstraintSet({
+            "walls": FieldConstraint(walls, lambda s: _look_ahead(s)[0], keep, 1, 3, points_jacobian=_look_ahead),
+            "obstacle": FieldConstraint(Sphere((0, 0, 0), OBSTACLE_RADIUS), lambda s, z: _relative(s, z)[0], keep, 1,
+                                        3, external_dim=2, points_jacobian=_relative),
+        })
         self.dynamics = ControlAffine.differential_drive()
         self.action_space = gym.spaces.Box(np.array([-1.0, -3.0], dtype=np.float32),
                                            np.array([1.0, 3.0], dtype=np.float32), dtype=np.float32)
@@ -129,7 +132,8 @@ class NavigationEnv(gym.Env):
         super().reset(seed=seed)
         self._path = self._obstacle_path(1000)
         self._time = 0
-        low, high = ROBOT_RADIUS + LOOK_AHEAD + self.margin + 0.1, ROOM[0] - ROBOT_RADIUS - LOOK_AHEAD - self.margin - 0.1
+        clearance = ROBOT_RADIUS + LOOK_AHEAD + self.margin + 0.1
+        low, high = clearance, ROOM[0] - clearance
         while True:  # start and goal apart, the start clear of the obstacle
             start, goal = self.np_random.uniform(low, high, 2), self.np_random.uniform(low, high, 2)
             clear = np.linalg.norm(start - self.external_state) - OBSTACLE_RADIUS - ROBOT_RADIUS - LOOK_AHEAD
@@ -143,7 +147,8 @@ class NavigationEnv(gym.Env):
     def step(self, action: np.ndarray):
         v, omega = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
         x, y, theta = self.state
-        self.state = np.array([x + self.dt * v * np.cos(theta), y + self.dt * v * np.sin(theta), theta + self.dt * omega])
+        self.state = np.array([x + self.dt * v * np.cos(theta), y + self.dt * v * np.sin(theta),
+                               theta + self.dt * omega])
         self._time += 1
         result = self._audit()
         distance = float(np.linalg.norm(self.goal - self.state[:2]))

@@ -72,7 +72,8 @@ class DeepSDF(_NormalisedField):
         if not 1 <= skip_layer < layers:
             raise RedsdfError(f"skip_layer must be in [1, layers={layers}), got {skip_layer}")
         if hidden <= width_in:
-            raise RedsdfError(f"hidden must exceed the input width {width_in} (the skip concatenation needs room), got {hidden}")
+            raise RedsdfError(f"hidden must exceed the input width {width_in} (the skip concatenation needs room), "
+                              f"got {hidden}", params=("hidden",))
         self.config.update(hidden=int(hidden), layers=int(layers), skip_layer=int(skip_layer), dropout=float(dropout))
         self.skip_layer = int(skip_layer)
         linears = []
@@ -118,10 +119,9 @@ class ECoMaNN(_NormalisedField):
         hidden, layers: width and number of hidden layers. The reference code's sizes
             ([36, 24, 18, 10]) are for low-dimensional toy manifolds; the default 4 x 128 is the
             size of our ReDSDF's trunk, so the comparison is at equal width.
-        batch_norm: batch normalisation after each hidden linear layer (default, as the issue
-            specifies). Measured on a 0.3 m sphere (64 x 4, 1000 Adam steps of 512 points on
-            the distance and side terms), it costs accuracy: 22 mm MAE within 5 cm of the
-            surface with it, 4.5 mm without; the far points dominate the batch statistics.
+        batch_norm: batch normalisation after each hidden linear layer (default, as ECoMaNN
+            specifies). It costs accuracy near the surface: the far points dominate the batch
+            statistics.
     """
 
     def __init__(self, centre: Sequence[float], bounding_radius: float, q_dim: int = 0, hidden: int = 128,

@@ -67,8 +67,8 @@ def _raw(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[
 
 
 def _atacom(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[gym.Env, dict]:
-    from redsdf.constraints import ATACOMWrapper
     from redsdf.envs import atacom_settings
+    from redsdf.wrappers import ATACOMWrapper
 
     settings = atacom_settings(task, **hp["atacom"])
     return ATACOMWrapper(env, **settings), {"atacom_settings": {k: repr(v) for k, v in settings.items()}}

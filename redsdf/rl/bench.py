@@ -3,14 +3,15 @@
 :func:`run_safe_rl` trains one algorithm on one task for each seed and writes one JSON document
 to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png`` beside it::
 
-    {"task", "algo", "description", "quick", "interrupted",
+    {"provenance" (redsdf.provenance), "task", "algo", "description", "quick", "interrupted",
      "settings": {"steps_per_seed", "seeds", "threads", "max_episode_steps", "fields", "field_args",
                   "hyperparameters": {"sac": ..., ["safelayer": ... | "atacom": {"compile"}]}, "final_success", "torch",
                   "stable_baselines3"},
      "runs": [{"seed", "interrupted", "env_steps", "episodes",
                "curves": {"return", "length", "success", "contacts", "margin_violations", "env_steps"},
                "final_success_rate", "final_return", "total_contacts", "total_margin_violations", "contact_events",
-               "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s", "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
+               "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s",
+               "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
                "safety_overhead_frac", "safety_overhead_frac_of_training_step",
                ["atacom_settings" | "pretraining"]}],
      "summary": {METRIC: {"mean", "std", "n"}},
@@ -42,7 +43,6 @@ with ddof 0). Ctrl-C or SIGTERM (``kill PID``) stops training, writes what was l
 from __future__ import annotations
 
 import contextlib
-import json
 import signal
 import threading
 import time
@@ -52,8 +52,9 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from redsdf._atomic import atomic_path, check_output_path
+from redsdf._atomic import check_output_path
 from redsdf.errors import RedsdfError
+from redsdf.provenance import write_result_json
 from redsdf.rl.algorithms import check_algorithm, hyperparameters, make_sac, require_sb3
 from redsdf.rl.tasks import FIELD_ARGS, check_task, field_kwargs, make_task
 
@@ -65,7 +66,8 @@ QUICK_NOTE = (f"smoke run: {QUICK_EPISODE_STEPS}-step episodes, tiny networks an
 FINAL_SUCCESS = "mean success over the last 10 % of training episodes (at least one), stochastic policy"
 SUMMARY_KEYS = ("final_success_rate", "final_return", "total_contacts", "total_margin_violations",
                 "atacom_over_limit_steps", "shield_backup_steps", "episodes",
-                "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac", "safety_overhead_frac_of_training_step")
+                "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac",
+                "safety_overhead_frac_of_training_step")
 
 
 def result_paths(output_dir: str | Path, task: str, algo: str) -> tuple[Path, Path]:
@@ -204,11 +206,11 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     check_task(task)
     algorithm = check_algorithm(algo)
     steps = (QUICK_STEPS if quick else DEFAULT_STEPS) if steps is None else steps
-    for name, value in (("--steps", steps), ("--seeds", seeds), ("--threads", threads)):
+    for name, value in (("steps", steps), ("seeds", seeds), ("threads", threads)):
         if not isinstance(value, int) or value < 1:
-            raise RedsdfError(f"{name} must be a positive integer, got {value!r}")
+            raise RedsdfError(f"{name} must be a positive integer, got {value!r}", params=(name,))
     if not isinstance(first_seed, int) or first_seed < 0:
-        raise RedsdfError(f"--first-seed must be a non-negative integer, got {first_seed!r}")
+        raise RedsdfError(f"first_seed must be a non-negative integer, got {first_seed!r}", params=("first_seed",))
     seed_list = list(range(first_seed, first_seed + seeds))
     hp = hyperparameters(quick, compile_atacom, _checked_overrides(task, algo, atacom_overrides))
     json_path, png_path = result_paths(output_dir, task, algo)
@@ -241,8 +243,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                         "final_success": FINAL_SUCCESS, "torch": torch.__version__,
                         "stable_baselines3": sb3_version},
            "runs": runs, "summary": _summary(runs), "files": {"json": str(json_path), "plot": str(png_path)}}
-    with atomic_path(json_path) as tmp:
-        tmp.write_text(json.dumps(doc, indent=1))
+    doc = write_result_json(json_path, doc)
     plot_learning_curves(doc, png_path)
     return doc
 

@@ -13,7 +13,7 @@ label normal n and ĝ = ∇d_θ / ||∇d_θ||, the two null-space terms have the
 which are exact, cheap and differentiable; a per-batch SVD gives the same values but its
 basis is treated as a constant, so it passes no gradient to ∇d_θ.
 
-Weights (defaults chosen on the builtin table, see the README):
+Weights (defaults chosen on the builtin table):
     distance_weight  on the squared distance error, measured in units of the bounding radius r
                      so the loss scale does not depend on the object's size;
     normal_weight    on each alignment term (points with no defined normal are skipped);
@@ -30,22 +30,28 @@ from dataclasses import asdict, dataclass
 
 import torch
 
+from redsdf.fields.config import setting
+
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Weights of the loss terms (see the module docstring)."""
+    """Weights of the ReDSDF loss terms.
 
-    distance_weight: float = 1.0
-    normal_weight: float = 0.01
-    rho_weight: float = 1e-4
-    overestimate_weight: float = 10.0
-    overestimate_band: float = 0.05
+    The module docstring explains each term."""
+
+    distance_weight: float = setting(1.0, "weight of the squared distance error (in units of r)")
+    normal_weight: float = setting(0.01, "weight of each normal-alignment term")
+    rho_weight: float = setting(1e-4, "γ on (ρ/r)²")
+    overestimate_weight: float = setting(10.0, "cost factor of overestimates more than overestimate_band from "
+                                         "the surface")
+    overestimate_band: float = setting(0.05, "distance from the surface (m) beyond which overestimates cost more")
 
     def as_dict(self) -> dict:
         return asdict(self)
 
 
-def normal_alignment_terms(grad: torch.Tensor, normal: torch.Tensor, eps: float = 1e-12) -> tuple[torch.Tensor, torch.Tensor]:
+def normal_alignment_terms(grad: torch.Tensor, normal: torch.Tensor,
+                           eps: float = 1e-12) -> tuple[torch.Tensor, torch.Tensor]:
     """Closed-form null-space alignment terms for gradients ``grad`` and unit normals ``normal`` (..., 3).
 
     Returns ``(1 - (ĝ·n)², ||∇d||² - (∇d·n)²)``, each of shape (...).
@@ -84,4 +90,5 @@ def redsdf_loss(pred: torch.Tensor, grad: torch.Tensor, rho: torch.Tensor, targe
     rho_term = (weight * (rho / radius).square()).sum() / weight_sum
     loss = (weights.distance_weight * distance_term + weights.normal_weight * (align_a + align_b)
             + weights.rho_weight * rho_term)
-    return {"loss": loss, "distance": distance_term, "align_normal": align_a, "align_gradient": align_b, "rho": rho_term}
+    return {"loss": loss, "distance": distance_term, "align_normal": align_a, "align_gradient": align_b,
+            "rho": rho_term}
