@@ -9,8 +9,6 @@ import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 MAX_LINES = 300
-#: blocks that use a name of the restructured API before it lands: expected to fail until then
-NEW_API = ("redsdf.wrappers", "ConstraintSet({")
 
 
 def python_blocks(text: str, keep_lines: bool = False) -> list[str]:
@@ -26,11 +24,8 @@ def python_blocks(text: str, keep_lines: bool = False) -> list[str]:
 def _params():
     params = []
     for i, code in enumerate(python_blocks(README.read_text(encoding="utf-8"), keep_lines=True)):
-        marks = ()
-        if any(name in code for name in NEW_API):
-            marks = pytest.mark.xfail(reason="new API lands with the constraint restructure", strict=False)
         line = len(code) - len(code.lstrip("\n")) + 1
-        params.append(pytest.param(code, id=f"block{i}-line{line}", marks=marks))
+        params.append(pytest.param(code, id=f"block{i}-line{line}"))
     return params
 
 
