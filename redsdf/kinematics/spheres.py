@@ -2,7 +2,7 @@
 
 A distance constraint on a link's surface points only holds at those points: an obstacle's
 edge can reach between them (on the Panda, 16 points per link leave surface points up to
-3-10 cm from the nearest collision point; ``benchmarks/collision_coverage.py``). A constraint
+3-10 cm from the nearest collision point; ``python -m benchmarks.collision_coverage``). A constraint
 on covering spheres holds for the whole link: if every sphere of centre ``c`` and radius ``r``
 keeps ``d(c) >= r + margin`` from an obstacle with an exact (1-Lipschitz) distance ``d``, every
 point of every sphere is ``margin`` away, and so is the surface they cover. This is how cuRobo
