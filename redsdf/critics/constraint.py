@@ -27,23 +27,30 @@ from redsdf.errors import RedsdfError
 
 
 class CVaRConstraint(Constraint):
-    """``k = CVaR_α(N(μ_F(s), Σ_F(s))) − δ`` ``(B, N)`` of a state-only feasibility critic; see the module docstring.
+    """``k = CVaR_α(N(μ_F(x), Σ_F(x))) − δ`` ``(B, N)`` of a feasibility critic of ``x = [s, z]``; see the module.
 
     It reads the critic's target network, which moves slowly (Polyak averaging), so the
-    constraint manifold changes smoothly along a trajectory.
+    constraint manifold changes smoothly along a trajectory. The critic runs in its own dtype;
+    values and Jacobians come back in the state's.
 
     Args:
-        critic: a :class:`~redsdf.critics.FeasibilityCritic` of the state alone.
+        critic: a :class:`~redsdf.critics.FeasibilityCritic` of the state alone (no action),
+            whose input is the state ``s`` ``(S,)`` followed by the external state ``z`` ``(Z,)``.
         alpha: the CVaR level in (0, 1).
         threshold: ``δ`` (units of k), one for every row or ``(N,)``; ``≥ 0``.
+        external_dim: ``Z``, the trailing entries of the critic's input that are the external state.
     """
 
-    def __init__(self, critic: FeasibilityCritic, alpha: float, threshold: float | torch.Tensor):
+    def __init__(self, critic: FeasibilityCritic, alpha: float, threshold: float | torch.Tensor,
+                 external_dim: int = 0):
         if not isinstance(critic, FeasibilityCritic):
             raise RedsdfError(f"CVaRConstraint needs a FeasibilityCritic, got {type(critic).__name__}")
         if critic.online.action_dim:
             raise RedsdfError("a constraint is a function of the state: build the critic with action_dim=0")
-        super().__init__(critic.rows, critic.online.state_dim)
+        if not isinstance(external_dim, int) or not 0 <= external_dim < critic.online.state_dim:
+            raise RedsdfError(f"external_dim must be an integer in [0, {critic.online.state_dim}) (the critic's "
+                              f"input holds the state first), got {external_dim!r}")
+        super().__init__(critic.rows, critic.online.state_dim - external_dim, external_dim)
         self.critic = critic
         self.alpha = check_level(alpha)
         self.register_buffer("threshold", torch.zeros(critic.rows, dtype=next(critic.parameters()).dtype))
@@ -57,13 +64,14 @@ class CVaRConstraint(Constraint):
         with torch.no_grad():
             self.threshold.copy_(value)
 
-    def cvar(self, s: torch.Tensor) -> torch.Tensor:
-        """``CVaR_α(V_F(s))`` ``(B, N)`` by the target network."""
-        mu, var = self.critic.target(s)
-        return gaussian_cvar(mu, var, self.alpha)
+    def cvar(self, x: torch.Tensor) -> torch.Tensor:
+        """``CVaR_α(V_F(x))`` ``(B, N)`` by the target network at critic inputs ``x`` ``(B, S + Z)`` (``x``'s dtype)."""
+        mu, var = self.critic.target(x.to(self.threshold.dtype))
+        return gaussian_cvar(mu, var, self.alpha).to(x.dtype)
 
     def value(self, s, z=None):
-        return self.cvar(s) - self.threshold.to(s)
+        x = s if self.external_dim == 0 else torch.cat([s, z.to(s)], dim=-1)
+        return self.cvar(x) - self.threshold.to(s)
 
 
 def discounted_cost_to_go(costs: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -98,14 +106,14 @@ class AdaptiveThreshold:
     def update(self, constraint: CVaRConstraint, states: torch.Tensor, k: torch.Tensor, transitions: int) -> None:
         """Adapt ``constraint``'s ``δ`` from one finished episode: its states ``(T, S)`` and constraint
         rows ``k`` ``(T, N)`` (the known rows the critic learns, ``k < 0`` safe), after ``transitions``
-        transitions of training in all."""
+        transitions of training in all. ``states`` are the critic's inputs ``[s, z]``."""
         if transitions < self.warmup:
             return
         if k.shape != (len(states), constraint.dim):
             raise RedsdfError(f"k must have shape ({len(states)}, {constraint.dim}), one row per state, "
                               f"got {tuple(k.shape)}")
         with torch.no_grad():
-            predicted = constraint(states)
+            predicted = constraint.cvar(states) - constraint.threshold
             observed = discounted_cost_to_go(k.clamp_min(0.0).to(predicted), constraint.critic.gamma)
             residual = predicted - (observed - self.budget)
             step = self.rate * residual.clamp(-1.0, 1.0).mean(0)

@@ -24,6 +24,10 @@ from redsdf.errors import RedsdfError
 class FeasibilityNetwork(nn.Module):
     """``(s (B, S)[, a (B, A)]) -> (μ (B, N), Σ (B, N))``, ``μ ≥ 0`` and ``Σ ≥ min_var``.
 
+    It starts near ``μ = 0`` with a small variance (the last layer scaled down, biases at
+    softplus⁻¹ of about 0.0025 and 6e-6): a learned constraint built on it is inactive until the
+    critic has seen violations.
+
     Args:
         state_dim: ``S``.
         rows: ``N``, one Gaussian per constraint row.
@@ -40,6 +44,10 @@ class FeasibilityNetwork(nn.Module):
             raise RedsdfError(f"min_var must be positive, got {min_var!r}")
         self.state_dim, self.rows, self.action_dim, self.min_var = state_dim, rows, action_dim, float(min_var)
         self.body = mlp([state_dim + action_dim, *hidden, 2 * rows])
+        last = self.body[-1]
+        with torch.no_grad():  # V_F ≈ 0 with a small variance: safe everywhere until the data say otherwise
+            last.weight.mul_(0.01)
+            last.bias.copy_(torch.cat([torch.full((rows,), -6.0), torch.full((rows,), -12.0)]))
 
     def forward(self, s: torch.Tensor, a: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         if (a is None) != (self.action_dim == 0):

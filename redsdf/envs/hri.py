@@ -30,6 +30,7 @@ from redsdf.envs.arm import ArmReachEnv
 from redsdf.envs.audit import LinkSet
 from redsdf.envs.fields import FieldSpec, resolve_field
 from redsdf.envs.table import TABLE_BASE, TARGET_HIGH, TARGET_LOW, checked_table_field
+from redsdf.errors import RedsdfError
 from redsdf.kinematics import human_motion, load_robot
 
 HUMAN_PLACEMENT = np.array([[0, 1.0, 0, 0.05], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
@@ -50,6 +51,9 @@ class HRIEnv(ArmReachEnv):
             its present speed (speed-and-separation; see :class:`~redsdf.constraints.FieldConstraint`);
             0 for none.
         horizon: frames of motion generated per episode (at least the episode length).
+        hidden_dynamics: hide the human's motion from the controller: :attr:`external_velocity`
+            is zero (ATACOM's drift term sees a human at rest; the observation still holds the
+            hands' velocities). Not with ``look_ahead``, which needs the velocity.
         kwargs: :class:`~redsdf.envs.arm.ArmReachEnv` settings (margin, max_joint_velocity, ...).
             ``max_joint_velocity`` defaults to the Panda's own limits (2.175-2.61 rad/s), not
             Table's 1.5 rad/s: a reaching hand can close on the arm faster than 1.5 rad/s joints
@@ -58,7 +62,11 @@ class HRIEnv(ArmReachEnv):
 
     def __init__(self, table_field: FieldSpec = "builtin:table", human_field: FieldSpec = "builtin:human",
                  motion: str = "reach", human_margin: float = 0.05, look_ahead: float = 0.0,
-                 horizon: int = 200, **kwargs):
+                 horizon: int = 200, hidden_dynamics: bool = False, **kwargs):
+        if hidden_dynamics and look_ahead:
+            raise RedsdfError("look_ahead predicts the human from its velocity, which hidden_dynamics hides: "
+                              "use one of them")
+        self.hidden_dynamics = bool(hidden_dynamics)
         self.human = load_robot("human")
         human_motion(motion, 1, robot=self.human)  # an unknown motion kind fails here, not at reset
         self.motion = motion
@@ -117,7 +125,9 @@ class HRIEnv(ArmReachEnv):
     @property
     def external_velocity(self) -> np.ndarray:
         """The rate of :attr:`external_state`: ``ż`` (rad/s), and with look-ahead the acceleration
-        ``z̈`` (rad/s²) from the next step's velocity."""
+        ``z̈`` (rad/s²) from the next step's velocity; zeros with ``hidden_dynamics``."""
+        if self.hidden_dynamics:
+            return np.zeros(self.human.num_joints)
         velocity = self._human_velocity(self._time)
         if self.look_ahead == 0:
             return velocity

@@ -62,6 +62,9 @@ class NavigationEnv(gym.Env):
     Args:
         margin: clearance (m) the constraints keep between the robot's body and walls / obstacle.
         dt: control period (s).
+        hidden_dynamics: hide the obstacle's motion from the controller: :attr:`external_velocity`
+            is zero (ATACOM's drift term sees a disc at rest; the observation still holds its
+            velocity, for a learner to use).
     """
 
     metadata = {"render_modes": []}
@@ -72,8 +75,9 @@ class NavigationEnv(gym.Env):
     collision_penalty = 10.0
     progress_gain = 10.0
 
-    def __init__(self, margin: float = 0.05, dt: float = 0.02):
+    def __init__(self, margin: float = 0.05, dt: float = 0.02, hidden_dynamics: bool = False):
         self.dt = float(dt)
+        self.hidden_dynamics = bool(hidden_dynamics)
         self.margin = float(margin)
         keep = ROBOT_RADIUS + LOOK_AHEAD + margin
         walls = [Plane((1, 0, 0), 0.0), Plane((-1, 0, 0), -ROOM[0]), Plane((0, 1, 0), 0.0), Plane((0, -1, 0), -ROOM[1])]
@@ -114,7 +118,10 @@ class NavigationEnv(gym.Env):
 
     @property
     def external_velocity(self) -> np.ndarray:
-        """``ż`` (2,) in m/s over the coming step."""
+        """``ż`` (2,) in m/s over the coming step (zeros with ``hidden_dynamics``)."""
+        return np.zeros(2) if self.hidden_dynamics else self._obstacle_velocity()
+
+    def _obstacle_velocity(self) -> np.ndarray:
         now, later = (min(t, len(self._path) - 1) for t in (self._time, self._time + 1))
         return (self._path[later] - self._path[now]) / self.dt
 
@@ -126,7 +133,7 @@ class NavigationEnv(gym.Env):
     def _observation(self) -> np.ndarray:
         x, y, theta = self.state
         return np.concatenate([[x, y, np.cos(theta), np.sin(theta)], self.goal, self.external_state,
-                               self.external_velocity]).astype(np.float32)
+                               self._obstacle_velocity()]).astype(np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -5,6 +5,10 @@
   :func:`redsdf.envs.atacom_settings` (``torch.compile``-d when the run asks for it).
 * ``"safelayer"``: SB3 SAC on :class:`~redsdf.rl.safelayer.SafeLayer`, after its pretraining
   (:mod:`redsdf.rl.pretrain`: random-action steps on the same task, counted separately).
+* ``"d-atacom"``: ATACOM-SAC with one more constraint, learned while the agent trains: the
+  CVaR of the feasibility value below an adaptive threshold
+  (:class:`~redsdf.wrappers.FeasibilityLearner`, :data:`DATACOM_SETTINGS`); its ATACOM runs
+  eagerly (``torch.compile`` would freeze the critic's weights).
 
 Every agent gets the same :data:`SAC_HYPERPARAMETERS` (``--quick``: :data:`QUICK_SAC_HYPERPARAMETERS`).
 Stable-Baselines3 and the environment modules are imported when an agent is built.
@@ -12,6 +16,7 @@ Stable-Baselines3 and the environment modules are imported when an agent is buil
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -37,6 +42,14 @@ SAFELAYER_SETTINGS: dict[str, Any] = {
 QUICK_SAFELAYER_SETTINGS: dict[str, Any] = {
     **SAFELAYER_SETTINGS, "pretrain_steps": 300, "hidden": [16], "fit_steps": 100, "fit_batch": 64,
 }
+#: D-ATACOM's learned constraint (:class:`~redsdf.wrappers.FeasibilitySettings`' defaults) and the
+#: exponential slack β (per unit of k) of its rows
+DATACOM_SETTINGS: dict[str, Any] = {"feasibility": {}, "slack_beta": 30.0}
+QUICK_DATACOM_SETTINGS: dict[str, Any] = {
+    "feasibility": {"hidden": [32, 32], "batch_size": 64, "buffer_size": 10_000, "learning_starts": 100,
+                    "threshold_warmup": 200},
+    "slack_beta": 30.0,
+}
 
 
 def hyperparameters(quick: bool, compile_atacom: bool = False,
@@ -46,7 +59,8 @@ def hyperparameters(quick: bool, compile_atacom: bool = False,
     :func:`redsdf.envs.atacom_settings` (e.g. ``{"human_slack_beta": 2.0}``)."""
     return {"sac": dict(QUICK_SAC_HYPERPARAMETERS if quick else SAC_HYPERPARAMETERS),
             "safelayer": dict(QUICK_SAFELAYER_SETTINGS if quick else SAFELAYER_SETTINGS),
-            "atacom": {"compile": bool(compile_atacom), **(atacom_overrides or {})}}
+            "atacom": {"compile": bool(compile_atacom), **(atacom_overrides or {})},
+            "datacom": copy.deepcopy(QUICK_DATACOM_SETTINGS if quick else DATACOM_SETTINGS)}
 
 
 #: (env, task, hyper-parameters, seed, progress) -> (the env the agent acts in, details for the output)
@@ -84,11 +98,30 @@ def _safelayer(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> 
     return SafeLayer(env, model, s["projection"], s["bound"], s["sweeps"]), {"pretraining": {**data["counts"], **fit}}
 
 
+def _datacom(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[gym.Env, dict]:
+    from redsdf.constraints import Slack
+    from redsdf.envs import atacom_settings
+    from redsdf.wrappers import ATACOMWrapper, FeasibilityLearner, FeasibilitySettings
+
+    if hp["atacom"].get("compile"):
+        raise RedsdfError("d-atacom learns its constraint while it trains, and torch.compile freezes the critic's "
+                          "weights: run it without compile")
+    settings = atacom_settings(task, **hp["atacom"])
+    learner = FeasibilityLearner(env, FeasibilitySettings(**hp["datacom"]["feasibility"]), seed)
+    slack = settings["slack"]
+    per_name = dict(slack) if isinstance(slack, dict) else {name: slack for name in learner.task.constraints.names}
+    settings["slack"] = {**per_name, "feasibility": Slack("exp", beta=hp["datacom"]["slack_beta"])}
+    wrapped = ATACOMWrapper(learner, extra_constraints={"feasibility": learner.constraint}, **settings)
+    return wrapped, {"atacom_settings": {k: repr(v) for k, v in settings.items()}, "feasibility": learner.describe()}
+
+
 ALGORITHMS: dict[str, Algorithm] = {
     "sac": Algorithm("sac", "SB3 SAC on the raw task (collision penalty in the reward)", _raw),
     "atacom-sac": Algorithm("atacom-sac", "SB3 SAC on ATACOMWrapper(env, **atacom_settings(task))", _atacom),
     "safelayer": Algorithm("safelayer", "SB3 SAC on SafeLayer (multi-constraint, learned linear cost models) "
                                         "after its random-action pretraining", _safelayer),
+    "d-atacom": Algorithm("d-atacom", "SB3 SAC on ATACOMWrapper with the task's constraints and a learned "
+                                      "CVaR-of-feasibility constraint (FeasibilityLearner), trained online", _datacom),
 }
 
 

@@ -58,6 +58,9 @@ from redsdf.provenance import write_result_json
 from redsdf.rl.algorithms import check_algorithm, hyperparameters, make_sac, require_sb3
 from redsdf.rl.tasks import FIELD_ARGS, check_task, field_kwargs, make_task
 
+#: the algorithms whose ATACOM takes atacom_settings' overrides
+ATACOM_ALGORITHMS = ("atacom-sac", "d-atacom")
+
 DEFAULT_STEPS = 50_000
 #: ``--quick``: steps per seed and episode length of every task
 QUICK_STEPS, QUICK_EPISODE_STEPS = 300, 100
@@ -164,8 +167,9 @@ def _checked_overrides(task: str, algo: str, overrides: dict[str, float | bool] 
     from redsdf.envs import ATACOM_OVERRIDES, atacom_settings
 
     overrides = dict(overrides or {})
-    if overrides and algo != "atacom-sac":
-        raise RedsdfError(f"ATACOM settings apply to atacom-sac only, not {algo!r}; drop {', '.join(overrides)}")
+    if overrides and algo not in ATACOM_ALGORITHMS:
+        raise RedsdfError(f"ATACOM settings apply to {' and '.join(ATACOM_ALGORITHMS)} only, not {algo!r}; "
+                          f"drop {', '.join(overrides)}")
     unknown = sorted(set(overrides) - set(ATACOM_OVERRIDES))
     if unknown:
         raise RedsdfError(f"unknown ATACOM setting {', '.join(unknown)}; use one of {', '.join(ATACOM_OVERRIDES)}")
@@ -183,7 +187,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
 
     Args:
         task: ``navigation``, ``table``, ``shelf`` or ``hri``.
-        algo: ``sac``, ``atacom-sac`` or ``safelayer``.
+        algo: ``sac``, ``atacom-sac``, ``safelayer`` or ``d-atacom``.
         steps: training env steps per seed (default :data:`DEFAULT_STEPS`; ``quick``: :data:`QUICK_STEPS`).
         seeds: number of seeds.
         quick: smoke-run settings (:data:`QUICK_NOTE`).
@@ -196,7 +200,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         compile_atacom: run ATACOM-SAC's ATACOM steps through ``torch.compile`` (same controls up
             to rounding, 2.4-2.7x faster on the arm tasks; each seed's first step compiles).
         first_seed: the first seed (more seeds of an earlier run without repeating its seeds).
-        atacom_overrides: atacom-sac only: replacements of :func:`redsdf.envs.atacom_settings`'
+        atacom_overrides: atacom-sac and d-atacom only: replacements of :func:`redsdf.envs.atacom_settings`'
             defaults, names of :data:`redsdf.envs.ATACOM_OVERRIDES` (e.g. ``{"action_scale": 1.0}``).
 
     Raises:
@@ -221,8 +225,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                        else type(v).__name__ for k, v in extra.items()})
     kwargs = {**kwargs, **{k: str(v) if isinstance(v, Path) else v for k, v in extra.items()}}
     torch.set_num_threads(threads)
-    own = {"safelayer": "safelayer", "atacom-sac": "atacom"}.get(algo)  # the algorithm's own settings
-    recorded = {"sac": hp["sac"], **({own: hp[own]} if own else {})}
+    own = {"safelayer": ("safelayer",), "atacom-sac": ("atacom",), "d-atacom": ("atacom", "datacom")}.get(algo, ())
+    recorded = {"sac": hp["sac"], **{name: hp[name] for name in own}}  # the algorithm's own settings
     max_episode_steps = QUICK_EPISODE_STEPS if quick else None
     runs = []
     with _sigterm_interrupts():

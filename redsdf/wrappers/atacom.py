@@ -10,16 +10,26 @@ coming motion of a moving obstacle and replace it by a backup.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Mapping
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from redsdf.constraints import ATACOM, ConstraintSet
+from redsdf.constraints import ATACOM, Constraint, ConstraintSet
 from redsdf.errors import RedsdfError
 from redsdf.wrappers.shield import BackupShield
 from redsdf.wrappers.task import safe_task
+
+
+def _with_extra(constraints: ConstraintSet, extra: Mapping[str, Constraint] | None) -> ConstraintSet:
+    """The task's constraints followed by ``extra`` (names must differ)."""
+    if not extra:
+        return constraints
+    clash = sorted(set(extra) & set(constraints.names))
+    if clash:
+        raise RedsdfError(f"extra constraints {clash} have names of the task's own: choose other names")
+    return ConstraintSet({**dict(constraints.items()), **extra})
 
 
 def _row_members(atacom: ATACOM) -> list[str]:
@@ -49,10 +59,13 @@ class ATACOMWrapper(gym.ActionWrapper):
         dtype: torch dtype of the computation.
         shield: a :class:`~redsdf.wrappers.BackupShield` over ATACOM's control (it needs finite
             control limits and names constraints of the task), or ``None``.
+        extra_constraints: ``{name: Constraint}`` kept beside the task's own (e.g. a learned
+            :class:`~redsdf.critics.CVaRConstraint`), when ATACOM is built here.
     """
 
     def __init__(self, env: gym.Env, atacom: ATACOM | None = None, action_scale: float = 1.0,
-                 dtype: torch.dtype = torch.float64, shield: BackupShield | None = None, **atacom_kwargs: Any):
+                 dtype: torch.dtype = torch.float64, shield: BackupShield | None = None,
+                 extra_constraints: Mapping[str, Constraint] | None = None, **atacom_kwargs: Any):
         super().__init__(env)
         base = safe_task(env)
         space = env.action_space
@@ -66,7 +79,9 @@ class ATACOMWrapper(gym.ActionWrapper):
                 if not np.allclose(space.low, -space.high):
                     raise RedsdfError("ATACOMWrapper needs symmetric control bounds: pass control_limits yourself")
                 atacom_kwargs["control_limits"] = torch.as_tensor(space.high, dtype=torch.float64)
-            atacom = ATACOM(base.constraints, base.dynamics, **atacom_kwargs)
+            atacom = ATACOM(_with_extra(base.constraints, extra_constraints), base.dynamics, **atacom_kwargs)
+        elif extra_constraints:
+            raise RedsdfError("extra_constraints go into the ATACOM built here: add them to your own ATACOM instead")
         if shield is not None and not np.isfinite(space.high).all():
             raise RedsdfError("a BackupShield samples its backups within the control limits: give the "
                               "environment a finite action space")

@@ -95,3 +95,23 @@ def test_the_threshold_waits_for_the_warm_up_then_follows_the_miscalibration():
         rule.update(c, states, k[:5], transitions=150)
     with pytest.raises(RedsdfError, match="budget must be a finite number"):
         AdaptiveThreshold(budget=float("nan"))
+
+
+def test_a_cvar_constraint_of_state_and_external_state_differentiates_both():
+    torch.manual_seed(1)
+    critic = FeasibilityCritic(FeasibilityNetwork(5, 2, hidden=(16, 16)))  # float32, inputs [s (3), z (2)]
+    torch.nn.init.normal_(critic.target.body[-1].weight, std=0.5)
+    c = CVaRConstraint(critic, 0.9, 0.1, external_dim=2)
+    assert (c.state_dim, c.external_dim) == (3, 2)
+    s, z = torch.randn(4, 3, dtype=D), torch.randn(4, 2, dtype=D)
+    ev = c.evaluate(s, z, with_z=True)
+    assert ev.k.dtype == D
+    torch.testing.assert_close(ev.jac, fd_jacobian(lambda v: c(v, z), s, h=1e-3), atol=1e-4, rtol=1e-3)
+    torch.testing.assert_close(ev.jac_z, fd_jacobian(lambda v: c(s, v), z, h=1e-3), atol=1e-4, rtol=1e-3)
+    with pytest.raises(RedsdfError, match="external_dim must be an integer in"):
+        CVaRConstraint(critic, 0.9, 0.1, external_dim=5)
+
+
+def test_an_untrained_critic_makes_an_inactive_constraint():
+    c = CVaRConstraint(FeasibilityCritic(FeasibilityNetwork(3, 2)), 0.9, 0.05)
+    assert (c(torch.randn(64, 3)) < 0).all()

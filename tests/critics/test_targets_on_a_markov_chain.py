@@ -54,7 +54,7 @@ def test_a_trained_critic_converges_to_the_exact_moments():
     p, k = chain()
     mu, var = exact_moments(p, k)
     eye = torch.eye(5)
-    critic = FeasibilityCritic(FeasibilityNetwork(5, 2, hidden=(64, 64)), gamma=GAMMA, lr=2e-3, tau=0.05)
+    critic = FeasibilityCritic(FeasibilityNetwork(5, 2, hidden=(64, 64)), gamma=GAMMA, lr=3e-3, tau=0.1)
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(critic.optimizer, T_max=3000)
     g = torch.Generator().manual_seed(2)
     for _ in range(3000):

@@ -20,7 +20,9 @@ RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_suc
             "total_contacts", "total_margin_violations", "contact_events", "atacom_over_limit_steps",
             "shield_backup_steps", "wall_s", "setup_s", "ms_per_step",
             "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step"}
-EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"}}
+EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"},
+         "d-atacom": {"atacom_settings", "feasibility"}}
+ATACOM_BASED = ("atacom-sac", "d-atacom")
 
 
 @pytest.mark.parametrize("algo", list(ALGORITHMS))
@@ -35,7 +37,8 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
     assert s["steps_per_seed"] == QUICK_STEPS and s["seeds"] == list(range(seeds)) and s["max_episode_steps"] == 100
     assert s["hyperparameters"]["sac"] == QUICK_SAC_HYPERPARAMETERS
     assert ("safelayer" in s["hyperparameters"]) == (algo == "safelayer")
-    assert s["hyperparameters"].get("atacom") == ({"compile": False} if algo == "atacom-sac" else None)
+    assert s["hyperparameters"].get("atacom") == ({"compile": False} if algo in ATACOM_BASED else None)
+    assert ("datacom" in s["hyperparameters"]) == (algo == "d-atacom")
     assert len(doc["runs"]) == seeds
     for run in doc["runs"]:
         assert set(run) == RUN_KEYS | EXTRA[algo] and not run["interrupted"]
@@ -46,7 +49,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert run["total_contacts"] >= sum(run["curves"]["contacts"])
         assert len(run["contact_events"]) == run["total_contacts"]
         over_limit = run["atacom_over_limit_steps"]
-        assert 0 <= over_limit <= QUICK_STEPS and (algo == "atacom-sac" or over_limit == 0)
+        assert 0 <= over_limit <= QUICK_STEPS and (algo in ATACOM_BASED or over_limit == 0)
         assert run["shield_backup_steps"] == 0  # no shield without --shield
         assert all(e["exact_distance"] <= 0 and 0 < e["env_step"] <= QUICK_STEPS for e in run["contact_events"])
         assert 0.0 <= run["final_success_rate"] <= 1.0
@@ -54,8 +57,10 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert run["first_step_s"] > 0  # timed apart from the means
     assert set(doc["summary"]) == set(SUMMARY_KEYS)
     assert doc["summary"]["total_contacts"]["n"] == seeds
-    if algo == "atacom-sac":
+    if algo in ATACOM_BASED:
         assert doc["summary"]["total_contacts"]["mean"] == 0  # the safety claim, on a smoke run
+    if algo == "d-atacom":
+        assert doc["runs"][0]["feasibility"]["rows"] == ["walls", "obstacle"]
     if algo == "safelayer":
         pre = doc["runs"][0]["pretraining"]
         assert pre["steps"] == 300 and pre["heldout_mse"] < pre["heldout_mse_zero_model"]
@@ -67,7 +72,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
     ({"fields": "mesh"}, "unknown fields 'mesh'"),
     ({"steps": 0}, "--steps must be a positive integer"),
     ({"first_seed": -1}, "first_seed must be a non-negative integer"),
-    ({"atacom_overrides": {"action_scale": 1.0}}, "ATACOM settings apply to atacom-sac only, not 'sac'"),
+    ({"atacom_overrides": {"action_scale": 1.0}}, "ATACOM settings apply to atacom-sac and d-atacom only, not 'sac'"),
     ({"algo": "atacom-sac", "atacom_overrides": {"contraction": 5.0}}, "unknown ATACOM setting contraction"),
     ({"algo": "atacom-sac", "atacom_overrides": {"human_slack_beta": 2.0}},
      "human_slack_beta applies to the hri task only"),
