@@ -383,12 +383,15 @@ def _add_bench_extrapolation(benchmarks) -> None:
     """`redsdf bench extrapolation`: ReDSDF against the baselines, same data, same budget."""
     from redsdf.evaluation.extrapolation import OBJECTS, BenchSettings
 
-    x = benchmarks.add_parser("extrapolation", help="ReDSDF vs DeepSDF and ECoMaNN: accuracy per shell, far from the data")
+    x = benchmarks.add_parser("extrapolation",
+                              help="ReDSDF vs DeepSDF and ECoMaNN: accuracy per shell, far from the data")
     x.add_argument("--objects", default=",".join(OBJECTS),
                    help=f"comma-separated builtin meshes and robots (default {','.join(OBJECTS)})")
     x.add_argument("--minutes", type=float, default=None,
-                   help=f"training budget per model and object (default {BenchSettings.minutes:g}: 18 min of training for all four objects; --quick: 1/6)")
-    x.add_argument("--quick", action="store_true", help="smoke run: tiny datasets, 10 s per model, 2000 test points per shell")
+                   help=f"training budget per model and object (default {BenchSettings.minutes:g}: 18 min of "
+                        "training for all four objects; --quick: 1/6)")
+    x.add_argument("--quick", action="store_true",
+                   help="smoke run: tiny datasets, 10 s per model, 2000 test points per shell")
     x.add_argument("--threads", type=int, default=BenchSettings.threads, help="torch CPU threads (default %(default)s)")
     x.add_argument("--json", action="store_true", help="print the JSON document instead of the Markdown table")
     x.add_argument("--output-dir", default="benchmarks/results",
@@ -397,12 +400,13 @@ def _add_bench_extrapolation(benchmarks) -> None:
 
 
 def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
-    """``--action-scale``, ``--human-slack-beta``, ``--shield`` and ``--shield-choice``: atacom-sac's
-    replacements of ``atacom_settings``."""
+    """``--action-scale``, ``--human-slack-beta``, ``--shield`` and ``--shield-choice``: replacements of
+    ``atacom_settings`` for the ATACOM-based algorithms (atacom-sac, d-atacom)."""
     parser.add_argument("--action-scale", type=float, default=None,
                         help="atacom-sac: tangent speed of a unit action, rad/s or m/s (default: the task's)")
     parser.add_argument("--human-slack-beta", type=float, default=None,
-                        help="atacom-sac on hri: β (1/m) of the human rows' slack (default: HUMAN_SLACK_BETA, atacom_settings('hri')'s)")
+                        help="atacom-sac on hri: β (1/m) of the human rows' slack "
+                             "(default: HUMAN_SLACK_BETA, atacom_settings('hri')'s)")
     parser.add_argument("--shield", action="store_true", default=None,
                         help="atacom-sac on hri: a backup shield that checks each control against the human's "
                              "predicted motion (constant velocity, 0.6 s) and steps aside in time")
@@ -419,7 +423,7 @@ def atacom_overrides(args: argparse.Namespace) -> dict[str, float | bool]:
 
 
 def _add_bench_safe_rl(benchmarks) -> None:
-    """`redsdf bench safe-rl`: SAC, ATACOM-SAC or SafeLayer on a task, every step audited exactly."""
+    """`redsdf bench safe-rl`: SAC, ATACOM-SAC, SafeLayer or D-ATACOM on tasks, every step audited exactly."""
     from redsdf.rl.algorithms import ALGORITHMS
     from redsdf.rl.bench import DEFAULT_STEPS, QUICK_STEPS
     from redsdf.rl.tasks import FIELD_MODES, TASK_NAMES
@@ -433,8 +437,10 @@ def _add_bench_safe_rl(benchmarks) -> None:
     r.add_argument("--seeds", type=int, default=3, help="seeds FIRST .. FIRST+K-1 (default %(default)s)")
     r.add_argument("--first-seed", type=int, default=0, help="FIRST, the first seed (default %(default)s)")
     r.add_argument("--fields", default="builtin",
-                   help=f"arm tasks' fields: {' (pretrained, default) or '.join(FIELD_MODES)} (exact boxes, human spheres)")
-    r.add_argument("--quick", action="store_true", help="smoke run: 100-step episodes, tiny networks, early learning start")
+                   help=f"arm tasks' fields: {' (pretrained, default) or '.join(FIELD_MODES)} "
+                        "(exact boxes, human spheres)")
+    r.add_argument("--quick", action="store_true",
+                   help="smoke run: 100-step episodes, tiny networks, early learning start")
     r.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
     r.add_argument("--compile", action="store_true",
                    help="atacom-sac: torch.compile each ATACOM step (2.4-2.7x faster on the arm tasks; "
