@@ -51,24 +51,29 @@ def _check_probability(name: str, p: torch.Tensor) -> None:
 
 
 def safe_probability_targets(p_b: torch.Tensor, psi_next: torch.Tensor, gamma: float,
-                             done: torch.Tensor | None = None) -> torch.Tensor:
-    """``(1 − γ) p_b + γ p_b ψ'`` ``(B,)`` (``ψ'`` counted as 1 beyond a terminal ``s'``: the episode
-    ended safely there unless ``p_b(s') = 0`` says otherwise, which the caller folds into ``p_b``).
+                             done: torch.Tensor | None = None, p_b_next: torch.Tensor | None = None) -> torch.Tensor:
+    """``(1 − γ) p_b + γ p_b ψ'`` ``(B,)``; beyond a terminal ``s'`` nothing happens any more, so there
+    ``ψ' = p_b(s')``: safe for ever if the episode ended safely, 0 if it ended in a violation.
 
     Args:
         p_b: ``(B,)`` probabilities that the states ``s`` are safe.
         psi_next: ``(B,)`` the target critic's ψ at ``(s', a')``, ``a'`` from the current policy.
         gamma: discount in [0, 1).
         done: ``(B,)`` true where ``s'`` is terminal; ``None``: none is.
+        p_b_next: ``(B,)`` the probabilities that the next states are safe; needed with ``done``.
     """
     g = check_discount(gamma)
-    if p_b.shape != psi_next.shape or p_b.ndim != 1 or (done is not None and done.shape != p_b.shape):
-        raise RedsdfError(f"p_b, psi_next and done must share one (B,) shape, got {tuple(p_b.shape)}, "
-                          f"{tuple(psi_next.shape)}, {None if done is None else tuple(done.shape)}")
+    shapes = [t.shape for t in (psi_next, done, p_b_next) if t is not None]
+    if p_b.ndim != 1 or any(shape != p_b.shape for shape in shapes):
+        raise RedsdfError(f"p_b, psi_next, done and p_b_next must share one (B,) shape, got {tuple(p_b.shape)} "
+                          f"and {[tuple(shape) for shape in shapes]}")
+    if (done is None) != (p_b_next is None):
+        raise RedsdfError("done and p_b_next go together: a terminal next state's own safety ends the recursion")
     _check_probability("p_b", p_b)
     _check_probability("psi_next", psi_next)
     if done is not None:
-        psi_next = torch.where(done.bool(), torch.ones_like(psi_next), psi_next)
+        _check_probability("p_b_next", p_b_next)
+        psi_next = torch.where(done.bool(), p_b_next.to(psi_next), psi_next)
     return (1.0 - g) * p_b + g * p_b * psi_next
 
 
@@ -115,6 +120,7 @@ class SafetyBatch:
         p_b: ``(B,)`` the probability that ``s`` is safe.
         next_state, next_action: ``s'`` and ``a' ~ π(s')``.
         done: ``(B,)`` true where ``s'`` is terminal.
+        p_b_next: ``(B,)`` the probability that ``s'`` is safe (what a terminal ``s'`` leaves).
         prior_states, prior_actions: states (and actions) drawn over the whole space, for the
             Beta critic's prior term; ``None``: no prior term.
     """
@@ -125,6 +131,7 @@ class SafetyBatch:
     next_state: torch.Tensor
     next_action: torch.Tensor | None
     done: torch.Tensor
+    p_b_next: torch.Tensor
     prior_states: torch.Tensor | None = None
     prior_actions: torch.Tensor | None = None
 
@@ -150,7 +157,7 @@ class SafeProbabilityCritic(TargetCritic):
         logit = self.online(batch.state, batch.action)[:, 0]
         with torch.no_grad():
             psi_next = torch.sigmoid(self.target(batch.next_state, batch.next_action)[:, 0])
-            target = safe_probability_targets(batch.p_b, psi_next, self.gamma, batch.done)
+            target = safe_probability_targets(batch.p_b, psi_next, self.gamma, batch.done, batch.p_b_next)
         return F.binary_cross_entropy_with_logits(logit, target)
 
 
@@ -200,7 +207,7 @@ class BetaSafeProbabilityCritic(TargetCritic):
             total = next1 + next2
             mean_next = next1 / total
             var_next = next1 * next2 / (total**2 * (total + 1))
-            mean = safe_probability_targets(batch.p_b, mean_next, self.gamma, batch.done)
+            mean = safe_probability_targets(batch.p_b, mean_next, self.gamma, batch.done, batch.p_b_next)
             scale = self.gamma * batch.p_b * (~batch.done.bool()).to(batch.p_b.dtype)
             target1, target2 = _moment_matched(mean, scale**2 * var_next, self.max_concentration)
         loss = kl_divergence(Beta(target1, target2), Beta(alpha1, alpha2)).mean()

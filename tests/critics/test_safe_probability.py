@@ -39,7 +39,8 @@ def _train(critic, p, p_b, steps, prior=False):
     for _ in range(steps):
         s = torch.randint(0, 5, (512,), generator=g)
         s_next = torch.multinomial(p[s], 1, generator=g)[:, 0]
-        critic.update(SafetyBatch(eye[s], None, p_b[s].float(), eye[s_next], None, torch.zeros(512, dtype=torch.bool)))
+        critic.update(SafetyBatch(eye[s], None, p_b[s].float(), eye[s_next], None, torch.zeros(512, dtype=torch.bool),
+                                  p_b[s_next].float()))
         scheduler.step()
     return eye
 
@@ -51,9 +52,10 @@ def test_targets_averaged_over_the_next_state_reproduce_the_exact_safe_probabili
         targets = safe_probability_targets(p_b[s].expand(5), psi, GAMMA)
         torch.testing.assert_close(p[s] @ targets, psi[s], rtol=1e-6, atol=1e-12)
     assert psi[2] == 0 and 0 < psi.min() + psi[[0, 1, 3, 4]].min() and (psi <= 1).all()
-    done = safe_probability_targets(torch.tensor([0.7], dtype=D), torch.tensor([0.2], dtype=D), GAMMA,
-                                    torch.tensor([True]))
-    torch.testing.assert_close(done, torch.tensor([0.7], dtype=D))
+    # a terminal next state ends the recursion with its own safety: safe, or a violation
+    ended = safe_probability_targets(torch.tensor([0.7, 0.7], dtype=D), torch.tensor([0.2, 0.2], dtype=D), GAMMA,
+                                     torch.tensor([True, True]), torch.tensor([1.0, 0.0], dtype=D))
+    torch.testing.assert_close(ended, torch.tensor([0.7, 0.7 * (1 - GAMMA)], dtype=D))
 
 
 def test_spf_converges_to_the_exact_safe_probability():
@@ -78,7 +80,7 @@ def test_dspf_mean_converges_and_its_uncertainty_is_higher_off_the_data():
     g = torch.Generator().manual_seed(5)
     for _ in range(1500):
         s = -torch.rand(256, 1, generator=g)
-        toy.update(SafetyBatch(s, None, torch.ones(256), s, None, torch.zeros(256, dtype=torch.bool),
+        toy.update(SafetyBatch(s, None, torch.ones(256), s, None, torch.zeros(256, dtype=torch.bool), torch.ones(256),
                                prior_states=2 * torch.rand(256, 1, generator=g) - 1))
     with torch.no_grad():
         seen = beta_knowledge_uncertainty(*toy(-torch.rand(500, 1, generator=g))).mean()
@@ -116,6 +118,8 @@ def test_bad_inputs_fail_in_one_line():
         safe_probability_targets(torch.tensor([1.2]), torch.tensor([0.5]), 0.9)
     with pytest.raises(RedsdfError, match="share one"):
         safe_probability_targets(torch.ones(2), torch.ones(3), 0.9)
+    with pytest.raises(RedsdfError, match="go together"):
+        safe_probability_targets(torch.ones(2), torch.ones(2), 0.9, torch.zeros(2, dtype=torch.bool))
     with pytest.raises(RedsdfError, match="zeta must be a number >= 0"):
         sukb(torch.ones(1), torch.ones(1), -0.1)
     with pytest.raises(RedsdfError, match="do not broadcast"):
