@@ -9,6 +9,11 @@
   CVaR of the feasibility value below an adaptive threshold
   (:class:`~redsdf.wrappers.FeasibilityLearner`, :data:`DATACOM_SETTINGS`); its ATACOM runs
   eagerly (``torch.compile`` would freeze the critic's weights).
+* ``"lag-sac"``: SAC-Lagrangian (:class:`~redsdf.rl.constrained_sac.LagrangianTerm`) on the raw task,
+  the exact audit's margin violations and contacts as its cost.
+* ``"spf"`` / ``"dspf"``: SAC with the safe probability critic's safety factor in the actor's loss
+  (:class:`~redsdf.rl.constrained_sac.SafeProbabilityTerm`; ``dspf``: the Beta critic and its
+  safe upper knowledge bound), on the raw task with the same cost.
 
 Every agent gets the same :data:`SAC_HYPERPARAMETERS` (``--quick``: :data:`QUICK_SAC_HYPERPARAMETERS`).
 Stable-Baselines3 and the environment modules are imported when an agent is built.
@@ -52,6 +57,14 @@ QUICK_DATACOM_SETTINGS: dict[str, Any] = {
 }
 
 
+#: SAC-Lagrangian's cost critic and multiplier (:class:`~redsdf.rl.constrained_sac.LagrangianTerm`)
+LAGRANGIAN_SETTINGS: dict[str, Any] = {"budget": 0.5, "lagrange_lr": 0.01, "lr": 3e-4, "hidden": [256, 256]}
+#: SPF / DSPF's critic and safety factor (:class:`~redsdf.rl.constrained_sac.SafeProbabilityTerm`);
+#: ``zeta`` applies to dspf only
+SAFE_PROBABILITY_SETTINGS: dict[str, Any] = {"eta": 0.9, "beta_k": 10.0, "zeta": 1.0, "lr": 3e-4,
+                                             "hidden": [256, 256]}
+
+
 def hyperparameters(quick: bool, compile_atacom: bool = False,
                     atacom_overrides: dict[str, float | bool] | None = None) -> dict[str, dict[str, Any]]:
     """``{"sac": ..., "safelayer": ..., "atacom": {"compile": ..., **atacom_overrides}}``: the
@@ -60,20 +73,29 @@ def hyperparameters(quick: bool, compile_atacom: bool = False,
     return {"sac": dict(QUICK_SAC_HYPERPARAMETERS if quick else SAC_HYPERPARAMETERS),
             "safelayer": dict(QUICK_SAFELAYER_SETTINGS if quick else SAFELAYER_SETTINGS),
             "atacom": {"compile": bool(compile_atacom), **(atacom_overrides or {})},
-            "datacom": copy.deepcopy(QUICK_DATACOM_SETTINGS if quick else DATACOM_SETTINGS)}
+            "datacom": copy.deepcopy(QUICK_DATACOM_SETTINGS if quick else DATACOM_SETTINGS),
+            "lagrangian": {**LAGRANGIAN_SETTINGS, **({"hidden": [32, 32]} if quick else {})},
+            "safe_probability": {**SAFE_PROBABILITY_SETTINGS, **({"hidden": [32, 32]} if quick else {})}}
 
 
 #: (env, task, hyper-parameters, seed, progress) -> (the env the agent acts in, details for the output)
 Wrap = Callable[[gym.Env, str, dict, int, bool], tuple[gym.Env, dict]]
+#: (env, hyper-parameters, seed) -> the SB3 agent
+Model = Callable[[gym.Env, dict, int], Any]
+
+
+def _sac(env: gym.Env, hp: dict, seed: int):
+    return make_sac(env, hp["sac"], seed)
 
 
 @dataclass(frozen=True)
 class Algorithm:
-    """An entry of :data:`ALGORITHMS`: how the task is wrapped before SAC acts in it."""
+    """An entry of :data:`ALGORITHMS`: how the task is wrapped, and the agent that acts in it."""
 
     name: str
     description: str
     wrap: Wrap
+    model: Model = _sac
 
 
 def _raw(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[gym.Env, dict]:
@@ -115,6 +137,42 @@ def _datacom(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tu
     return wrapped, {"atacom_settings": {k: repr(v) for k, v in settings.items()}, "feasibility": learner.describe()}
 
 
+def _with_cost(env: gym.Env, task: str, hp: dict, seed: int, progress: bool) -> tuple[gym.Env, dict]:
+    from redsdf.rl.constrained_sac import CostInfo
+
+    return CostInfo(env), {}
+
+
+def _constrained(kind: str) -> Model:
+    """The agent of ``kind`` ("lag-sac", "spf", "dspf"): :class:`ConstrainedSAC` with its safety term."""
+
+    def build(env: gym.Env, hp: dict, seed: int):
+        import torch
+
+        from redsdf.critics import BetaSafeProbabilityCritic, SafeProbabilityCritic
+        from redsdf.rl.constrained_sac import ConstrainedSAC, LagrangianTerm, SafeProbabilityTerm
+
+        obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        gamma = hp["sac"]["gamma"]
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            if kind == "lag-sac":
+                s = hp["lagrangian"]
+                term = LagrangianTerm(obs_dim, action_dim, gamma, s["budget"], s["lr"], s["lagrange_lr"],
+                                      hidden=tuple(s["hidden"]))
+            else:
+                s = hp["safe_probability"]
+                critic_class = SafeProbabilityCritic if kind == "spf" else BetaSafeProbabilityCritic
+                critic = critic_class(obs_dim, action_dim, tuple(s["hidden"]), gamma, s["lr"])
+                term = SafeProbabilityTerm(critic, s["eta"], s["beta_k"], s["zeta"] if kind == "dspf" else 0.0)
+        kwargs = dict(hp["sac"])
+        net_arch = kwargs.pop("net_arch")
+        return ConstrainedSAC("MlpPolicy", env, safety=term, policy_kwargs={"net_arch": list(net_arch)}, seed=seed,
+                              verbose=0, **kwargs)
+
+    return build
+
+
 ALGORITHMS: dict[str, Algorithm] = {
     "sac": Algorithm("sac", "SB3 SAC on the raw task (collision penalty in the reward)", _raw),
     "atacom-sac": Algorithm("atacom-sac", "SB3 SAC on ATACOMWrapper(env, **atacom_settings(task))", _atacom),
@@ -122,6 +180,12 @@ ALGORITHMS: dict[str, Algorithm] = {
                                         "after its random-action pretraining", _safelayer),
     "d-atacom": Algorithm("d-atacom", "SB3 SAC on ATACOMWrapper with the task's constraints and a learned "
                                       "CVaR-of-feasibility constraint (FeasibilityLearner), trained online", _datacom),
+    "lag-sac": Algorithm("lag-sac", "SAC-Lagrangian on the raw task: a cost critic of the exact audit's violations "
+                                    "and a multiplier for a cost budget", _with_cost, _constrained("lag-sac")),
+    "spf": Algorithm("spf", "SAC with the safe probability critic's safety factor in the actor's loss",
+                     _with_cost, _constrained("spf")),
+    "dspf": Algorithm("dspf", "SAC with the Beta safe probability critic's upper knowledge bound in the actor's loss",
+                      _with_cost, _constrained("dspf")),
 }
 
 

@@ -55,7 +55,7 @@ import torch
 from redsdf._atomic import check_output_path
 from redsdf.errors import RedsdfError
 from redsdf.provenance import write_result_json
-from redsdf.rl.algorithms import check_algorithm, hyperparameters, make_sac, require_sb3
+from redsdf.rl.algorithms import check_algorithm, hyperparameters, require_sb3
 from redsdf.rl.tasks import FIELD_ARGS, check_task, field_kwargs, make_task
 
 #: the algorithms whose ATACOM takes atacom_settings' overrides
@@ -119,7 +119,7 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
         env, details = check_algorithm(algo).wrap(inner, task, hp, seed, progress)
         inner.clear()  # SafeLayer's pretraining stepped it
         outer = StepTimer(env)
-        model = make_sac(outer, hp["sac"], seed)
+        model = check_algorithm(algo).model(outer, hp, seed)
         learn_started = time.perf_counter()
         model.learn(total_timesteps=steps, callback=[logger, *callbacks])
     except KeyboardInterrupt:
@@ -187,7 +187,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
 
     Args:
         task: ``navigation``, ``table``, ``shelf`` or ``hri``.
-        algo: ``sac``, ``atacom-sac``, ``safelayer`` or ``d-atacom``.
+        algo: a name of :data:`~redsdf.rl.algorithms.ALGORITHMS`.
         steps: training env steps per seed (default :data:`DEFAULT_STEPS`; ``quick``: :data:`QUICK_STEPS`).
         seeds: number of seeds.
         quick: smoke-run settings (:data:`QUICK_NOTE`).
@@ -225,7 +225,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                        else type(v).__name__ for k, v in extra.items()})
     kwargs = {**kwargs, **{k: str(v) if isinstance(v, Path) else v for k, v in extra.items()}}
     torch.set_num_threads(threads)
-    own = {"safelayer": ("safelayer",), "atacom-sac": ("atacom",), "d-atacom": ("atacom", "datacom")}.get(algo, ())
+    own = {"safelayer": ("safelayer",), "atacom-sac": ("atacom",), "d-atacom": ("atacom", "datacom"),
+           "lag-sac": ("lagrangian",), "spf": ("safe_probability",), "dspf": ("safe_probability",)}.get(algo, ())
     recorded = {"sac": hp["sac"], **{name: hp[name] for name in own}}  # the algorithm's own settings
     max_episode_steps = QUICK_EPISODE_STEPS if quick else None
     runs = []

@@ -21,7 +21,9 @@ RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_suc
             "shield_backup_steps", "wall_s", "setup_s", "ms_per_step",
             "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step"}
 EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"},
-         "d-atacom": {"atacom_settings", "feasibility"}}
+         "d-atacom": {"atacom_settings", "feasibility"}, "lag-sac": set(), "spf": set(), "dspf": set()}
+OWN = {"safelayer": {"safelayer"}, "atacom-sac": {"atacom"}, "d-atacom": {"atacom", "datacom"},
+       "lag-sac": {"lagrangian"}, "spf": {"safe_probability"}, "dspf": {"safe_probability"}}
 ATACOM_BASED = ("atacom-sac", "d-atacom")
 
 
@@ -36,9 +38,8 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
     s = doc["settings"]
     assert s["steps_per_seed"] == QUICK_STEPS and s["seeds"] == list(range(seeds)) and s["max_episode_steps"] == 100
     assert s["hyperparameters"]["sac"] == QUICK_SAC_HYPERPARAMETERS
-    assert ("safelayer" in s["hyperparameters"]) == (algo == "safelayer")
+    assert set(s["hyperparameters"]) == {"sac"} | OWN.get(algo, set())
     assert s["hyperparameters"].get("atacom") == ({"compile": False} if algo in ATACOM_BASED else None)
-    assert ("datacom" in s["hyperparameters"]) == (algo == "d-atacom")
     assert len(doc["runs"]) == seeds
     for run in doc["runs"]:
         assert set(run) == RUN_KEYS | EXTRA[algo] and not run["interrupted"]
