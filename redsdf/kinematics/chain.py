@@ -26,7 +26,8 @@ def _root_link(robot, urdf_name: str) -> str:
     children = {j.child for j in robot.joints}
     roots = [link.name for link in robot.links if link.name not in children]
     if len(roots) != 1:
-        raise RedsdfError(f"URDF '{urdf_name}' must form one tree but has {len(roots)} root links: connect or remove them")
+        raise RedsdfError(f"URDF '{urdf_name}' must form one tree but has {len(roots)} root links: "
+                          "connect or remove them")
     return roots[0]
 
 
@@ -48,13 +49,15 @@ def frozen_values(robot, fixed_joints: Mapping[str, float], urdf_name: str) -> d
     joints = {j.name: j for j in robot.joints}
     unknown = sorted(n for n in fixed_joints if n not in joints or joints[n].type == "fixed")
     if unknown:
-        raise RedsdfError(f"fixed_joints names {unknown} that are not movable joints of '{urdf_name}': use names from the URDF")
+        raise RedsdfError(f"fixed_joints names {unknown} that are not movable joints of '{urdf_name}': "
+                          "use names from the URDF")
     frozen = {n: float(v) for n, v in fixed_joints.items()}
     for joint in robot.joints:
         mimic = joint.mimic
         if mimic is not None and joint.name not in frozen and mimic.joint in frozen:
             multiplier = 1.0 if mimic.multiplier is None else float(mimic.multiplier)
-            frozen[joint.name] = multiplier * frozen[mimic.joint] + (0.0 if mimic.offset is None else float(mimic.offset))
+            offset = 0.0 if mimic.offset is None else float(mimic.offset)
+            frozen[joint.name] = multiplier * frozen[mimic.joint] + offset
     return frozen
 
 
@@ -65,12 +68,14 @@ def build_pk_chain(robot, frozen: Mapping[str, float], urdf_name: str, dtype: to
     from pytorch_kinematics.transforms import Transform3d
 
     def offset(matrix: np.ndarray) -> Transform3d:
-        return Transform3d(matrix=torch.as_tensor(matrix, dtype=dtype, device=device).unsqueeze(0), dtype=dtype, device=device)
+        tensor = torch.as_tensor(matrix, dtype=dtype, device=device).unsqueeze(0)
+        return Transform3d(matrix=tensor, dtype=dtype, device=device)
 
     by_parent: dict[str, list] = {}
     for joint in robot.joints:
         if joint.type not in _TYPES:
-            raise RedsdfError(f"joint '{joint.name}' in '{urdf_name}' has type '{joint.type}': only revolute, continuous, prismatic and fixed are supported")
+            raise RedsdfError(f"joint '{joint.name}' in '{urdf_name}' has type '{joint.type}': only "
+                              "revolute, continuous, prismatic and fixed are supported")
         by_parent.setdefault(joint.parent, []).append(joint)
 
     def frame(link_name: str, joint=None):
@@ -124,7 +129,8 @@ def joint_space(robot, chain_joint_names: list[str], urdf_name: str) -> JointSpa
         if name in leaders:
             mimic = leaders[name]
             if mimic.joint not in column:
-                raise RedsdfError(f"joint '{name}' in '{urdf_name}' mimics '{mimic.joint}', which is not a movable joint: fix the URDF")
+                raise RedsdfError(f"joint '{name}' in '{urdf_name}' mimics '{mimic.joint}', which is not a "
+                                  "movable joint: fix the URDF")
             select[row, column[mimic.joint]] = 1.0 if mimic.multiplier is None else float(mimic.multiplier)
             offset[row] = 0.0 if mimic.offset is None else float(mimic.offset)
         else:

@@ -60,7 +60,8 @@ def _load_mesh(path: Path, link: str, urdf_path: Path, cache: dict[Path, trimesh
         try:
             mesh = trimesh.load(path, force="mesh")
         except Exception as exc:  # trimesh raises many types for unreadable files
-            raise RedsdfError(f"cannot read mesh '{path}' of link '{link}': {type(exc).__name__}: replace the file") from None
+            raise RedsdfError(f"cannot read mesh '{path}' of link '{link}': {type(exc).__name__}: "
+                              "replace the file") from None
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise RedsdfError(f"mesh '{path}' of link '{link}' has no triangles: replace the file")
         cache[path] = mesh
@@ -81,7 +82,8 @@ def _shape(geometry, origin: np.ndarray | None, link: str, urdf_path: Path, reso
         if geometry.mesh.scale is not None:
             mesh.apply_scale(np.broadcast_to(np.asarray(geometry.mesh.scale, dtype=np.float64), (3,)))
         return Shape("mesh", origin, (), mesh)
-    raise RedsdfError(f"link '{link}' in '{urdf_path}' has a geometry of unsupported type: use box, cylinder, sphere or mesh")
+    raise RedsdfError(f"link '{link}' in '{urdf_path}' has a geometry of unsupported type: use box, "
+                      "cylinder, sphere or mesh")
 
 
 def read_link_shapes(robot, urdf_path: Path, resolve: Callable[[str], Path]) -> dict[str, list[Shape]]:
@@ -96,7 +98,8 @@ def read_link_shapes(robot, urdf_path: Path, resolve: Callable[[str], Path]) -> 
     shapes: dict[str, list[Shape]] = {}
     for link in robot.links:
         elements = link.collisions or link.visuals
-        found = [_shape(e.geometry, e.origin, link.name, urdf_path, resolve, cache) for e in elements if e.geometry is not None]
+        found = [_shape(e.geometry, e.origin, link.name, urdf_path, resolve, cache)
+                 for e in elements if e.geometry is not None]
         if found:
             shapes[link.name] = found
     return shapes

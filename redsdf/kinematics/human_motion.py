@@ -158,7 +158,8 @@ def human_motion(kind: str, T: int, seed: int = 0, fps: float = 30.0, robot=None
         robot = load_robot("human")
     missing = sorted({"middle_lumbar_Z", "left_shoulder_Z", "right_knee_Z"} - set(robot.joint_names))
     if missing:
-        raise RedsdfError(f"human_motion needs the example-robot-data human model, but the robot lacks joints {missing}: pass load_robot('human')")
+        raise RedsdfError("human_motion needs the example-robot-data human model, but the robot lacks "
+                          f"joints {missing}: pass load_robot('human')")
     lower, upper = (v.double().numpy() for v in robot.joint_limits)
     rng = np.random.default_rng(seed)
     t = np.arange(T) / fps

@@ -35,7 +35,8 @@ LIMIT_TOLERANCE = 1e-5
 def _minus_cross_rows() -> tuple[np.ndarray, np.ndarray]:
     """Linear map and offset taking x (3,) to the row-major 3x6 matrix [-[x]_x, I]."""
     linear, offset = np.zeros((3, 3, 6)), np.zeros((3, 6))
-    for i, j, k, sign in ((0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 0, 2, -1.0), (1, 2, 0, 1.0), (2, 0, 1, 1.0), (2, 1, 0, -1.0)):
+    entries = ((0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 0, 2, -1.0), (1, 2, 0, 1.0), (2, 0, 1, 1.0), (2, 1, 0, -1.0))
+    for i, j, k, sign in entries:
         linear[k, i, j] = sign  # entry (i, j) of -[x]_x is sign * x_k
     offset[:, 3:] = np.eye(3)
     return linear.reshape(3, 18), offset.reshape(18)
@@ -122,18 +123,22 @@ class Robot:
         self._space: JointSpace = joint_space(model, chain64.get_joint_parameter_names(), str(urdf_path))
         self.joint_names: list[str] = list(self._space.names)
         self._parent = {link.name: None for link in model.links} | {j.child: j.parent for j in model.joints}
-        self._tensors: dict[tuple[torch.dtype, torch.device], _Tensors] = {(torch.float64, torch.device("cpu")): self._build_tensors(chain64)}
-        self._points: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # key -> (link, local): surface points, sphere centres
+        self._tensors: dict[tuple[torch.dtype, torch.device], _Tensors] = {
+            (torch.float64, torch.device("cpu")): self._build_tensors(chain64)}
+        # key -> (link, local): surface points, sphere centres
+        self._points: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self._radii: dict[tuple, np.ndarray] = {}  # sphere radii per key of self._points
         self._meshes: dict[str, trimesh.Trimesh] | None = None
         self._checker = None
         self._allowed_pairs = [tuple(p) for p in allowed_pairs]
         unknown = sorted({n for p in self._allowed_pairs for n in p} - set(self.link_names))
         if unknown:
-            raise RedsdfError(f"allowed_pairs names {unknown} that are not links of '{self.name}': use robot.link_names")
+            raise RedsdfError(f"allowed_pairs names {unknown} that are not links of '{self.name}': use "
+                              "robot.link_names")
         unknown = sorted(set(home) - set(self.joint_names))
         if unknown:
-            raise RedsdfError(f"home names {unknown} that are not actuated joints of '{self.name}': use robot.joint_names")
+            raise RedsdfError(f"home names {unknown} that are not actuated joints of '{self.name}': use "
+                              "robot.joint_names")
         start = np.array([home.get(n, 0.0) for n in self.joint_names])
         self._home = np.clip(start, self._space.lower, self._space.upper)
 
@@ -188,7 +193,8 @@ class Robot:
 
     def clip(self, q: torch.Tensor) -> torch.Tensor:
         """``q`` (..., Q) clamped into the joint limits; same dtype and device."""
-        lower, upper = (torch.as_tensor(v, dtype=q.dtype, device=q.device) for v in (self._space.lower, self._space.upper))
+        lower, upper = (torch.as_tensor(v, dtype=q.dtype, device=q.device)
+                        for v in (self._space.lower, self._space.upper))
         return torch.clamp(q, lower, upper)
 
     def sample_configurations(self, n: int, generator: torch.Generator | None = None,
@@ -233,7 +239,8 @@ class Robot:
         key = (dtype, torch.device(device))
         if key not in self._tensors:
             with torch.inference_mode(False):  # cached tensors must stay usable with autograd
-                self._tensors[key] = self._build_tensors(build_pk_chain(self._model, self._frozen, str(self._urdf_path), dtype, device))
+                chain = build_pk_chain(self._model, self._frozen, str(self._urdf_path), dtype, device)
+                self._tensors[key] = self._build_tensors(chain)
         return self._tensors[key]
 
     def _check(self, q) -> tuple[torch.Tensor, _Tensors]:
@@ -259,10 +266,12 @@ class Robot:
             joint = self.joint_names[int(torch.nonzero(~torch.isfinite(flat))[0, 1])]
             raise RedsdfError(f"configuration contains NaN or inf (joint '{joint}'): pass finite joint values")
         lower, upper = torch.as_tensor(self._space.lower), torch.as_tensor(self._space.upper)
-        row, col = (int(i) for i in torch.nonzero((flat < lower - LIMIT_TOLERANCE) | (flat > upper + LIMIT_TOLERANCE))[0])
+        outside = (flat < lower - LIMIT_TOLERANCE) | (flat > upper + LIMIT_TOLERANCE)
+        row, col = (int(i) for i in torch.nonzero(outside)[0])
         raise RedsdfError(
             f"joint '{self.joint_names[col]}' = {float(flat[row, col]):.6g} is outside its limits "
-            f"[{float(lower[col]):.6g}, {float(upper[col]):.6g}]: clip with robot.clip(q) or sample within robot.joint_limits"
+            f"[{float(lower[col]):.6g}, {float(upper[col]):.6g}]: clip with robot.clip(q) or sample within "
+            "robot.joint_limits"
         )
 
     # ---------------------------------------------------------------- kinematics
@@ -397,7 +406,8 @@ class Robot:
         """
         return self._points_and_jacobian(q, self._surface_key(n_points, seed))
 
-    def sphere_centres_and_jacobian(self, q: torch.Tensor, protrusion: float = 0.02) -> tuple[torch.Tensor, torch.Tensor]:
+    def sphere_centres_and_jacobian(self, q: torch.Tensor,
+                                    protrusion: float = 0.02) -> tuple[torch.Tensor, torch.Tensor]:
         """Centres of :meth:`collision_spheres` and their Jacobian, as :meth:`collision_points_and_jacobian`.
 
         Returns:
@@ -443,7 +453,8 @@ class Robot:
     def _single_poses(self, q) -> np.ndarray:
         q = torch.as_tensor(q).detach().to("cpu", torch.float64)
         if q.ndim != 1:
-            raise RedsdfError(f"expected one configuration of shape ({self.num_joints},), got {tuple(q.shape)}: loop over a batch")
+            raise RedsdfError(f"expected one configuration of shape ({self.num_joints},), got "
+                              f"{tuple(q.shape)}: loop over a batch")
         return self.fk(q).numpy()
 
     def posed_link_meshes(self, q: torch.Tensor) -> dict[str, trimesh.Trimesh]:
@@ -460,8 +471,8 @@ class Robot:
         if self._checker is None:
             from redsdf.kinematics.collision import SelfCollisionChecker
 
-            self._checker = SelfCollisionChecker(self.shapes, self._parent, self._link_index, self._single_poses(self._home),
-                                                 allowed_pairs=self._allowed_pairs)
+            self._checker = SelfCollisionChecker(self.shapes, self._parent, self._link_index,
+                                                 self._single_poses(self._home), allowed_pairs=self._allowed_pairs)
         return self._checker
 
     def self_collision_pairs(self, q: torch.Tensor) -> list[tuple[str, str]]:

@@ -61,7 +61,8 @@ class RobotPoints:
             link, _, radius = (v.numpy() for v in robot.collision_spheres(self.spheres))
         keep = [k for k in dict.fromkeys(link.tolist()) if robot.link_names[k] not in exclude]
         if not keep:
-            raise RedsdfError("no collision points left after excluding links: exclude fewer links or sample more points")
+            raise RedsdfError("no collision points left after excluding links: exclude fewer links or "
+                              "sample more points")
         members = [np.flatnonzero(link == k)[: per_link if self.spheres is None else None] for k in keep]
         width = max(len(m) for m in members)
         self.group_links = [robot.link_names[k] for k in keep]
@@ -108,7 +109,8 @@ class RobotPoints:
         return None
 
     def positions_in_frame(self, q: torch.Tensor, world_from_frame: torch.Tensor) -> torch.Tensor:
-        """:meth:`positions` in the frame whose pose in the world is ``world_from_frame`` (4, 4), as :meth:`in_frame`."""
+        """:meth:`positions` in the frame whose pose in the world is ``world_from_frame`` (4, 4), as
+        :meth:`in_frame`."""
         return self._to_frame(self.positions(q), world_from_frame)
 
     @staticmethod

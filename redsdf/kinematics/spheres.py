@@ -100,11 +100,14 @@ def _greedy_cover(mesh: trimesh.Trimesh, protrusion: float, spacing: float, seed
         raise RedsdfError("mesh has no interior grid point to centre a sphere on: is it closed and non-degenerate?")
     count = int(np.clip(mesh.area / SAMPLE_SPACING**2, *SAMPLE_RANGE))
     surface = trimesh.sample.sample_surface(mesh, count, seed=seed)[0]
-    gap = torch.cdist(torch.as_tensor(centres, dtype=torch.float32), torch.as_tensor(surface, dtype=torch.float32)).numpy()
-    depth = (inscribed + protrusion)[:, None].astype(np.float32) - gap  # (N, M), >= 0 where the candidate covers the sample
+    gap = torch.cdist(torch.as_tensor(centres, dtype=torch.float32),
+                      torch.as_tensor(surface, dtype=torch.float32)).numpy()
+    # (N, M), >= 0 where the candidate covers the sample
+    depth = (inscribed + protrusion)[:, None].astype(np.float32) - gap
     alone = np.flatnonzero((depth < 0).all(axis=0))
     if len(alone):  # samples no interior candidate reaches (sharp corners, thin parts) centre their own sphere
-        centres, inscribed = np.concatenate([centres, surface[alone]]), np.concatenate([inscribed, np.zeros(len(alone))])
+        centres = np.concatenate([centres, surface[alone]])
+        inscribed = np.concatenate([inscribed, np.zeros(len(alone))])
         extra = torch.cdist(torch.as_tensor(surface[alone], dtype=torch.float32),
                             torch.as_tensor(surface, dtype=torch.float32)).numpy()
         gap = np.concatenate([gap, extra])

@@ -98,7 +98,8 @@ def source_dir(source: str, name: str) -> Path:
 def model_urdf(name: str) -> tuple[Path, ModelSpec]:
     """Path of the named model's URDF and its spec; unknown names list the valid ones."""
     if name not in MODELS:
-        raise RedsdfError(f"unknown robot model '{name}': use one of {', '.join(sorted(MODELS))}, or Robot.from_urdf(path)")
+        raise RedsdfError(f"unknown robot model '{name}': use one of {', '.join(sorted(MODELS))}, or "
+                          "Robot.from_urdf(path)")
     spec = MODELS[name]
     path = source_dir(spec.source, name) / spec.relpath
     if not path.is_file():
