@@ -1,8 +1,9 @@
 """Safe-RL tasks on gymnasium, registered on ``import redsdf.envs``.
 
 ``gymnasium.make(ID, **kwargs)`` for ID in ``"redsdf/Navigation-v0"``, ``"redsdf/Table-v0"``,
-``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``; the kwargs go to the classes below. Wrap any of them
-with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's safe action space::
+``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``, ``"redsdf/AirHockey-v0"``; the kwargs go to the
+classes below. Wrap any of them with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's
+safe action space::
 
     import gymnasium as gym
     from redsdf.envs import atacom_settings
@@ -10,10 +11,10 @@ with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's safe action spac
     env = ATACOMWrapper(gym.make("redsdf/Table-v0"), **atacom_settings("table"))
 
 :func:`atacom_settings` gives the wrapper settings the safety benchmark uses: the tangent speed
-of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf, 1 m/s for navigation), an
-exponential slack with β = 30 per unit of k and λ = 10 / s. On HRI the human's constraint has
-its own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an approaching hand
-from 10-30 cm out instead of within a few cm of the margin; ``shield=True`` adds the
+of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf and AirHockey, 1 m/s for
+navigation), an exponential slack with β = 30 per unit of k and λ = 10 / s. On HRI the human's
+constraint has its own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an
+approaching hand from 10-30 cm out instead of within a few cm of the margin; ``shield=True`` adds the
 :class:`~redsdf.wrappers.BackupShield`, triggered by the ``"human"`` constraint, its backups
 chosen by ``"table"`` and ``"human"``.
 
@@ -40,6 +41,11 @@ HRI-v0 (HRIEnv)     as Table, but          ``joints`` (14) + ``table`` (10) +   
                     |q̇_i| ≤ URDF limits    ``human``: field d(x, z) (10), margin    rad; ż rad/s (with
                     (2.175-2.61 rad/s)     0.05 m (with ``look_ahead``: plus the    ``look_ahead``: [z, ż] (72,)
                                            human's closing speed times τ)           and its rate [ż, z̈])
+AirHockey-v0        q (3) / q̇ (3) rad/s,   ``joints``: limits − 0.05 rad (6) +      none (the puck is in the
+(AirHockeyEnv)      |q̇| ≤ (1.57, 1.57,     ``mallet``: 4 plane fields at the        observation only)
+                    2.36); dt 0.02 s,      mallet: near wall, centre line, sides
+                    200 steps              (4) + ``links``: elbow and wrist inside
+                                           the side rims (4), margin 0.02 m
 ==================  =====================  =======================================  =============================
 
 Observations (float32 Box, unbounded):
@@ -48,6 +54,7 @@ Observations (float32 Box, unbounded):
 * Table / Shelf: ``[q (7), tool centre point (3), target (3)]`` (13), world frame, m.
 * HRI: Table's 13, then the human's pelvis, head, left hand, right hand positions (12) and the
   hands' velocities over the coming step (6): 31.
+* AirHockey: ``[q (3), q̇ (3), puck position (2), puck velocity (2)]`` (10), table frame, m.
 
 Collision geometry of the arm: spheres covering each link's collision mesh, sticking out of it by
 at most 2 cm (:mod:`redsdf.kinematics.spheres`); a row keeps every sphere of its link ``radius +
@@ -55,7 +62,9 @@ margin`` from the obstacle, so it holds for the whole link, not only at sampled 
 arm tasks' ``spheres=None`` falls back to 16 surface points per link, which leave 3-10 cm gaps).
 
 Rewards: ``10 ×`` the decrease of the distance to the target (m) per step; ``+10`` and the end
-on success (within 5 cm; 15 cm for navigation); ``−10`` and the end on an exact contact.
+on success (within 5 cm; 15 cm for navigation); ``−10`` and the end on an exact contact. On
+AirHockey the target is the puck until the mallet hits it, then the far goal (for the puck), and
+success is a goal (:mod:`redsdf.envs.airhockey`: the puck model, the episode's ends).
 
 Info keys of ``reset`` and ``step``: ``exact_distance`` (m, the exact minimum distance between
 the robot and the obstacles' true geometry, 0 at contact; :mod:`redsdf.envs.audit`),
@@ -77,6 +86,7 @@ from typing import Any
 import gymnasium as gym
 
 from redsdf.constraints import Slack
+from redsdf.envs.airhockey import AirHockeyEnv
 from redsdf.envs.hri import HRIEnv
 from redsdf.envs.navigation import NavigationEnv
 from redsdf.envs.shelf import ShelfEnv
@@ -90,6 +100,7 @@ TASKS = {
     "table": ("redsdf/Table-v0", TableEnv, 200),
     "shelf": ("redsdf/Shelf-v0", ShelfEnv, 200),
     "hri": ("redsdf/HRI-v0", HRIEnv, 200),
+    "airhockey": ("redsdf/AirHockey-v0", AirHockeyEnv, 200),
 }
 
 for _id, _cls, _steps in TASKS.values():
@@ -132,7 +143,8 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield)):
         if value is not None and task != "hri":
             raise RedsdfError(f"{name} applies to the hri task only, not {task!r}; drop it")
-    scale = {"navigation": 1.0, "shelf": 1.0}.get(task, 1.5) if action_scale is None else float(action_scale)
+    default_scale = {"navigation": 1.0, "shelf": 1.0, "airhockey": 1.0}.get(task, 1.5)
+    scale = default_scale if action_scale is None else float(action_scale)
     slack: Slack | dict[str, Slack] = Slack("exp", beta=30.0)
     if task == "hri":
         beta = HUMAN_SLACK_BETA if human_slack_beta is None else float(human_slack_beta)
@@ -144,5 +156,5 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     return settings
 
 
-__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "HRIEnv", "NavigationEnv", "ShelfEnv",
-           "TableEnv"]
+__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "AirHockeyEnv", "HRIEnv",
+           "NavigationEnv", "ShelfEnv", "TableEnv"]

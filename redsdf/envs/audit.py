@@ -2,8 +2,9 @@
 
 Every task checks every step with :class:`MeshAudit` (arm tasks: the robot's posed link
 meshes against the table / shelf mesh and the posed human's link meshes, with python-fcl
-BVH mesh-mesh distances) or :func:`disc_room_distance` (navigation: closed form). The result,
-:class:`AuditResult`, goes into the step's info.
+BVH mesh-mesh distances) or in closed form: :func:`disc_room_distance` (navigation) and
+:func:`box_clearances` (air hockey: the mallet and the arm's joints inside the table). The
+result, :class:`AuditResult`, goes into the step's info.
 
 The minimum distance is exact: link pairs are visited in the order of a cheap lower bound
 (bounding spheres of moving links, the axis-aligned box of a static mesh) and the search
@@ -144,6 +145,13 @@ def disc_room_distance(position: np.ndarray, radius: float, room: tuple[float, f
     """Exact clearance (m) of a disc robot at ``position`` (2,) with ``radius`` in the room
     ``[0, room[0]] x [0, room[1]]`` with a disc obstacle at ``obstacle`` (2,): negative when they
     overlap. Returns the distance and what is closest (``"wall"`` or ``"obstacle"``)."""
-    walls = min(position[0], room[0] - position[0], position[1], room[1] - position[1]) - radius
+    walls = box_clearances(position[None], np.array([radius]), np.zeros(2), np.asarray(room, dtype=float)).min()
     disc = float(np.linalg.norm(position - obstacle)) - radius - obstacle_radius
     return (float(walls), "wall") if walls <= disc else (disc, "obstacle")
+
+
+def box_clearances(points: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Exact clearances (m) of discs at ``points`` (P, 2) with ``radii`` (P,) from the four sides of
+    the box ``lower <= x <= upper`` ((2,) each; ``±inf`` for an open side) that they must stay in:
+    ``(P, 4)`` in the order x low, x high, y low, y high; negative where a disc crosses a side."""
+    return np.concatenate([points - lower, upper - points], axis=-1)[:, [0, 2, 1, 3]] - radii[:, None]

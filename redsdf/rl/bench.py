@@ -182,7 +182,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     return the JSON document.
 
     Args:
-        task: ``navigation``, ``table``, ``shelf`` or ``hri``.
+        task: ``navigation``, ``table``, ``shelf``, ``hri`` or ``airhockey``.
         algo: ``sac``, ``atacom-sac`` or ``safelayer``.
         steps: training env steps per seed (default :data:`DEFAULT_STEPS`; ``quick``: :data:`QUICK_STEPS`).
         seeds: number of seeds.

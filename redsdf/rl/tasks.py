@@ -4,7 +4,7 @@
 ``builtin:shelf``, ``builtin:human``, the tasks' defaults); ``fields="analytic"`` the exact box
 unions of the table and shelf and the human's conservative bounding spheres
 (:mod:`redsdf.envs.analytic`), for runs without pretrained files. Navigation has no learned
-field (planes and a disc). :mod:`redsdf.envs` is imported on first use.
+field (planes and a disc), nor has air hockey (planes). :mod:`redsdf.envs` is imported on first use.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ import gymnasium as gym
 from redsdf.errors import RedsdfError
 
 #: the keys of :data:`redsdf.envs.TASKS`, here so that the command line needs no environment import
-TASK_NAMES = ("navigation", "table", "shelf", "hri")
+TASK_NAMES = ("navigation", "table", "shelf", "hri", "airhockey")
 FIELD_MODES = ("builtin", "analytic")
 #: the constructor arguments of each task's fields
 FIELD_ARGS = {"navigation": (), "table": ("table_field",), "shelf": ("shelf_field",),
-              "hri": ("table_field", "human_field")}
+              "hri": ("table_field", "human_field"), "airhockey": ()}
 
 
 def check_task(task: str) -> str:

@@ -19,7 +19,7 @@ def human_spheres():
 def analytic_kwargs(human_spheres):
     """Constructor kwargs per task that replace the pretrained fields by analytic ones."""
     return {"navigation": {}, "table": {"table_field": table_boxes()}, "shelf": {"shelf_field": shelf_boxes()},
-            "hri": {"table_field": table_boxes(), "human_field": human_spheres}}
+            "hri": {"table_field": table_boxes(), "human_field": human_spheres}, "airhockey": {}}
 
 
 @pytest.fixture(scope="session")

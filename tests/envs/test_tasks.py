@@ -1,4 +1,4 @@
-"""The four tasks: gymnasium conformance, ATACOM keeps random actions free of exact contacts."""
+"""The tasks: gymnasium conformance, ATACOM keeps random actions free of exact contacts."""
 
 import gymnasium as gym
 import numpy as np
@@ -22,7 +22,8 @@ def test_task_is_registered_and_passes_the_checker(task, analytic_kwargs):
     assert info["exact_distance"] > 0 and not info["contact"]
 
 
-@pytest.mark.parametrize("task,steps", [("navigation", 600), ("table", 300), ("shelf", 300), ("hri", 200)])
+@pytest.mark.parametrize("task,steps", [("navigation", 600), ("table", 300), ("shelf", 300), ("hri", 200),
+                                        ("airhockey", 300)])
 def test_atacom_random_actions_make_no_exact_contact(task, steps, analytic_kwargs):
     env = ATACOMWrapper(gym.make(TASKS[task][0], **analytic_kwargs[task]), **atacom_settings(task))
     env.action_space.seed(0)

@@ -62,7 +62,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({"task": "kitchen"}, "unknown task 'kitchen': choose from navigation, table, shelf, hri"),
+    ({"task": "kitchen"}, "unknown task 'kitchen': choose from navigation, table, shelf, hri, airhockey"),
     ({"algo": "ppo"}, "unknown algorithm 'ppo': choose from sac, atacom-sac, safelayer"),
     ({"fields": "mesh"}, "unknown fields 'mesh'"),
     ({"steps": 0}, "--steps must be a positive integer"),
