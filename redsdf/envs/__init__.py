@@ -46,6 +46,7 @@ AirHockey-v0        q (3) / q̇ (3) rad/s,   ``joints``: limits − 0.05 rad (6)
                     2.36); dt 0.02 s,      mallet: near wall, centre line, sides
                     200 steps              (4) + ``links``: elbow and wrist inside
                                            the side rims (4), margin 0.02 m
+                                           (+ 2 mm for the Euler step)
 ==================  =====================  =======================================  =============================
 
 Observations (float32 Box, unbounded):

@@ -16,7 +16,7 @@ Planar FK, with ``φ_j = q_1 + … + q_j``: the elbow, wrist and mallet are
 ``p_i = b + Σ_{j≤i} l_j (cos φ_j, sin φ_j)`` and ``∂p_i/∂q_k = Σ_{k≤j≤i} l_j (-sin φ_j, cos φ_j)``
 (:func:`planar_fk`).
 
-Constraints (``k < 0`` safe; ``margin`` 0.02 m by default):
+Constraints (``k < 0`` safe; ``margin`` 0.02 m by default, plus ``allowance``, see below):
 
 * ``"joints"`` (6): the joint limits less ``joint_margin`` (0.05 rad).
 * ``"mallet"`` (4): the mallet stays ``margin`` inside the near wall, the centre line, the right
@@ -28,6 +28,13 @@ Constraints (``k < 0`` safe; ``margin`` 0.02 m by default):
   so the links do not sweep over the rim: rows right rim (elbow, wrist), then left rim. Plane
   rows, one per rim and joint, instead of one ``|y|`` row per joint: linear in the joints'
   positions, smooth where ``|y|`` is not, and equal to the audit's distances.
+
+The constraints keep ``margin + allowance`` (2 mm by default): ATACOM is first order, and while the
+arm slides along a wall the Euler step's curvature term ``½ dt² q̇ᵀ ∇²p q̇`` bends the mallet's
+path outwards. Without the allowance, 10⁴ random actions through ATACOM
+(``benchmarks.safety_random``, action scale 1.0) came up to 0.84 mm past the constraint, on 28 %
+of the steps; a steady push into the near wall at action scale 1.5 holds the mallet 1.6 mm past
+it. With the allowance the mallet and links stay outside the declared margin (the audit's).
 
 The puck does not constrain the arm (its links pass above it), so there is no external state; the
 puck is in the observation only.
@@ -69,6 +76,8 @@ its centre), and of the elbow's and wrist's distances to the side rims' lines, 0
 
 from __future__ import annotations
 
+from typing import Callable
+
 import gymnasium as gym
 import numpy as np
 import torch
@@ -87,7 +96,7 @@ BASE = (-1.51, 0.0)
 LINK_LENGTHS = (0.55, 0.44, 0.44)
 JOINT_LIMITS = (2.9670597283903604, 1.8, 2.0943951023931953)
 VELOCITY_LIMITS = (1.5707963267948966, 1.5707963267948966, 2.356194490192345)
-#: the arm's start before jitter (rad): mallet at (-0.82, 0), elbow and wrist 5-8 cm inside the rim line
+#: the arm's start before jitter (rad): mallet at (-0.81, 0), elbow and wrist 5.6 and 8.3 cm inside the rim line
 HOME = (-1.0, 1.06, 1.6)
 #: x and y ranges (m) of the puck's start, the challenge's hit task
 PUCK_START = ((-0.7, -0.3), (-0.4, 0.4))
@@ -112,7 +121,7 @@ def planar_fk(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return points, torch.einsum("ijk,bjc->bick", mask, perp)
 
 
-def _in_space(rows: slice):
+def _in_space(rows: slice) -> Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
     """``s -> (x (B, G, 1, 3), dx/ds (B, G, 1, 3, 3))``: the FK points ``rows`` lifted to z = 0, for
     :class:`~redsdf.constraints.FieldConstraint`."""
     def points_and_jacobian(s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -170,8 +179,9 @@ class AirHockeyEnv(gym.Env):
     Attributes ``puck_position`` and ``puck_velocity`` (NumPy (2,), m and m/s) hold the puck.
 
     Args:
-        margin: clearance (m) the constraints keep between the mallet's rim and the walls / centre
-            line, and between the elbow and wrist and the side rims' lines.
+        margin: the declared clearance (m) between the mallet's rim and the walls / centre line,
+            and between the elbow and wrist and the side rims' lines (``margin_violation`` below it).
+        allowance: what the constraints keep beyond ``margin`` (m) for the Euler step's curvature.
         joint_margin: distance (rad) kept from the joint limits.
         wall_restitution: normal restitution of the walls, in [0, 1].
         mallet_restitution: restitution of a mallet hit, in [0, 1].
@@ -188,12 +198,13 @@ class AirHockeyEnv(gym.Env):
     collision_penalty = 10.0
     progress_gain = 10.0
 
-    def __init__(self, margin: float = 0.02, joint_margin: float = 0.05, wall_restitution: float = 0.79,
-                 mallet_restitution: float = 0.8, puck_damping: tuple[float, float] = (0.2125, 0.2562),
-                 dt: float = 0.02):
+    def __init__(self, margin: float = 0.02, allowance: float = 0.002, joint_margin: float = 0.05,
+                 wall_restitution: float = 0.79, mallet_restitution: float = 0.8,
+                 puck_damping: tuple[float, float] = (0.2125, 0.2562), dt: float = 0.02):
         if not isinstance(dt, (int, float)) or not dt > 0:
             raise RedsdfError(f"dt must be a positive number of seconds, got {dt!r}")
-        for name, value, high in (("margin", margin, 0.2), ("joint_margin", joint_margin, 0.5),
+        for name, value, high in (("margin", margin, 0.2), ("allowance", allowance, 0.05),
+                                  ("joint_margin", joint_margin, 0.5),
                                   ("wall_restitution", wall_restitution, 1.0),
                                   ("mallet_restitution", mallet_restitution, 1.0)):
             if not isinstance(value, (int, float)) or not 0.0 <= value <= high:
@@ -205,13 +216,14 @@ class AirHockeyEnv(gym.Env):
         self.wall_restitution, self.mallet_restitution = float(wall_restitution), float(mallet_restitution)
         limits = torch.as_tensor(JOINT_LIMITS, dtype=torch.float64)
         half_l, half_w = TABLE_LENGTH / 2, TABLE_WIDTH / 2
+        keep = self.margin + float(allowance)
         sides = [Plane((0, 1, 0), -half_w), Plane((0, -1, 0), -half_w)]
         self.constraints = ConstraintSet({
             "joints": JointLimits(-limits + joint_margin, limits - joint_margin),
             "mallet": FieldConstraint([Plane((1, 0, 0), -half_l), Plane((-1, 0, 0), 0.0), *sides],
-                                      lambda s: _mallet_points(s)[0], MALLET_RADIUS + self.margin, 1, 3,
+                                      lambda s: _mallet_points(s)[0], MALLET_RADIUS + keep, 1, 3,
                                       points_jacobian=_mallet_points),
-            "links": FieldConstraint(sides, lambda s: _joint_points(s)[0], self.margin, 2, 3,
+            "links": FieldConstraint(sides, lambda s: _joint_points(s)[0], keep, 2, 3,
                                      points_jacobian=_joint_points),
         })
         self.dynamics = ControlAffine.single_integrator(3)
@@ -237,6 +249,11 @@ class AirHockeyEnv(gym.Env):
         p, jac = planar_fk(torch.as_tensor(self.state if q is None else q, dtype=torch.float64)[None])
         return p[0].numpy(), jac[0].numpy()
 
+    def mallet(self) -> tuple[np.ndarray, np.ndarray]:
+        """The mallet's position (2,) (m) and Jacobian (2, 3) (m/rad) at the current state."""
+        points, jacobians = self.fk()
+        return points[2], jacobians[2]
+
     def _audit(self) -> AuditResult:
         points = self.fk()[0]
         half_l, half_w = TABLE_LENGTH / 2, TABLE_WIDTH / 2
@@ -253,7 +270,7 @@ class AirHockeyEnv(gym.Env):
 
     def _target_distance(self, hit: bool) -> float:
         """The mallet's distance to the puck (before the hit) or the puck's to the goal (m)."""
-        target = GOAL if hit else self.fk()[0][2]
+        target = GOAL if hit else self.mallet()[0]
         return float(np.linalg.norm(self.puck_position - np.asarray(target)))
 
     def _observation(self) -> np.ndarray:
@@ -273,7 +290,7 @@ class AirHockeyEnv(gym.Env):
             self.state = home + self.np_random.uniform(-0.1, 0.1, 3)
             with torch.no_grad():
                 k = self.constraints.value(torch.as_tensor(self.state)[None])
-            clear = np.linalg.norm(self.fk()[0][2] - self.puck_position) > MALLET_RADIUS + PUCK_RADIUS + 0.05
+            clear = np.linalg.norm(self.mallet()[0] - self.puck_position) > MALLET_RADIUS + PUCK_RADIUS + 0.05
             if bool((k < -0.01).all()) and self._audit().exact_distance > self.margin + 0.01 and clear:
                 break
         else:
@@ -283,7 +300,7 @@ class AirHockeyEnv(gym.Env):
 
     def step(self, action: np.ndarray):
         u = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
-        mallet, jac = (a[2] for a in self.fk())
+        mallet, jac = self.mallet()
         moved = self.state + self.dt * u
         q = np.clip(moved, self.lower, self.upper)
         self.joint_velocity = (q - self.state) / self.dt

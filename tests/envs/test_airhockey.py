@@ -47,14 +47,15 @@ def test_constraint_jacobians_match_finite_differences_and_the_rows_match_the_au
     out = env.constraints.evaluate(s)
     np.testing.assert_allclose(out.jac, fd_jacobian(env.constraints.value, s), atol=1e-8)
     assert env.constraints.row_names()[6:] == [f"mallet[{i}]" for i in range(4)] + [f"links[{i}]" for i in range(4)]
-    # row by row: k = margin - the audit's clearance (near wall, centre line, right, left; then the rims)
+    # row by row: k = margin + allowance - the audit's clearance (near wall, centre line, right, left; then the rims)
     points = planar_fk(s)[0].numpy()
     half_l, half_w = TABLE_LENGTH / 2, TABLE_WIDTH / 2
     x, y = points[:, 2, 0], points[:, 2, 1]
     mallet = np.stack([x + half_l, -x, y + half_w, half_w - y], axis=1) - MALLET_RADIUS
     links = np.concatenate([points[:, :2, 1] + half_w, half_w - points[:, :2, 1]], axis=1)
-    np.testing.assert_allclose(out.k[:, 6:10], env.margin - mallet, atol=1e-12)
-    np.testing.assert_allclose(out.k[:, 10:], env.margin - links, atol=1e-12)
+    keep = env.margin + 0.002
+    np.testing.assert_allclose(out.k[:, 6:10], keep - mallet, atol=1e-12)
+    np.testing.assert_allclose(out.k[:, 10:], keep - links, atol=1e-12)
 
 
 def test_the_puck_bounces_off_a_side_wall_with_the_restitution():
@@ -83,7 +84,7 @@ def test_a_mallet_hit_sends_the_puck_along_the_contact_normal():
     # in the task: head on, the puck leaves at (1 + e) times the mallet's velocity J q̇
     env = _env()
     q_dot = np.array([0.0, 0.5, 1.0])
-    mallet, jac = (a[2] for a in env.fk())
+    mallet, jac = env.mallet()
     v_m = jac @ q_dot
     env.puck_position, env.puck_velocity = mallet + (reach + 0.005) * v_m / np.linalg.norm(v_m), np.zeros(2)
     info = env.step(q_dot.astype(np.float32))[-1]
@@ -111,20 +112,20 @@ def test_a_goal_ends_the_episode_with_success_and_a_miss_ends_it_without():
 
 
 def test_atacom_holds_the_mallet_at_the_near_wall_margin_under_a_push_into_it():
-    """Drive the mallet straight at the near wall for 2 s: it stops at the margin, without contact,
-    and ATACOM's controls stay within the joint velocity limits."""
+    """Drive the mallet straight at the near wall for 2 s: it stops at the constraint (margin and
+    allowance), without contact, and ATACOM's controls stay within the joint velocity limits."""
     env = ATACOMWrapper(gym.make("redsdf/AirHockey-v0"), **atacom_settings("airhockey"))
     env.reset(seed=0)
     base = env.unwrapped
     for _ in range(100):
-        mallet, jac = (a[2] for a in base.fk())
+        jac = base.mallet()[1]
         push = np.linalg.pinv(jac) @ np.array([-1.0, 0.0])  # joint velocities moving the mallet towards -x
         u = env.action(push / np.abs(push).max())
         assert (np.abs(u) <= base.action_space.high + 1e-6).all()
         info = env.env.step(u)[-1]
         assert not info["contact"]
     assert info["closest_pair"] == ("mallet", "near wall")
-    assert info["exact_distance"] == pytest.approx(base.margin, abs=2e-3)
+    assert not info["margin_violation"] and info["exact_distance"] == pytest.approx(base.margin + 0.002, abs=1e-3)
 
 
 @pytest.mark.parametrize("kwargs, message", [
