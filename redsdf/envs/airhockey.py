@@ -31,10 +31,9 @@ Constraints (``k < 0`` safe; ``margin`` 0.02 m by default, plus ``allowance``, s
 
 The constraints keep ``margin + allowance`` (2 mm by default): ATACOM is first order, and while the
 arm slides along a wall the Euler step's curvature term ``½ dt² q̇ᵀ ∇²p q̇`` bends the mallet's
-path outwards. Without the allowance, 10⁴ random actions through ATACOM
-(``benchmarks.safety_random``, action scale 1.0) came up to 0.84 mm past the constraint, on 28 %
-of the steps; a steady push into the near wall at action scale 1.5 holds the mallet 1.6 mm past
-it. With the allowance the mallet and links stay outside the declared margin (the audit's).
+path outwards, up to 0.84 mm past the constraint under random actions at action scale 1.0 and
+1.6 mm under a steady push into the near wall at 1.5. The allowance keeps the mallet and links
+outside the declared margin, the audit's (``benchmarks/results/safety_random_airhockey.json``).
 
 The puck does not constrain the arm (its links pass above it), so there is no external state; the
 puck is in the observation only.
@@ -46,19 +45,21 @@ Puck model (per step, the mallet kinematic, i.e. of infinite mass):
 2. Mallet hit: the mallet moves with ``v_m = J(q) q̇`` (q̇ the applied joint velocity) along
    ``m + t v_m`` over the step; at the first time their centres are ``r_m + r_p`` apart while
    closing, the puck's velocity changes by ``-(1 + e_m) (w·n) n`` (``w`` the relative velocity,
-   ``n`` the contact normal from mallet to puck), ``e_m = 0.8``, and it moves on with its new
-   velocity for the rest of the step. Swept in time, so a fast mallet cannot pass through it.
+   ``n`` the contact normal from mallet to puck), ``e_m = 0.8`` (our choice), and it moves on
+   with its new velocity for the rest of the step. Swept in time, so a fast mallet cannot pass
+   through it.
 3. Walls: a puck beyond a side wall, or beyond an end wall outside the goal mouth, is reflected
    with normal restitution ``e = 0.79`` (the challenge tracker's identified value), its tangential
    velocity kept (no spin).
 4. A goal: the puck reaches the far end (x ≥ 0.974 - r_p) with |y| < 0.125; the same at the near
    end is an own goal.
 
-Episode: the puck starts at rest, uniformly in x ∈ [-0.7, -0.3], y ∈ [-0.4, 0.4] (the challenge's
-hit task), the arm near :data:`HOME` (mallet at about (-0.82, 0)), jittered by up to 0.1 rad per
-joint where the constraints and the audit allow it. It ends on a goal (``success``), an own goal,
-an exact contact, or a miss: the puck, once in the far half, comes back into the near half. 200
-steps (4 s) at most (registered ``max_episode_steps``).
+Episode: the puck starts at rest, uniformly in x ∈ [-0.7, -0.3], y ∈ [-0.4, 0.4] (close to the
+challenge's hit task, ``planar/hit.py``: x ∈ [-0.7, -0.2], |y| ≤ 0.39), the arm near :data:`HOME`
+(mallet at about (-0.81, 0)), jittered by up to 0.1 rad per joint where the constraints and the
+audit allow it. It ends on a goal (``success``), an own goal, an exact contact, or a miss: the
+puck, once in the far half, comes back into the near half. 200 steps (4 s) at most (registered
+``max_episode_steps``).
 
 Reward, shaped as the challenge's hit task: before the first hit, ``progress_gain`` (10) times
 the decrease of the mallet's distance to the puck (centre to centre, m); from then on,
@@ -98,7 +99,7 @@ JOINT_LIMITS = (2.9670597283903604, 1.8, 2.0943951023931953)
 VELOCITY_LIMITS = (1.5707963267948966, 1.5707963267948966, 2.356194490192345)
 #: the arm's start before jitter (rad): mallet at (-0.81, 0), elbow and wrist 5.6 and 8.3 cm inside the rim line
 HOME = (-1.0, 1.06, 1.6)
-#: x and y ranges (m) of the puck's start, the challenge's hit task
+#: x and y ranges (m) of the puck's start, close to the challenge's hit task (see the module docstring)
 PUCK_START = ((-0.7, -0.3), (-0.4, 0.4))
 #: the far goal's centre (m), the target of the puck
 GOAL = (TABLE_LENGTH / 2, 0.0)
