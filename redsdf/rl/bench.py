@@ -186,7 +186,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     return the JSON document.
 
     Args:
-        task: ``navigation``, ``table``, ``shelf`` or ``hri``.
+        task: a name of :data:`~redsdf.rl.tasks.TASK_NAMES`.
         algo: a name of :data:`~redsdf.rl.algorithms.ALGORITHMS`.
         steps: training env steps per seed (default :data:`DEFAULT_STEPS`; ``quick``: :data:`QUICK_STEPS`).
         seeds: number of seeds.

@@ -68,10 +68,10 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({"task": "kitchen"}, "unknown task 'kitchen': choose from navigation, table, shelf, hri"),
+    ({"task": "kitchen"}, "unknown task 'kitchen': choose from navigation, table, shelf, hri, airhockey"),
     ({"algo": "ppo"}, "unknown algorithm 'ppo': choose from sac, atacom-sac, safelayer"),
     ({"fields": "mesh"}, "unknown fields 'mesh'"),
-    ({"steps": 0}, "--steps must be a positive integer"),
+    ({"steps": 0}, "steps must be a positive integer"),
     ({"first_seed": -1}, "first_seed must be a non-negative integer"),
     ({"atacom_overrides": {"action_scale": 1.0}}, "ATACOM settings apply to atacom-sac and d-atacom only, not 'sac'"),
     ({"algo": "atacom-sac", "atacom_overrides": {"contraction": 5.0}}, "unknown ATACOM setting contraction"),
