@@ -11,7 +11,8 @@ from redsdf.data.torch_data import PointDataset, split_rows
 
 @pytest.fixture
 def small_dataset(box_mesh):
-    return generate_mesh_dataset(box_mesh, SamplingConfig(surface=100, near=300, mid=200, far=100), "box", progress=False)
+    sampling = SamplingConfig(surface=100, near=300, mid=200, far=100)
+    return generate_mesh_dataset(box_mesh, sampling, "box", progress=False)
 
 
 def test_round_trip_keeps_columns_and_attributes(tmp_path, small_dataset):

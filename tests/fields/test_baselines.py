@@ -14,6 +14,7 @@ from redsdf.fields.baselines import DeepSDF, ECoMaNN
 from redsdf.fields.io import load_field, save_field
 from redsdf.training.config import TrainConfig
 from redsdf.training.models import MODELS
+from tests.helpers import fd_jacobian
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -32,10 +33,7 @@ def test_gradient_matches_finite_differences_and_shapes(cls):
     x = torch.randn(64, 3, dtype=torch.float64) * 0.5 + torch.tensor(CENTRE, dtype=torch.float64)
     d, grad = field.distance_and_gradient(x)
     assert d.shape == (64,) and grad.shape == (64, 3)
-    eps = 1e-6
-    fd = torch.stack([(field(x + eps * e) - field(x - eps * e)) / (2 * eps)
-                      for e in torch.eye(3, dtype=torch.float64)], dim=-1)
-    torch.testing.assert_close(grad, fd, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(grad, fd_jacobian(field, x), atol=1e-6, rtol=1e-5)
     assert field(torch.randn(2, 5, 3, dtype=torch.float64)).shape == (2, 5)
 
 

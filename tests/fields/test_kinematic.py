@@ -10,6 +10,7 @@ from redsdf.fields import NativePrecision, NetworkConfig
 from redsdf.fields.kinematic import KinematicReDSDF, LinkFrames, link_boxes
 from redsdf.fields.linkwise import LinkwiseLinear
 from redsdf.fields.redsdf import ReDSDF
+from tests.helpers import fd_jacobian
 
 
 @pytest.fixture(scope="module")
@@ -56,10 +57,7 @@ def test_gradient_matches_finite_differences(panda, field):
     field64.load_state_dict(field.state_dict())
     x = torch.tensor([[0.3, 0.1, 0.6], [-0.2, 0.4, 0.2], [2.0, -1.0, 1.5]], dtype=torch.float64)
     _, grad = field64.distance_and_gradient(x, q.double())
-    eps = 1e-6
-    fd = torch.stack([(field64(x + eps * e, q.double()) - field64(x - eps * e, q.double())) / (2 * eps)
-                      for e in torch.eye(3, dtype=torch.float64)], dim=-1)
-    assert torch.allclose(grad, fd, atol=1e-6)
+    assert torch.allclose(grad, fd_jacobian(lambda v: field64(v, q.double()), x), atol=1e-6)
 
 
 def test_kinematic_field_round_trips_through_a_file(tmp_path, panda, field):

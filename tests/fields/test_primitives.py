@@ -4,15 +4,7 @@ import torch
 
 from redsdf import Box, Capsule, Plane, RedsdfError, Sphere
 from tests.conftest import box_sdf
-
-
-def finite_difference_gradient(field, x, eps=1e-6):
-    grads = []
-    for i in range(3):
-        step = torch.zeros(3, dtype=x.dtype)
-        step[i] = eps
-        grads.append((field(x + step) - field(x - step)) / (2 * eps))
-    return torch.stack(grads, dim=-1)
+from tests.helpers import fd_jacobian
 
 
 def test_box_matches_closed_form_inside_and_outside():
@@ -23,7 +15,8 @@ def test_box_matches_closed_form_inside_and_outside():
 
 def test_rotated_box_is_the_rotated_axis_aligned_box():
     angle = 0.7
-    rot = torch.tensor([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]], dtype=torch.float32)
+    rot = torch.tensor([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]],
+                       dtype=torch.float32)
     rotated = Box(center=(0, 0, 0), half_extents=(0.3, 0.1, 0.2), rotation=rot)
     axis_aligned = Box(center=(0, 0, 0), half_extents=(0.3, 0.1, 0.2))
     local = torch.randn(500, 3)
@@ -45,7 +38,7 @@ def test_gradient_matches_finite_differences(field):
     x = torch.randn(200, 3, dtype=torch.float64)
     d, grad = field.distance_and_gradient(x)
     torch.testing.assert_close(d, field(x))
-    torch.testing.assert_close(grad, finite_difference_gradient(field, x), atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(grad, fd_jacobian(field, x), atol=1e-6, rtol=1e-5)
 
 
 def test_primitive_keeps_dtype_and_broadcasts_leading_dimensions():
@@ -69,7 +62,8 @@ def test_bad_points_raise_clear_errors(bad):
 
 @pytest.mark.parametrize("field", [Sphere((0.1, 0.2, 0.3), 0.4), Capsule((0, 0, 0), (0.5, 0.2, 0), 0.1),
                                    Plane((1, 1, 0), 0.2),
-                                   Box((0.1, 0, 0), (0.3, 0.2, 0.1), torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]))])
+                                   Box((0.1, 0, 0), (0.3, 0.2, 0.1),
+                                       torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]))])
 def test_closed_form_gradient_equals_autograd_inside_and_outside(field):
     field = field.double()
     x = torch.randn(500, 3, dtype=torch.float64) * 0.4

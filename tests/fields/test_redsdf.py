@@ -6,6 +6,7 @@ from redsdf.fields import EncodingConfig, NetworkConfig
 from redsdf.fields.io import load_field, save_field
 from redsdf.fields.primitives import Box
 from redsdf.fields.redsdf import ReDSDF
+from tests.helpers import fd_jacobian
 
 BOX = dict(box_center=(0.5, -1.0, 0.2), box_half_extents=(0.3, 0.2, 0.1))
 
@@ -20,10 +21,7 @@ def test_gradient_matches_finite_differences_float64():
     field = make_field().double()
     x = torch.randn(64, 3, dtype=torch.float64) * 0.5 + torch.tensor([0.5, -1.0, 0.2], dtype=torch.float64)
     _, grad = field.distance_and_gradient(x)
-    eps = 1e-6
-    fd = torch.stack([(field(x + eps * e) - field(x - eps * e)) / (2 * eps)
-                      for e in torch.eye(3, dtype=torch.float64)], dim=-1)
-    torch.testing.assert_close(grad, fd, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(grad, fd_jacobian(field, x), atol=1e-6, rtol=1e-5)
 
 
 @pytest.mark.parametrize("far_field", ["box", "sphere", "point"])
@@ -91,10 +89,7 @@ def test_grid_features_gradient_matches_finite_differences():
     field = grid_field()
     x = torch.rand(64, 3, dtype=torch.float64) * 0.8 + torch.tensor([0.1, -1.4, -0.2], dtype=torch.float64)
     _, grad = field.distance_and_gradient(x)
-    eps = 1e-7
-    fd = torch.stack([(field(x + eps * e) - field(x - eps * e)) / (2 * eps)
-                      for e in torch.eye(3, dtype=torch.float64)], dim=-1)
-    torch.testing.assert_close(grad, fd, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(grad, fd_jacobian(field, x, h=1e-7), atol=1e-5, rtol=1e-5)
 
 
 def test_grid_features_interpolate_linearly_between_vertices_and_clamp_outside():
