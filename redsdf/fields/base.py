@@ -3,6 +3,13 @@
 A field maps points ``x`` of shape ``(..., 3)`` in metres (and, for articulated objects, a
 configuration ``q`` of shape ``(..., Q)`` that broadcasts against the leading dimensions of
 ``x``) to signed distances of shape ``(...)`` in metres: positive outside, negative inside.
+
+Dtypes at the public entry points (``forward`` and ``distance_and_gradient``): a learned field
+computes in the dtype of its parameters, a field without parameters (an analytic primitive) in
+the dtype of the points, so a float64 or float16 query never meets float32 weights. Floating
+points get distances (and gradients) back in their own dtype. Integer points are converted to
+that compute dtype (``torch.get_default_dtype()`` for a field without parameters), never
+truncated, and their answers come back in it. Boolean and complex points are refused.
 """
 
 from __future__ import annotations
@@ -19,6 +26,9 @@ def check_points(x: torch.Tensor, q: torch.Tensor | None = None, q_dim: int = 0)
     (the finiteness check is skipped inside :func:`redsdf._checks.inputs_checked`)."""
     if not isinstance(x, torch.Tensor):
         raise RedsdfError(f"points must be a torch.Tensor of shape (..., 3), got {type(x).__name__}")
+    for name, t in (("points", x), ("configuration q", q)):
+        if isinstance(t, torch.Tensor) and (t.dtype == torch.bool or t.is_complex()):
+            raise RedsdfError(f"{name} must be real numbers, got dtype {t.dtype}: convert them to float")
     if x.ndim == 0 or x.shape[-1] != 3:
         raise RedsdfError(f"points must have shape (..., 3), got {tuple(x.shape)}: put x, y, z in the last dimension")
     if value_checks_enabled() and not torch.isfinite(x).all():
@@ -45,6 +55,21 @@ class DistanceField(nn.Module):
 
     #: number of configuration variables; 0 for a rigid object
     q_dim: int = 0
+
+    @property
+    def compute_dtype(self) -> torch.dtype | None:
+        """The dtype the field computes in: its first floating parameter's (None: the caller's)."""
+        return next((p.dtype for p in self.parameters() if p.is_floating_point()), None)
+
+    def checked_query(self, x: torch.Tensor, q: torch.Tensor | None = None
+                      ) -> tuple[torch.Tensor, torch.Tensor | None, torch.dtype]:
+        """Check ``x`` (..., 3) and ``q`` (..., Q) (:func:`check_points`) and return them in the field's
+        compute dtype, with the dtype its answers go back in (see the module docstring)."""
+        check_points(x, q, self.q_dim)
+        native = self.compute_dtype
+        answer = x.dtype if x.is_floating_point() else (native or torch.get_default_dtype())
+        dtype = native or answer
+        return x.to(dtype), None if q is None else q.to(dtype), answer
 
     @property
     def has_link_poses(self) -> bool:
@@ -75,21 +100,23 @@ class DistanceField(nn.Module):
 
     def forward(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Signed distance ``(...)`` in metres at points ``x`` ``(..., 3)`` (configuration ``q`` ``(..., Q)``)."""
-        check_points(x, q, self.q_dim)
-        return self.distance(x, q)
+        x, q, answer = self.checked_query(x, q)
+        return self.distance(x, q).to(answer)
 
     def distance_and_gradient(
         self, x: torch.Tensor, q: torch.Tensor | None = None, create_graph: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Return ``(d, grad)``: distances ``(...)`` and their gradient w.r.t. ``x``, ``(..., 3)``.
+        """Return ``(d, grad)``: distances ``(...)`` and their gradient w.r.t. ``x``, ``(..., 3)``, in the
+        dtype the module docstring gives.
 
         ``create_graph=True`` keeps the graph of the gradient so a loss on it can be
         back-propagated (used in training). Works under ``torch.no_grad()`` too.
         """
-        check_points(x, q, self.q_dim)
+        x_in, q, answer = self.checked_query(x, q)
         with torch.enable_grad():
-            x_req = x if (x.requires_grad and create_graph) else x.detach().requires_grad_(True)
-            d = self.distance(x_req, q)
+            keep = x.requires_grad and create_graph and x.dtype == answer
+            x_req = x if keep else x.detach().to(answer).requires_grad_(True)
+            d = self.distance(x_req.to(x_in.dtype), q).to(answer)
             (grad,) = torch.autograd.grad(d.sum(), x_req, create_graph=create_graph)
         if not create_graph:
             d = d.detach()

@@ -28,11 +28,6 @@ class NativePrecision(DistanceField):
         self.q_dim = field.q_dim
         self.metadata = getattr(field, "metadata", {})
 
-    @property
-    def compute_dtype(self) -> torch.dtype | None:
-        """The dtype the wrapped field runs in (``None``: the caller's)."""
-        return next((p.dtype for p in self.field.parameters()), None)
-
     def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Signed distance ``(...)`` in m, in ``x``'s dtype, at points ``x`` ``(..., 3)`` (m) and
         configurations ``q`` ``(..., Q)``."""

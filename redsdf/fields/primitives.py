@@ -13,7 +13,7 @@ from typing import Sequence
 import torch
 
 from redsdf.errors import RedsdfError
-from redsdf.fields.base import DistanceField, check_points
+from redsdf.fields.base import DistanceField
 
 Vector = Sequence[float] | torch.Tensor
 
@@ -39,9 +39,10 @@ class AnalyticField(DistanceField):
     def distance_and_gradient(self, x, q=None, create_graph=False):
         if create_graph:  # a loss on the gradient needs its graph: autograd
             return super().distance_and_gradient(x, q, create_graph=True)
-        check_points(x, q, self.q_dim)
+        x, _, answer = self.checked_query(x, q)
         with torch.no_grad():
-            return self.closed_form(x)
+            d, grad = self.closed_form(x)
+        return d.to(answer), grad.to(answer)
 
 
 class Sphere(AnalyticField):
