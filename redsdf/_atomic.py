@@ -12,8 +12,12 @@ from redsdf.errors import RedsdfError
 
 
 def check_output_path(path: str | os.PathLike) -> Path:
-    """Return ``path`` as a Path, or raise if its folder does not exist."""
+    """Return ``path`` as a Path, or raise if it is empty, names a folder, or its folder does not exist."""
+    if not os.fspath(path):
+        raise RedsdfError("the output path is empty: name the file to write")
     path = Path(path)
+    if path.is_dir():
+        raise RedsdfError(f"output '{path}' is a folder: give a file name (e.g. {path}/NAME)")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise RedsdfError(f"output folder '{parent}' does not exist: create it first (mkdir -p {parent})")

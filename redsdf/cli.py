@@ -10,20 +10,64 @@ import argparse
 import dataclasses
 import inspect
 import json
+import math
 import os
 import re
+import signal
 import sys
 import types
 import typing
 import warnings
 
-from redsdf.errors import RedsdfError
+from redsdf.errors import Interrupted, RedsdfError
 
 T = typing.TypeVar("T")
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
     return f"redsdf: warning: {message}\n"
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line, ``redsdf: error: ...``, exit status 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"redsdf: error: {message} (see `{self.prog} --help`)\n")
+
+
+def count(text: str) -> int:
+    """argparse type: a whole number >= 1 (points, configurations)."""
+    value = whole_number(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got '{text}'")
+    return value
+
+
+def whole_number(text: str) -> int:
+    """argparse type: a whole number >= 0 (seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got '{text}'") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got '{text}'")
+    return value
+
+
+def finite(text: str) -> float:
+    """argparse type: a finite number (coordinates, m)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got '{text}'")
+    return value
+
+
+def is_rank_zero() -> bool:
+    """Whether this process is the first of a distributed run (or the only one): only it prints."""
+    return all(os.environ.get(name, "0") == "0" for name in ("RANK", "LOCAL_RANK", "NODE_RANK"))
 
 
 def _robot_from_args(args):
@@ -68,18 +112,23 @@ def cmd_generate(args) -> int:
         data = generate_mesh_dataset(mesh, SamplingConfig(**{**SamplingConfig().as_dict(), **counts, **ranges}),
                                      source=args.mesh, progress=not args.quiet)
         what = args.mesh
-    write_dataset(args.output, data)
+    try:
+        write_dataset(args.output, data)
+    except KeyboardInterrupt as stop:
+        raise Interrupted(getattr(stop, "signum", signal.SIGINT), "no dataset written") from None
     print(f"wrote {len(data)} labelled points of {what} to {args.output}")
     return 0
 
 
 def cmd_train(args) -> int:
     from redsdf.training.config import TrainConfig
-    from redsdf.training.fit import train_field
+    from redsdf.training.fit import is_main_process, train_field
 
     config = config_from_args(TrainConfig, args)
     meta = train_field(args.data, args.output, config, run_dir=args.run_dir, resume=args.resume,
                        progress=not args.quiet)
+    if not is_main_process():
+        return 0
     best = meta["train"]["best_val_mae_mm"]
     print(f"wrote {args.output}: {meta['train']['steps']} steps, validation MAE "
           f"{'n/a' if best is None else f'{best:.3f} mm'}")
@@ -109,12 +158,13 @@ def cmd_eval(args) -> int:
         if field.q_dim:
             raise RedsdfError(f"this field is articulated ({field.q_dim} joints): evaluate it with --robot or --urdf")
         mesh = load_mesh(args.mesh)
+        check_same_source(field, mesh, args.mesh)
         metrics = evaluate_field(field, mesh, n_per_shell=args.points, seed=args.seed)
     if args.plot:
         from redsdf.evaluation.plot import plot_slice
         plot_slice(field, mesh, args.plot, normal_axis=args.slice_axis, at=args.slice_at)
     if args.json:
-        print(json.dumps(metrics))
+        print(json.dumps(metrics, allow_nan=False))
     else:
         print(f"{'shell':<8}{'n':>8}{'MAE mm':>10}{'p95 mm':>10}{'max mm':>10}{'over 1 cm':>11}")
         for name, m in metrics.items():
@@ -122,6 +172,18 @@ def cmd_eval(args) -> int:
         if args.plot:
             print(f"wrote {args.plot}")
     return 0
+
+
+def check_same_source(field, mesh, source: str) -> None:
+    """Refuse to evaluate ``field`` against a ``mesh`` other than the one its training data came from
+    (the ``source_hash`` in its metadata; fields without one are not checked)."""
+    from redsdf.data.meshes import mesh_hash
+
+    recorded = getattr(field, "metadata", {}).get("source_hash")
+    if recorded and recorded != mesh_hash(mesh):
+        trained_on = field.metadata.get("object", "another mesh")
+        raise RedsdfError(f"mesh '{source}' is not the one this field was trained on ('{trained_on}', another "
+                          "geometry hash): evaluate it against that mesh")
 
 
 def cmd_bench_extrapolation(args) -> int:
@@ -284,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     from redsdf.data.sampling import SamplingConfig as S
     from redsdf.training.config import TrainConfig
 
-    parser = argparse.ArgumentParser(prog="redsdf",
+    parser = OneLineParser(prog="redsdf",
                                      description="Regularized deep signed distance fields for safe robot learning.")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -292,24 +354,25 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("mesh", nargs="?", help="mesh file (anything trimesh reads) or builtin:table / builtin:shelf")
     g.add_argument("--robot", help="a named robot model instead of a mesh: panda, panda_arm, tiago, iiwa, human")
     g.add_argument("--urdf", help="any robot URDF instead of a mesh")
-    g.add_argument("--configs", type=int, default=1000, help="configurations of the robot (default 1000)")
+    g.add_argument("--configs", type=count, default=1000, help="configurations of the robot (default 1000)")
     g.add_argument("--motion",
                    help="take the configurations from a generated human motion (walk, reach, handover, bend, random)")
     g.add_argument("-o", "--output", required=True, help="dataset file to write (.h5)")
-    g.add_argument("--surface", type=int, default=None,
+    g.add_argument("--surface", type=whole_number, default=None,
                    help=f"points on the surface (default {S.surface}; per configuration for robots: {R.surface})")
-    g.add_argument("--near", type=int, default=None,
+    g.add_argument("--near", type=whole_number, default=None,
                    help=f"points offset along the normal by N(0, near-sigma) (default {S.near}; robots {R.near})")
-    g.add_argument("--mid", type=int, default=None,
+    g.add_argument("--mid", type=whole_number, default=None,
                    help=f"points near-sigma .. mid-max off the surface, and in the grown box (default {S.mid}; "
                         f"robots {R.mid})")
-    g.add_argument("--far", type=int, default=None, help=f"points in the far shell (default {S.far}; robots {R.far})")
+    g.add_argument("--far", type=whole_number, default=None,
+                   help=f"points in the far shell (default {S.far}; robots {R.far})")
     g.add_argument("--near-sigma", type=float, default=S.near_sigma,
                    help=f"std of near offsets, m (default {S.near_sigma})")
     g.add_argument("--mid-max", type=float, default=S.mid_max, help=f"largest mid offset, m (default {S.mid_max})")
     g.add_argument("--far-radius", type=float, default=S.far_radius,
                    help=f"the far shell reaches this far beyond the bounding sphere, m (default {S.far_radius})")
-    g.add_argument("--seed", type=int, default=S.seed)
+    g.add_argument("--seed", type=whole_number, default=S.seed)
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate)
 
@@ -327,14 +390,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--mesh", help="the object's mesh file or builtin:NAME")
     e.add_argument("--robot", help="evaluate a robot field on held-out random configurations of this named model")
     e.add_argument("--urdf", help="... or of this URDF")
-    e.add_argument("--configs", type=int, default=200, help="held-out configurations (default 200)")
+    e.add_argument("--configs", type=count, default=200, help="held-out configurations (default 200)")
     e.add_argument("--json", action="store_true", help="print one JSON object {near, mid, far, beyond}")
     e.add_argument("--plot", default=None, help="write a slice plot (PNG) here")
     e.add_argument("--slice-axis", choices=["x", "y", "z"], default="y", help="normal of the slice plane (default y)")
-    e.add_argument("--slice-at", type=float, default=None,
+    e.add_argument("--slice-at", type=finite, default=None,
                    help="coordinate of the slice plane, m (default: the centre)")
-    e.add_argument("--points", type=int, default=20_000, help="test points per shell (default 20000)")
-    e.add_argument("--seed", type=int, default=12345)
+    e.add_argument("--points", type=count, default=20_000, help="test points per shell (default 20000)")
+    e.add_argument("--seed", type=whole_number, default=12345)
     e.set_defaults(func=cmd_eval)
 
     b = sub.add_parser("bench", help="benchmarks: each prints its results and writes them to --output-dir")
@@ -416,21 +479,35 @@ def _add_bench_safe_rl(benchmarks) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    warnings.formatwarning = _one_line_warning
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run the command ``argv`` (default: ``sys.argv[1:]``) and return its exit status: 0, 2 for a
+    problem the user can fix (one line on stderr), 128 + the signal's number when SIGINT (130) or
+    SIGTERM (143) stops it (one line saying what survived). Only rank 0 of a distributed run prints."""
+    signal.signal(signal.SIGTERM, _raise_interrupted)  # so atomic writes clean up, as on Ctrl-C
+    parser = args = None
     try:
+        warnings.formatwarning = _one_line_warning
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return args.func(args)
     except RedsdfError as err:
-        print(f"redsdf: error: {in_cli_terms(err, parser, args)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("redsdf: interrupted", file=sys.stderr)
-        return 130
+        return _fail(2, in_cli_terms(err, parser, args) if args is not None else str(err))
+    except KeyboardInterrupt as stop:
+        detail = in_cli_terms(stop, parser, args) if isinstance(stop, Interrupted) and args is not None else ""
+        status = getattr(stop, "status", 128 + signal.SIGINT)
+        return _fail(status, f"interrupted ({signal.Signals(status - 128).name})" + (f": {detail}" if detail else ""))
     except BrokenPipeError:  # output piped into a reader that stopped early (e.g. head)
         sys.stdout = open(os.devnull, "w")
         return 0
 
+
+def _raise_interrupted(signum: int, frame: object) -> None:
+    raise Interrupted(signum)
+
+
+def _fail(status: int, message: str) -> int:
+    if is_rank_zero():
+        print(f"redsdf: error: {message}", file=sys.stderr)
+    return status
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -22,3 +22,17 @@ class RedsdfError(ValueError):
     def __init__(self, message: str, params: Sequence[str] = ()):
         super().__init__(message)
         self.params = tuple(params)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by a signal (SIGINT, SIGTERM), with one line on what survived and how to go on.
+
+    A :class:`KeyboardInterrupt`, so code that handles Ctrl-C handles a SIGTERM the same way;
+    ``status`` is the exit status a shell gives that signal (130 for SIGINT, 143 for SIGTERM), and
+    ``params`` names the parameters ``message`` uses, as for :class:`RedsdfError`.
+    """
+
+    def __init__(self, signum: int, message: str = "", params: Sequence[str] = ()):
+        super().__init__(message)
+        self.signum, self.params = signum, tuple(params)
+        self.status = 128 + signum

@@ -17,6 +17,8 @@ import trimesh
 from redsdf.errors import RedsdfError
 
 BUILTIN_PREFIX = "builtin:"
+#: sizes (m, longest side) the sampling defaults are made for; outside, a mesh is likely in other units
+SIZE_RANGE_M = (1e-3, 1e3)
 
 
 def _box(extents: tuple[float, float, float], center: tuple[float, float, float]) -> trimesh.Trimesh:
@@ -73,19 +75,38 @@ def load_mesh(source: str) -> trimesh.Trimesh:
     if source.startswith(BUILTIN_PREFIX):
         name = source[len(BUILTIN_PREFIX):]
         if name not in BUILTINS:
-            raise RedsdfError(f"unknown builtin object '{name}': choose one of {', '.join(BUILTIN_PREFIX + n for n in BUILTINS)}")
+            raise RedsdfError(f"unknown builtin object '{name}': choose one of "
+                              f"{', '.join(BUILTIN_PREFIX + n for n in BUILTINS)}")
         return BUILTINS[name]()
     path = Path(source)
     if not path.is_file():
         raise RedsdfError(f"mesh file '{source}' not found: check the path, or use builtin:table / builtin:shelf")
-    try:
-        mesh = trimesh.load(str(path), force="mesh", process=True)
+    if _truncated_binary_stl(path):
+        raise RedsdfError(f"mesh '{source}' is a truncated binary STL (fewer bytes than its triangle count says): "
+                          "export or copy it again")
+    try:  # unprocessed first: processing drops NaN vertices and the faces that use them without a word
+        mesh = trimesh.load(str(path), force="mesh", process=False)
     except Exception as err:  # trimesh raises many types for unreadable files
-        raise RedsdfError(f"could not read mesh '{source}' ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else 'no details'}): "
+        detail = str(err).splitlines()[0] if str(err) else "no details"
+        raise RedsdfError(f"could not read mesh '{source}' ({type(err).__name__}: {detail}): "
                           "use a mesh format trimesh reads (STL, OBJ, PLY, OFF, GLB)") from None
     if not isinstance(mesh, trimesh.Trimesh):
         raise RedsdfError(f"mesh '{source}' holds no triangles: export the object as a triangle mesh")
+    if len(mesh.vertices) and not np.isfinite(mesh.vertices).all():
+        raise RedsdfError(f"mesh '{source}' has NaN or inf vertex coordinates: repair or re-export it")
+    mesh.process()
     return validate_mesh(mesh, source)
+
+
+def _truncated_binary_stl(path: Path) -> bool:
+    """Whether ``path`` is a binary STL shorter than the 84 + 50 n bytes its header's triangle count n needs."""
+    if path.suffix.lower() != ".stl":
+        return False
+    with open(path, "rb") as f:
+        head = f.read(84)
+    if len(head) < 84 or head[:5].lower() == b"solid":  # too short for binary, or ASCII
+        return len(head) < 84 and not head[:5].lower() == b"solid"
+    return path.stat().st_size < 84 + 50 * int.from_bytes(head[80:84], "little")
 
 
 def validate_mesh(mesh: trimesh.Trimesh, name: str = "mesh") -> trimesh.Trimesh:
@@ -96,6 +117,11 @@ def validate_mesh(mesh: trimesh.Trimesh, name: str = "mesh") -> trimesh.Trimesh:
         raise RedsdfError(f"mesh '{name}' has NaN or inf vertex coordinates: repair or re-export it")
     if mesh.area <= 1e-12 or np.ptp(mesh.vertices, axis=0).max() <= 1e-9:
         raise RedsdfError(f"mesh '{name}' is degenerate (zero surface area): its faces collapse to a point or line")
+    size = float(np.ptp(mesh.vertices, axis=0).max())
+    if not SIZE_RANGE_M[0] <= size <= SIZE_RANGE_M[1]:
+        warnings.warn(f"mesh '{name}' is {size:.3g} m across: redsdf works in metres and its sampling defaults suit "
+                      f"objects of {SIZE_RANGE_M[0] * 1000:g} mm to {SIZE_RANGE_M[1]:g} m; was it exported in other "
+                      "units? (scale it, or set the sampling distances to match)", stacklevel=2)
     if not mesh.is_watertight:
         warnings.warn(f"mesh '{name}' is not watertight: signs still follow the generalized winding number, "
                       "which is correct for small holes and overlapping parts; check the eval plot for large openings",

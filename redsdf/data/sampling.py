@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import trimesh
 
+from redsdf._settings import check_settings, setting
 from redsdf.errors import RedsdfError
 
 #: region codes stored per point in the dataset
@@ -30,19 +31,17 @@ class SamplingConfig:
         R the bounding radius): denser near the object.
     """
 
-    surface: int = 50_000
-    near: int = 300_000
-    mid: int = 150_000
-    far: int = 150_000
-    near_sigma: float = 0.01
-    mid_max: float = 0.5
-    far_radius: float = 3.0
-    seed: int = 0
+    surface: int = setting(50_000, "points on the surface", minimum=0)
+    near: int = setting(300_000, "points offset along the normal by N(0, near_sigma)", minimum=0)
+    mid: int = setting(150_000, "points near_sigma .. mid_max off the surface, and in the grown box", minimum=0)
+    far: int = setting(150_000, "points in the far shell", minimum=0)
+    near_sigma: float = setting(0.01, "std of near offsets, m", above=0)
+    mid_max: float = setting(0.5, "largest mid offset, m", above=0)
+    far_radius: float = setting(3.0, "the far shell reaches this far beyond the bounding sphere, m", above=0)
+    seed: int = setting(0, "seed of the sampling", minimum=0, maximum=2**32 - 1)
 
     def __post_init__(self):
-        for name in ("surface", "near", "mid", "far"):
-            if getattr(self, name) < 0:
-                raise RedsdfError(f"{name} must be a non-negative count, got {getattr(self, name)}", params=(name,))
+        check_settings(self)
         if self.surface + self.near + self.mid + self.far == 0:
             raise RedsdfError("all point counts are zero: ask for at least some near or surface points",
                               params=("near", "surface"))

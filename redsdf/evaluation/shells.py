@@ -15,6 +15,7 @@ import trimesh
 
 from redsdf.data.labels import exact_signed_distance
 from redsdf.data.sampling import bounding_sphere
+from redsdf.errors import RedsdfError
 
 SHELLS = {"near": (0.0, 0.05), "mid": (0.05, 0.5), "far": (0.5, 3.0), "beyond": (3.0, 10.0)}
 UNSAFE_OVERESTIMATE_M = 0.01
@@ -41,7 +42,8 @@ def sample_shell_points(mesh: trimesh.Trimesh, n_per_shell: int = 20_000, seed: 
             if name in ("near", "mid"):
                 base, face = trimesh.sample.sample_surface(mesh, m, seed=int(rng.integers(2**31)))
                 scale = 0.02 if name == "near" else rng.uniform(lo, hi, (m, 1))
-                offset = rng.normal(0.0, 1.0, (m, 1)) * scale if name == "near" else scale * rng.choice([-1.0, 1.0], (m, 1))
+                offset = (rng.normal(0.0, 1.0, (m, 1)) * scale if name == "near"
+                          else scale * rng.choice([-1.0, 1.0], (m, 1)))
                 points = base + mesh.face_normals[face] * offset
             else:
                 direction = rng.normal(size=(m, 3))
@@ -67,7 +69,8 @@ def shell_metrics(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
 
 
 @torch.no_grad()
-def predict(field: torch.nn.Module, points: np.ndarray, q: torch.Tensor | None = None, batch: int = 65536) -> np.ndarray:
+def predict(field: torch.nn.Module, points: np.ndarray, q: torch.Tensor | None = None,
+            batch: int = 65536) -> np.ndarray:
     """Evaluate ``field`` at ``points`` (N, 3) in batches; returns distances (N,) as float64."""
     param = next(iter(field.buffers()), None)
     device = param.device if param is not None else torch.device("cpu")
@@ -83,7 +86,13 @@ def predict_shells(field: torch.nn.Module, shells: ShellPairs, q: torch.Tensor |
 
 
 def metrics_per_shell(pairs: ShellPairs) -> dict[str, dict[str, float]]:
-    """:func:`shell_metrics` of each shell's ``(predicted, exact)`` pair."""
+    """:func:`shell_metrics` of each shell's ``(predicted, exact)`` pair; a field that predicts NaN or inf
+    anywhere is refused (its error statistics would read as safe)."""
+    for name, (pred, _) in pairs.items():
+        bad = int((~np.isfinite(pred)).sum())
+        if bad:
+            raise RedsdfError(f"the field gives NaN or inf at {bad} of {len(pred)} {name} points: it is broken "
+                              "(diverged training or a damaged file): retrain it")
     return {name: shell_metrics(pred, true) for name, (pred, true) in pairs.items()}
 
 

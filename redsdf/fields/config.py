@@ -12,17 +12,13 @@ object, each link's box half-diagonal in a kinematic field).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any, Mapping, TypeVar
 
+from redsdf._settings import check_settings, setting
 from redsdf.errors import RedsdfError
 
 Config = TypeVar("Config")
-
-
-def setting(default: Any, help: str, **metadata: Any) -> Any:
-    """A dataclass field with ``default`` and its command-line ``help`` (plus e.g. ``flag``, ``choices``)."""
-    return field(default=default, metadata={"help": help, **metadata})
 
 
 def as_config(cls: type[Config], value: Config | Mapping[str, Any] | None) -> Config:
@@ -54,14 +50,17 @@ class GateConfig:
     (1 - σ) f vanishes far away. rho_min > 0 keeps the network in charge out to rho_min radii.
     """
 
-    alpha_init: float = setting(10.0, "initial gate sharpness α, per length unit r")
-    alpha_min: float = setting(8.0, "lower bound of the gate sharpness α, per length unit r")
-    rho_init: float = setting(1.3, "initial gate radius ρ, in length units r")
-    rho_min: float = setting(0.0, "lower bound of the gate radius ρ, in length units r")
-    rho_max: float | None = setting(1.6, "upper bound of the gate radius ρ, in length units r (None: unbounded)")
-    input_clip: float = setting(2.0, "radius (length units r) of the ball the network's input is pulled onto")
+    alpha_init: float = setting(10.0, "initial gate sharpness α, per length unit r", above=0)
+    alpha_min: float = setting(8.0, "lower bound of the gate sharpness α, per length unit r", minimum=0)
+    rho_init: float = setting(1.3, "initial gate radius ρ, in length units r", above=0)
+    rho_min: float = setting(0.0, "lower bound of the gate radius ρ, in length units r", minimum=0)
+    rho_max: float | None = setting(1.6, "upper bound of the gate radius ρ, in length units r (None: unbounded)",
+                                    above=0)
+    input_clip: float = setting(2.0, "radius (length units r) of the ball the network's input is pulled onto",
+                                 above=0)
 
     def __post_init__(self):
+        check_settings(self)
         upper = math.inf if self.rho_max is None else self.rho_max
         if not 0 <= self.rho_min < self.rho_init < upper:
             raise RedsdfError(f"the gate radius needs 0 <= rho_min < rho_init < rho_max, got {self.rho_min}, "
@@ -69,40 +68,31 @@ class GateConfig:
         if not self.alpha_init > self.alpha_min >= 0:
             raise RedsdfError(f"the gate sharpness needs 0 <= alpha_min < alpha_init, got {self.alpha_min}, "
                               f"{self.alpha_init}", params=("alpha_min", "alpha_init"))
-        if not self.input_clip > 0:
-            raise RedsdfError(f"input_clip must be positive, got {self.input_clip}", params=("input_clip",))
 
 
 @dataclass
 class EncodingConfig:
     """How the network sees a point: Fourier features and, for rigid fields, feature grids."""
 
-    fourier_frequencies: int = setting(6, "octaves of Fourier features of the normalised point (0: none)")
-    grid_levels: int = setting(0, "levels of multi-resolution feature grids (0: a plain MLP; rigid fields only)")
-    grid_max_resolution: int = setting(96, "cells along the longest side at the finest grid level")
-    grid_features: int = setting(2, "values per grid vertex")
+    fourier_frequencies: int = setting(6, "octaves of Fourier features of the normalised point (0: none)",
+                                       minimum=0, maximum=16)
+    grid_levels: int = setting(0, "levels of multi-resolution feature grids (0: a plain MLP; rigid fields only)",
+                               minimum=0, maximum=16)
+    grid_max_resolution: int = setting(96, "cells along the longest side at the finest grid level", minimum=1)
+    grid_features: int = setting(2, "values per grid vertex", minimum=1)
 
     def __post_init__(self):
-        for name in ("fourier_frequencies", "grid_levels"):
-            if getattr(self, name) < 0:
-                raise RedsdfError(f"{name} must be 0 or more, got {getattr(self, name)}", params=(name,))
-        if self.grid_levels:
-            for name in ("grid_max_resolution", "grid_features"):
-                if getattr(self, name) < 1:
-                    raise RedsdfError(f"{name} must be positive, got {getattr(self, name)}", params=(name,))
+        check_settings(self)
 
 
 @dataclass
 class NetworkConfig:
     """Sizes of the networks: a rigid field's trunk, and each link's network in a kinematic field."""
 
-    hidden: int = setting(128, "width of a rigid field's trunk")
-    layers: int = setting(4, "hidden layers of a rigid field's trunk")
-    link_hidden: int = setting(32, "kinematic fields: width of each link's network")
-    link_layers: int = setting(2, "kinematic fields: hidden layers of each link's network")
+    hidden: int = setting(128, "width of a rigid field's trunk", minimum=1)
+    layers: int = setting(4, "hidden layers of a rigid field's trunk", minimum=1)
+    link_hidden: int = setting(32, "kinematic fields: width of each link's network", minimum=1)
+    link_layers: int = setting(2, "kinematic fields: hidden layers of each link's network", minimum=1)
 
     def __post_init__(self):
-        for f in fields(self):
-            if getattr(self, f.name) < 1:
-                raise RedsdfError(f"{f.name} must be a positive number of units or layers, got "
-                                  f"{getattr(self, f.name)}", params=(f.name,))
+        check_settings(self)

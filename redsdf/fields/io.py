@@ -15,6 +15,8 @@ Format versions:
 
 from __future__ import annotations
 
+import math
+import os
 import pickle
 from dataclasses import fields
 from pathlib import Path
@@ -78,8 +80,38 @@ def builtin_field_path(name: str) -> Path:
     return path
 
 
+PLAIN = (str, int, float, bool, type(None))
+
+
+def plain_problem(value: object, where: str = "metadata") -> str | None:
+    """What keeps ``value`` from being plain data that a field file stores and JSON shows (nested
+    dicts with str keys, lists, str, int, finite float, bool, None), or None if nothing does."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            problem = (f"{where} has a non-string key {key!r}" if not isinstance(key, str)
+                       else plain_problem(item, f"{where}[{key!r}]"))
+            if problem:
+                return problem
+        return None
+    if isinstance(value, (list, tuple)):
+        return next(filter(None, (plain_problem(item, f"{where}[{i}]") for i, item in enumerate(value))), None)
+    if not isinstance(value, PLAIN):
+        return f"{where} is a {type(value).__name__}"
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{where} is {value}"
+    return None
+
+
+def nonfinite_weights(state_dict: dict) -> list[str]:
+    """The names of the floating tensors of ``state_dict`` that hold NaN or inf."""
+    return [k for k, v in state_dict.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+
+
 def save_field(field: DistanceField, path: str | Path, metadata: dict | None = None) -> None:
-    """Write ``field`` and ``metadata`` (plain dict of str/number/list values) to ``path`` atomically."""
+    """Write ``field`` and ``metadata`` to ``path`` atomically.
+
+    ``metadata`` is plain data (see :func:`plain_problem`: what a weights-only load and JSON can
+    read back); a field with NaN or inf weights is refused, so no broken field is ever written."""
     name = type(field).__name__
     if name not in FIELD_CLASSES or not hasattr(field, "config"):
         raise RedsdfError(f"cannot save a {name}: only {', '.join(FIELD_CLASSES)} fields are saveable")
@@ -88,6 +120,14 @@ def save_field(field: DistanceField, path: str | Path, metadata: dict | None = N
         "state_dict": {k: v.detach().cpu() for k, v in field.state_dict().items()},
         "metadata": {"library_version": __version__, "units": "m", **(metadata or {})},
     }
+    problem = plain_problem(payload["metadata"])
+    if problem:
+        raise RedsdfError(f"cannot save metadata: {problem}: use str, int, finite float, bool, None, lists and "
+                          "dicts with str keys")
+    broken = nonfinite_weights(payload["state_dict"])
+    if broken:
+        raise RedsdfError(f"cannot save a field with NaN or inf weights ({', '.join(broken[:3])}): its training "
+                          "diverged: retrain it with a lower learning rate")
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
 
@@ -97,6 +137,9 @@ def read_field_file(path: str | Path, map_location=None) -> dict:
     version; raises :class:`RedsdfError` on any problem."""
     if isinstance(path, str) and path.startswith(BUILTIN_PREFIX):
         path = builtin_field_path(path[len(BUILTIN_PREFIX):])
+    if not isinstance(path, (str, os.PathLike)):
+        raise RedsdfError(f"a field file is named by a path or 'builtin:NAME', got a {type(path).__name__}")
+    _check_map_location(map_location)
     path = Path(path)
     if not path.is_file():
         raise RedsdfError(f"field file '{path}' not found: train one with `redsdf train DATA.h5 -o {path}`")
@@ -108,15 +151,36 @@ def read_field_file(path: str | Path, map_location=None) -> dict:
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise RedsdfError(f"'{path}' is a torch file but not a redsdf field: load it with the program that wrote it")
     version = payload.get("format_version")
-    if version not in (1, FORMAT_VERSION):
+    if type(version) is not int or version not in (1, FORMAT_VERSION):
         raise RedsdfError(f"'{path}' has field format version {version!r}, this redsdf reads 1 and "
                           f"{FORMAT_VERSION}: upgrade redsdf")
+    missing = [k for k, kind in (("class", str), ("config", dict), ("state_dict", dict), ("metadata", dict))
+               if not isinstance(payload.get(k), kind)]
+    if missing:
+        raise RedsdfError(f"'{path}' is a damaged field file (no valid {', '.join(missing)}): retrain it or copy "
+                          "it again")
+    problem = plain_problem(payload["metadata"]) or plain_problem(payload["config"], "config")
+    if problem or not all(isinstance(v, torch.Tensor) for v in payload["state_dict"].values()):
+        raise RedsdfError(f"'{path}' is a damaged field file ({problem or 'state_dict holds non-tensors'}): "
+                          "retrain it or copy it again")
     if version == 1:
         payload["class"], payload["config"] = upgrade_v1(payload.get("class"), payload["config"])
         payload["format_version"] = FORMAT_VERSION
     if payload.get("class") not in FIELD_CLASSES:
         raise RedsdfError(f"'{path}' holds an unknown field class {payload.get('class')!r}: upgrade redsdf")
     return payload
+
+
+def _check_map_location(map_location: object) -> None:
+    """Refuse a ``map_location`` device this machine lacks (dicts and callables pass to torch as given)."""
+    if not isinstance(map_location, (str, torch.device)):
+        return
+    try:
+        device = torch.device(map_location)
+    except (RuntimeError, ValueError):
+        raise RedsdfError(f"map_location {map_location!r} is not a device: use e.g. 'cpu' or 'cuda:0'") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise RedsdfError(f"map_location {map_location!r} but torch sees no GPU on this machine: use 'cpu'")
 
 
 def load_field(path: str | Path, map_location=None) -> DistanceField:
@@ -126,11 +190,19 @@ def load_field(path: str | Path, map_location=None) -> DistanceField:
     ``redsdf/assets/fields/NAME.pt``.
     """
     payload = read_field_file(path, map_location)
-    field = FIELD_CLASSES[payload["class"]](**payload["config"])
+    try:
+        field = FIELD_CLASSES[payload["class"]](**payload["config"])
+    except (TypeError, ValueError, KeyError, IndexError, RuntimeError) as err:  # RedsdfError is a ValueError
+        raise RedsdfError(f"'{path}': its stored config does not build a {payload['class']} "
+                          f"({str(err).splitlines()[0] if str(err) else type(err).__name__}): retrain it") from None
     try:
         field.load_state_dict(payload["state_dict"])
     except RuntimeError:
         raise RedsdfError(f"'{path}': weights do not match the stored config (file damaged?): retrain it") from None
+    broken = nonfinite_weights(payload["state_dict"])
+    if broken:
+        raise RedsdfError(f"'{path}' holds NaN or inf weights ({', '.join(broken[:3])}): the field is broken "
+                          "(diverged training): retrain it")
     if map_location is not None:
         field = field.to(map_location)
     field.metadata = payload["metadata"]

@@ -12,6 +12,9 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import logging
+import math
+import os
+import pickle
 import time
 import warnings
 from dataclasses import asdict
@@ -21,11 +24,14 @@ import lightning as L
 import torch
 from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+from lightning.pytorch.utilities import rank_zero_only
+from lightning.pytorch.utilities.exceptions import MisconfigurationException
 
 from redsdf._atomic import check_output_path
+from redsdf._signals import signals_raise
 from redsdf.data.dataset import PointDataset, read_dataset
 from redsdf.data.torch_data import RandomBatches, SequentialBatches, split_rows, to_tensors
-from redsdf.errors import RedsdfError
+from redsdf.errors import Interrupted, RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.fields.io import save_field
 from redsdf.training.config import TrainConfig
@@ -60,10 +66,64 @@ def default_run_dir(output: Path) -> Path:
     return output.with_name(output.stem + "_run")
 
 
+def is_main_process() -> bool:
+    """Whether this process is rank 0 of a (possibly distributed) run: only it saves and prints."""
+    return rank_zero_only.rank == 0
+
+
+def cpu_cores() -> int:
+    """The CPU cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def check_accelerator(config: TrainConfig) -> None:
+    """Refuse an accelerator this machine lacks, and more CPU processes (``devices``) than it has cores:
+    each is a whole training process, so more of them only thrash."""
+    gpu = torch.cuda.is_available()
+    if config.accelerator in ("gpu", "cuda") and not gpu:
+        raise RedsdfError(f"accelerator='{config.accelerator}' but torch sees no GPU on this machine: use "
+                          "accelerator='cpu' (or 'auto')", params=("accelerator",))
+    if not (config.accelerator == "cpu" or (config.accelerator == "auto" and not gpu)):
+        return
+    devices = config.devices
+    if isinstance(devices, str):
+        devices = 1 if devices == "auto" else len(devices.split(",")) if "," in devices else devices
+    cores = cpu_cores()
+    if not isinstance(devices, int) or devices > cores:
+        raise RedsdfError(f"devices={config.devices} on CPU: give a number of processes from 1 to this machine's "
+                          f"{cores} cores (each device is one training process)", params=("devices",))
+
+
+def check_resumable(checkpoint: Path, module: L.LightningModule) -> None:
+    """Refuse a checkpoint that cannot be read or does not fit ``module`` (another model, sizes or dataset)."""
+    try:
+        state = torch.load(checkpoint, map_location="cpu", weights_only=True)["state_dict"]
+        module.load_state_dict(state)
+    except (RuntimeError, EOFError, pickle.UnpicklingError, OSError, ValueError, KeyError, TypeError,
+            AttributeError, IndexError):
+        raise RedsdfError(f"'{checkpoint}' cannot be resumed (damaged, or saved by a run with another model, sizes "
+                          "or dataset): train again without resume=True, or give another run_dir",
+                          params=("resume", "run_dir")) from None
+
+
+class _FitStopped(BaseException):
+    """A signal during ``trainer.fit``. Not a KeyboardInterrupt: Lightning answers those with
+    ``sys.exit(1)``, while this one it passes on after its own cleanup."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
 def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfig,
                 run_dir: str | Path | None = None, resume: bool = False, progress: bool = True) -> dict:
-    """Train a field on ``dataset_path``, save it to ``output``; returns the saved metadata."""
+    """Train a field on ``dataset_path``, save it to ``output``; returns the saved metadata.
+
+    Raises :class:`RedsdfError` for bad input and when training diverges (a non-finite loss: no
+    field is written), and :class:`~redsdf.errors.Interrupted` on SIGINT or SIGTERM, whose message
+    says whether a checkpoint to resume from exists."""
     output = check_output_path(output)
+    check_accelerator(config)
     run_dir = Path(run_dir) if run_dir else default_run_dir(output)
     last_ckpt = run_dir / "checkpoints" / "last.ckpt"
     if resume and not last_ckpt.is_file():
@@ -86,6 +146,8 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     module = FieldModule(field_model, make_loss(config), lr=config.lr, gate_lr_factor=config.gate_lr_factor,
                          gate_warmup=config.gate_warmup, grid_lr_factor=config.grid_lr_factor,
                          max_steps=max_steps, max_seconds=max_seconds)
+    if resume:
+        check_resumable(last_ckpt, module)
     best = ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best", monitor="val/mae_mm", mode="min",
                            save_top_k=1, save_last=True, enable_version_counter=False)
     callbacks = [best, EarlyStopping(monitor="val/mae_mm", mode="min", patience=config.patience)]
@@ -97,21 +159,30 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", module="lightning")
-        trainer = L.Trainer(
-            max_epochs=config.epochs if config.epochs else -1,
-            max_time={"seconds": max_seconds} if max_seconds else None,
-            accelerator=config.accelerator, devices=config.devices, strategy=config.strategy,
-            num_nodes=config.num_nodes,
-            callbacks=callbacks, logger=loggers, check_val_every_n_epoch=config.val_every_epochs,
-            log_every_n_steps=50, enable_progress_bar=progress, enable_model_summary=False,
-            num_sanity_val_steps=0, default_root_dir=run_dir,
-        )
+        try:
+            trainer = L.Trainer(
+                max_epochs=config.epochs if config.epochs else -1,
+                max_time={"seconds": max_seconds} if max_seconds else None,
+                accelerator=config.accelerator, devices=config.devices, strategy=config.strategy,
+                num_nodes=config.num_nodes,
+                callbacks=callbacks, logger=loggers, check_val_every_n_epoch=config.val_every_epochs,
+                log_every_n_steps=50, enable_progress_bar=progress, enable_model_summary=False,
+                num_sanity_val_steps=0, default_root_dir=run_dir,
+            )
+        except (MisconfigurationException, ValueError, RuntimeError) as err:
+            raise RedsdfError(f"Lightning cannot set up this run ({str(err).strip().splitlines()[0]}): check "
+                              "accelerator, devices, strategy and num_nodes",
+                              params=("accelerator", "devices", "strategy", "num_nodes")) from None
         started = time.perf_counter()
-        trainer.fit(module, train_dataloaders=_loader(train_set), val_dataloaders=_loader(val_set),
-                    ckpt_path=str(last_ckpt) if resume else None)
+        try:
+            with signals_raise(exception=_FitStopped):
+                trainer.fit(module, train_dataloaders=_loader(train_set), val_dataloaders=_loader(val_set),
+                            ckpt_path=str(last_ckpt) if resume else None)
+        except _FitStopped as stop:
+            raise _interrupted(stop.signum, last_ckpt) from None
     wall_seconds = time.perf_counter() - started
     if trainer.interrupted:
-        raise RedsdfError(f"training interrupted: continue it from '{last_ckpt}' with resume=True", params=("resume",))
+        raise _interrupted(2, last_ckpt)
     if best.best_model_path:
         state = torch.load(best.best_model_path, map_location="cpu", weights_only=True)["state_dict"]
         module.load_state_dict(state)
@@ -120,6 +191,9 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", module="lightning")
             val_mae = float(trainer.validate(module, dataloaders=_loader(val_set), verbose=False)[0]["val/mae_mm"])
+    if not math.isfinite(val_mae):
+        raise RedsdfError(f"training gave a field with validation error {val_mae} mm (diverged): lower lr, or "
+                          "check the dataset", params=("lr",))
     metadata = {
         "object": str(data.attrs["source"]), "source_hash": str(data.attrs["source_hash"]),
         "centre": list(data.attrs["centre"]), "bounding_radius": float(data.attrs["bounding_radius"]),
@@ -132,6 +206,14 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     if trainer.is_global_zero:
         save_field(module.field.cpu().eval(), output, metadata)
     return metadata
+
+
+def _interrupted(signum: int, last_ckpt: Path) -> Interrupted:
+    """The :class:`Interrupted` of a run stopped by ``signum``: resume from ``last_ckpt`` if it exists."""
+    if last_ckpt.is_file():
+        return Interrupted(signum, f"no field written; continue from '{last_ckpt}' with resume=True",
+                           params=("resume",))
+    return Interrupted(signum, "stopped before the first checkpoint: no field written, nothing to resume")
 
 
 def _loader(dataset) -> torch.utils.data.DataLoader:

@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from redsdf.fields.config import setting
+from redsdf.fields.config import check_settings, setting
 
 
 @dataclass(frozen=True)
@@ -39,12 +39,16 @@ class LossWeights:
 
     The module docstring explains each term."""
 
-    distance_weight: float = setting(1.0, "weight of the squared distance error (in units of r)")
-    normal_weight: float = setting(0.01, "weight of each normal-alignment term")
-    rho_weight: float = setting(1e-4, "γ on (ρ/r)²")
+    distance_weight: float = setting(1.0, "weight of the squared distance error (in units of r)", minimum=0)
+    normal_weight: float = setting(0.01, "weight of each normal-alignment term", minimum=0)
+    rho_weight: float = setting(1e-4, "γ on (ρ/r)²", minimum=0)
     overestimate_weight: float = setting(10.0, "cost factor of overestimates more than overestimate_band from "
-                                         "the surface")
-    overestimate_band: float = setting(0.05, "distance from the surface (m) beyond which overestimates cost more")
+                                         "the surface", minimum=0)
+    overestimate_band: float = setting(0.05, "distance from the surface (m) beyond which overestimates cost more",
+                                         minimum=0)
+
+    def __post_init__(self):
+        check_settings(self)
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -8,6 +8,7 @@ from typing import Callable
 import lightning as L
 import torch
 
+from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 
 
@@ -68,6 +69,9 @@ class FieldModule(L.LightningModule):
 
     def training_step(self, batch, batch_idx):
         terms = self.loss_fn(batch, self.field)
+        if not torch.isfinite(terms["loss"]):  # NaN weights would only ever give a NaN field
+            raise RedsdfError(f"training diverged: the loss is {float(terms['loss'])} at step {self.global_step}: "
+                              "lower lr, or check the dataset", params=("lr",))
         self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()}, prog_bar=False, on_step=True,
                       on_epoch=False)
         self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], on_step=True, on_epoch=False)
