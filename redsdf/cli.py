@@ -482,13 +482,15 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command ``argv`` (default: ``sys.argv[1:]``) and return its exit status: 0, 2 for a
     problem the user can fix (one line on stderr), 128 + the signal's number when SIGINT (130) or
     SIGTERM (143) stops it (one line saying what survived). Only rank 0 of a distributed run prints."""
-    signal.signal(signal.SIGTERM, _raise_interrupted)  # so atomic writes clean up, as on Ctrl-C
+    from redsdf._signals import signals_raise
+
     parser = args = None
     try:
-        warnings.formatwarning = _one_line_warning
-        parser = build_parser()
-        args = parser.parse_args(argv)
-        return args.func(args)
+        with signals_raise((signal.SIGTERM,)):  # a SIGTERM unwinds like Ctrl-C: atomic writes clean up
+            warnings.formatwarning = _one_line_warning
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            return args.func(args)
     except RedsdfError as err:
         return _fail(2, in_cli_terms(err, parser, args) if args is not None else str(err))
     except KeyboardInterrupt as stop:
@@ -498,10 +500,6 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into a reader that stopped early (e.g. head)
         sys.stdout = open(os.devnull, "w")
         return 0
-
-
-def _raise_interrupted(signum: int, frame: object) -> None:
-    raise Interrupted(signum)
 
 
 def _fail(status: int, message: str) -> int:

@@ -95,7 +95,7 @@ def test_bad_inputs_fail_with_one_line(tmp_path, capsys, trained):
     expect_one_line_error(capsys, ["eval", str(foreign), "--mesh", str(mesh)], "not a redsdf field")
     expect_one_line_error(capsys, ["train", str(data), "-o", str(tmp_path / "f.pt"), "--resume"], "nothing to resume")
     expect_one_line_error(capsys, ["train", str(data), "-o", str(tmp_path / "f.pt"), "--link-hidden", "0"],
-                          "--link-hidden must be a positive")
+                          "--link-hidden must be a whole number >= 1")
     assert not (tmp_path / "f.pt").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["corrupt.h5", "empty.obj", "foreign.pt", "truncated.pt"]
 

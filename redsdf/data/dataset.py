@@ -163,7 +163,8 @@ def _check_attributes(path: Path, attrs: dict) -> None:
         except (TypeError, ValueError):
             value = np.full(1, np.nan)
         if value.shape != shape or not np.isfinite(value).all() or (positive and not (value > 0).all()):
-            raise RedsdfError(f"dataset '{path}': attribute '{key}' is {attrs[key]!r}, expected "
+            got = f"shape {value.shape}" if value.ndim else f"{value.item()!r}"
+            raise RedsdfError(f"dataset '{path}': attribute '{key}' is {got}, expected "
                               f"{'a' if positive else 'finite'} {'positive ' if positive else ''}"
                               f"{'number' if not shape else 'array of shape ' + str(shape)}: regenerate it")
     rotation = np.asarray(attrs["box_rotation"], dtype=np.float64)
