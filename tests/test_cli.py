@@ -138,11 +138,11 @@ def test_train_options_are_built_from_train_config():
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--max-minutes", "0"], "--max-minutes must be positive, got 0.0"),
+    (["--max-minutes", "0"], "--max-minutes must be a finite number > 0, got 0.0"),
     (["--max-minutes", "none"], "give a budget: --max-minutes and/or --epochs"),
-    (["--val-fraction", "1"], "--val-fraction must be in (0, 1)"),
+    (["--val-fraction", "1"], "--val-fraction must be a finite number > 0 and < 1, got 1.0"),
     (["--rho-min", "2"], "the gate radius needs 0 <= --rho-min < --rho-init < --rho-max, got 2.0, 1.3, 1.6"),
-    (["--hidden", "0"], "--hidden must be a positive number of units or layers"),
+    (["--hidden", "0"], "--hidden must be a whole number >= 1, got 0"),
 ])
 def test_settings_errors_name_the_flags(tmp_path, capsys, argv, message):
     expect_one_line_error(capsys, ["train", str(tmp_path / "d.h5"), "-o", str(tmp_path / "f.pt"), *argv], message)

@@ -75,9 +75,9 @@ def test_bad_settings_are_one_line_errors_that_name_the_setting():
     with pytest.raises(RedsdfError, match="0 <= alpha_min < alpha_init") as err:
         GateConfig(alpha_init=5.0)
     assert err.value.params == ("alpha_min", "alpha_init")
-    with pytest.raises(RedsdfError, match="link_layers must be a positive"):
+    with pytest.raises(RedsdfError, match="link_layers must be a whole number >= 1"):
         NetworkConfig(link_layers=0)
-    with pytest.raises(RedsdfError, match="fourier_frequencies must be 0 or more"):
+    with pytest.raises(RedsdfError, match="fourier_frequencies must be a whole number >= 0"):
         EncodingConfig(fourier_frequencies=-1)
 
 
