@@ -21,6 +21,7 @@ acceleration) enters ATACOM's drift term.
 
 from __future__ import annotations
 
+import math
 from typing import Callable, Sequence
 
 import torch
@@ -45,8 +46,9 @@ def check_radii(radii: torch.Tensor | None, groups: int) -> torch.Tensor | None:
 
 
 def _is_number(value) -> bool:
+    """Whether ``value`` is a finite real number (an infinite margin or temperature makes every state unsafe)."""
     try:
-        return float(value) == float(value)
+        return math.isfinite(float(value))
     except (TypeError, ValueError):
         return False
 

@@ -265,9 +265,13 @@ def plot_errors(errors: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], pat
 
 
 def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress: bool = True) -> dict:
-    """Run the benchmark; write extrapolation.json, .md and .png to ``output_dir`` (which must
-    exist); returns the JSON document. Progress lines go to stderr unless ``progress`` is False."""
+    """Run the benchmark; write extrapolation.json, .md and .png to ``output_dir`` (created if missing,
+    so the default ``benchmarks/results`` works outside a clone too); returns the JSON document.
+    Progress lines go to stderr unless ``progress`` is False."""
     output_dir = Path(output_dir)
+    if output_dir.exists() and not output_dir.is_dir():
+        raise RedsdfError(f"output_dir '{output_dir}' is a file: name a folder", params=("output_dir",))
+    output_dir.mkdir(parents=True, exist_ok=True)
     for name in RESULT_FILES:
         check_output_path(output_dir / name)
     if not settings.minutes > 0:
