@@ -55,6 +55,9 @@ def test_bad_input_fails_with_one_line_before_any_work(tmp_path, capsys, argv, m
     assert list(tmp_path.iterdir()) == []
 
 
-def test_missing_output_folder_is_refused(tmp_path, capsys):
-    assert main(["bench", "extrapolation", "--quick", "--output-dir", str(tmp_path / "nope")]) == 2
-    assert "does not exist" in capsys.readouterr().err
+def test_a_file_as_output_folder_is_refused_and_a_missing_one_is_made_only_for_results(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    assert main(["bench", "extrapolation", "--quick", "--output-dir", str(tmp_path / "file")]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert main(["bench", "extrapolation", "--minutes", "0", "--output-dir", str(tmp_path / "new")]) == 2
+    assert not (tmp_path / "new").exists()

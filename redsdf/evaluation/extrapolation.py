@@ -265,14 +265,13 @@ def plot_errors(errors: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], pat
 
 
 def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress: bool = True) -> dict:
-    """Run the benchmark; write extrapolation.json, .md and .png to ``output_dir`` (created if missing,
-    so the default ``benchmarks/results`` works outside a clone too); returns the JSON document.
-    Progress lines go to stderr unless ``progress`` is False."""
+    """Run the benchmark; write extrapolation.json, .md and .png to ``output_dir`` (created when the
+    results are written, if missing, so the default ``benchmarks/results`` works outside a clone
+    too); returns the JSON document. Progress lines go to stderr unless ``progress`` is False."""
     output_dir = Path(output_dir)
     if output_dir.exists() and not output_dir.is_dir():
         raise RedsdfError(f"output_dir '{output_dir}' is a file: name a folder", params=("output_dir",))
-    output_dir.mkdir(parents=True, exist_ok=True)
-    for name in RESULT_FILES:
+    for name in RESULT_FILES if output_dir.is_dir() else ():
         check_output_path(output_dir / name)
     if not settings.minutes > 0:
         raise RedsdfError(f"minutes must be positive, got {settings.minutes}", params=("minutes",))
@@ -290,6 +289,7 @@ def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress:
     with tempfile.TemporaryDirectory(prefix="redsdf_extrapolation_") as tmp:
         for name in settings.objects:
             results[name], errors[object_title(name, settings)] = bench_object(name, settings, Path(tmp), log)
+    output_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(output_dir / "extrapolation.json") as tmp:
         tmp.write_text(json.dumps(results, indent=2))
     with atomic_path(output_dir / "extrapolation.md") as tmp:
