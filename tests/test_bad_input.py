@@ -202,7 +202,8 @@ def _payload(workdir) -> dict:
 @pytest.mark.parametrize("change, fragment", [
     (lambda p: p.pop("config"), "damaged"), (lambda p: p.pop("state_dict"), "damaged"),
     (lambda p: p.pop("metadata"), "damaged"), (lambda p: p["config"].update(nonsense=1), "config"),
-    (lambda p: p["config"].update(bounding_radius=-1.0), "config"), (lambda p: p.update(format_version=True), "version"),
+    (lambda p: p["config"].update(bounding_radius=-1.0), "config"),
+    (lambda p: p.update(format_version=True), "version"),
     (lambda p: p.update(format_version=3), "version"),
     (lambda p: next(v for v in p["state_dict"].values() if v.is_floating_point()).fill_(math.nan), "NaN"),
 ], ids=["no-config", "no-state-dict", "no-metadata", "unknown-key", "bad-radius", "version-bool", "version-3",
@@ -258,7 +259,8 @@ def test_meshes_with_nan_vertices_far_away_or_truncated_are_refused(capsys, out)
     nan_obj = out / "nan.obj"
     nan_obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
     far = out / "far.stl"
-    trimesh.creation.box(extents=(1, 1, 1), transform=trimesh.transformations.translation_matrix((1e6, 0, 0))).export(far)
+    shift = trimesh.transformations.translation_matrix((1e6, 0, 0))
+    trimesh.creation.box(extents=(1, 1, 1), transform=shift).export(far)
     whole = out / "whole.stl"
     trimesh.creation.box(extents=(1, 1, 1)).export(whole)
     cut = out / "cut.stl"
@@ -368,3 +370,23 @@ def test_sigterm_during_a_dataset_write_leaves_no_file(out):
 def test_dataset_reader_accepts_what_generate_writes(workdir):
     data = read_dataset(workdir / "d.h5")
     assert np.isfinite(data.normal).all() and (data.weight >= 0).all()
+
+
+CTRL_C_IN_TORCH_IMPORT = """
+import builtins, os, signal, sys
+real_import = builtins.__import__
+def importing(name, *args, **kwargs):
+    if name == "torch" and "torch" not in sys.modules:
+        os.kill(os.getpid(), signal.SIGINT)
+    return real_import(name, *args, **kwargs)
+builtins.__import__ = importing
+from redsdf.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_while_torch_imports_is_one_line_and_130():
+    done = subprocess.run([sys.executable, "-c", CTRL_C_IN_TORCH_IMPORT, "show", "builtin:table"], env=ENV,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip() == "redsdf: error: interrupted (SIGINT)"
