@@ -1,7 +1,10 @@
 """The `redsdf` command line: generate | train | eval | bench | show.
 
 Heavy imports happen inside each command, so `redsdf --help` is instant and only `train`
-imports Lightning. Problems the user can fix print one line and exit with status 2.
+imports Lightning. Problems the user can fix (usage errors included) print one line,
+``redsdf: error: ...``, and exit with status 2; SIGINT exits 130 and SIGTERM 143, with one line
+saying what survived (for `train`: the checkpoint ``--resume`` continues from). Only rank 0 of a
+distributed run prints.
 """
 
 from __future__ import annotations

@@ -184,7 +184,8 @@ def _attribute(key, value):
 @pytest.mark.parametrize("corrupt", [_nan_normal, _nan_weight, _negative_weight, _float_config_index, _points_group,
                                      _attribute("box_rotation", np.ones((3, 3))),
                                      _attribute("box_rotation", np.eye(2)), _attribute("centre", 1.0),
-                                     _attribute("bounding_radius", -1.0), _attribute("generator", "{not json")],
+                                     _attribute("bounding_radius", -1.0), _attribute("generator", "{not json"),
+                                     _attribute("generator", '{"seed": NaN}')],
                          ids=lambda c: c.__name__.strip("_"))
 def test_a_corrupt_dataset_is_refused_before_training(capsys, workdir, out, corrupt):
     data = out / "bad.h5"
@@ -288,7 +289,7 @@ def test_output_paths_that_cannot_be_written_are_refused_before_work(capsys, wor
 
 def test_devices_beyond_the_cores_and_a_missing_gpu_are_refused(capsys, workdir, out):
     refused(capsys, ["train", str(workdir / "d.h5"), "-o", str(out / "f.pt"), "--accelerator", "cpu",
-                     "--devices", str(os.cpu_count() + 1)], "--devices", "cores", folder=out)
+                     "--devices", str(len(os.sched_getaffinity(0)) + 1)], "--devices", "cores", folder=out)
     if not torch.cuda.is_available():
         refused(capsys, ["train", str(workdir / "d.h5"), "-o", str(out / "f.pt"), "--accelerator", "gpu"],
                 "--accelerator gpu", folder=out)
@@ -365,6 +366,15 @@ def test_sigterm_during_a_dataset_write_leaves_no_file(out):
     _wait_for(lambda: list(out.glob(".d.h5.*.tmp")), proc)
     assert "no dataset written" in _stopped(proc, signal.SIGTERM)
     assert list(out.iterdir()) == []
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="two CPU processes need two cores")
+def test_only_rank_0_of_a_ddp_run_prints(workdir, out):
+    done = subprocess.run([sys.executable, "-m", "redsdf.cli", "train", str(workdir / "d.h5"), "-o", str(out / "f.pt"),
+                           "--epochs", "1", "--accelerator", "cpu", "--devices", "2", "--strategy", "ddp", *FAST],
+                          env=ENV, capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("wrote") == 1 and (out / "f.pt").is_file()
 
 
 def test_dataset_reader_accepts_what_generate_writes(workdir):

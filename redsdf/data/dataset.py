@@ -123,12 +123,16 @@ def read_dataset(path: str | Path) -> PointDataset:
     _check_columns(path, arrays)
     _check_attributes(path, attrs)
     try:
-        attrs["generator"] = json.loads(attrs["generator"])
+        attrs["generator"] = json.loads(attrs["generator"], parse_constant=_no_constant)
     except (TypeError, ValueError):
         raise RedsdfError(f"dataset '{path}': attribute 'generator' is not JSON: regenerate it") from None
     attrs = {k: v.tolist() if isinstance(v, np.ndarray) else v.item() if isinstance(v, np.generic) else v
              for k, v in attrs.items()}
     return PointDataset(**arrays, attrs=attrs)
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number")
 
 
 def _check_columns(path: Path, arrays: dict[str, np.ndarray]) -> None:
