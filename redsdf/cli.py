@@ -69,7 +69,8 @@ def finite(text: str) -> float:
 
 
 def is_rank_zero() -> bool:
-    """Whether this process is the first of a distributed run (or the only one): only it prints."""
+    """Whether this process is the first of a distributed run (or the only one): only it prints. Read
+    from the environment Lightning's launcher gives each process, so no Lightning import is needed."""
     return all(os.environ.get(name, "0") == "0" for name in ("RANK", "LOCAL_RANK", "NODE_RANK"))
 
 
@@ -125,12 +126,12 @@ def cmd_generate(args) -> int:
 
 def cmd_train(args) -> int:
     from redsdf.training.config import TrainConfig
-    from redsdf.training.fit import is_main_process, train_field
+    from redsdf.training.fit import train_field
 
     config = config_from_args(TrainConfig, args)
     meta = train_field(args.data, args.output, config, run_dir=args.run_dir, resume=args.resume,
                        progress=not args.quiet)
-    if not is_main_process():
+    if not is_rank_zero():
         return 0
     best = meta["train"]["best_val_mae_mm"]
     print(f"wrote {args.output}: {meta['train']['steps']} steps, validation MAE "

@@ -24,7 +24,6 @@ import lightning as L
 import torch
 from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
-from lightning.pytorch.utilities import rank_zero_only
 from lightning.pytorch.utilities.exceptions import MisconfigurationException
 
 from redsdf._atomic import check_output_path
@@ -64,11 +63,6 @@ def _pose_table(field: DistanceField, data: PointDataset) -> torch.Tensor | None
 
 def default_run_dir(output: Path) -> Path:
     return output.with_name(output.stem + "_run")
-
-
-def is_main_process() -> bool:
-    """Whether this process is rank 0 of a (possibly distributed) run: only it saves and prints."""
-    return rank_zero_only.rank == 0
 
 
 def cpu_cores() -> int:
@@ -181,8 +175,6 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
         except _FitStopped as stop:
             raise _interrupted(stop.signum, last_ckpt) from None
     wall_seconds = time.perf_counter() - started
-    if trainer.interrupted:
-        raise _interrupted(2, last_ckpt)
     if best.best_model_path:
         state = torch.load(best.best_model_path, map_location="cpu", weights_only=True)["state_dict"]
         module.load_state_dict(state)
