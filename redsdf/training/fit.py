@@ -80,10 +80,10 @@ def check_accelerator(config: TrainConfig) -> None:
     if not (config.accelerator == "cpu" or (config.accelerator == "auto" and not gpu)):
         return
     devices = config.devices
-    if isinstance(devices, str):
-        devices = 1 if devices == "auto" else len(devices.split(",")) if "," in devices else devices
+    if isinstance(devices, str):  # Lightning reads "auto" as one CPU process; anything else it checks itself
+        devices = 1 if devices == "auto" else int(devices) if devices.isdigit() else 0
     cores = cpu_cores()
-    if not isinstance(devices, int) or devices > cores:
+    if devices > cores:
         raise RedsdfError(f"devices={config.devices} on CPU: give a number of processes from 1 to this machine's "
                           f"{cores} cores (each device is one training process)", params=("devices",))
 
