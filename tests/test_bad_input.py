@@ -308,8 +308,7 @@ def test_damaged_or_mismatched_checkpoints_are_refused_on_resume(capsys, workdir
 
 def test_a_diverging_run_stops_with_one_line_and_writes_no_field(capsys, workdir, out):
     refused(capsys, ["train", str(workdir / "d.h5"), "-o", str(out / "f.pt"), "--lr", "1e30", "--epochs", "3",
-                     "--run-dir", str(out / "run"), *FAST], "diverged", "--lr")
-    assert not (out / "f.pt").exists()
+                     "--run-dir", str(out / "run"), *FAST], "diverged", "--lr", folder=out)
 
 
 # -- signals, as subprocesses ------------------------------------------------------------------------

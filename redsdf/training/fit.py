@@ -9,16 +9,19 @@ same call trains on many GPUs or nodes with DDP.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import logging
 import math
 import os
 import pickle
+import shutil
 import time
 import warnings
 from dataclasses import asdict
 from pathlib import Path
+from typing import Iterator
 
 import lightning as L
 import torch
@@ -151,7 +154,7 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     if importlib.util.find_spec("tensorboard") is not None:
         loggers.append(TensorBoardLogger(run_dir, name="logs", version="", default_hp_metric=False))
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _kept_only_to_resume(run_dir, last_ckpt):
         warnings.filterwarnings("ignore", module="lightning")
         try:
             trainer = L.Trainer(
@@ -198,6 +201,19 @@ def train_field(dataset_path: str | Path, output: str | Path, config: TrainConfi
     if trainer.is_global_zero:
         save_field(module.field.cpu().eval(), output, metadata)
     return metadata
+
+
+@contextlib.contextmanager
+def _kept_only_to_resume(run_dir: Path, last_ckpt: Path) -> Iterator[None]:
+    """Within this block, a failure (an error, a divergence, a signal) removes ``run_dir`` if this run
+    made it and it holds no ``last_ckpt`` to resume from: a failed run leaves no files behind."""
+    made = not run_dir.exists()
+    try:
+        yield
+    except BaseException:
+        if made and not last_ckpt.is_file():
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
 
 
 def _interrupted(signum: int, last_ckpt: Path) -> Interrupted:
