@@ -14,6 +14,7 @@ from __future__ import annotations
 import datetime
 import importlib.metadata
 import json
+import math
 import os
 import platform
 import shlex
@@ -99,9 +100,22 @@ def provenance(argv: list[str] | None = None) -> dict[str, Any]:
 def write_result_json(path: str | os.PathLike, doc: dict[str, Any], argv: list[str] | None = None) -> dict[str, Any]:
     """Write ``doc`` to ``path`` atomically as indented JSON, with ``doc["provenance"]`` set (first key).
 
-    Returns the document as written. The folder of ``path`` must exist.
+    Non-finite numbers are written as ``null`` (JSON has no NaN; a reader's parser would choke on
+    the token or take it for a number). Returns the document as written. The folder of ``path``
+    must exist.
     """
-    doc = {"provenance": provenance(argv), **{k: v for k, v in doc.items() if k != "provenance"}}
+    doc = _finite({"provenance": provenance(argv), **{k: v for k, v in doc.items() if k != "provenance"}})
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(doc, indent=2) + "\n")
+        tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     return doc
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float in its dicts, lists and tuples replaced by ``None``."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value

@@ -47,6 +47,12 @@ def test_result_writer_puts_provenance_first_and_leaves_no_temporary_file(tmp_pa
     assert [p.name for p in tmp_path.iterdir()] == ["result.json"]
 
 
+def test_non_finite_numbers_are_written_as_null(tmp_path):
+    doc = provenance.write_result_json(tmp_path / "r.json", {"loss": float("nan"), "curve": [1.0, float("inf")], "n": 3})
+    assert doc["loss"] is None and doc["curve"] == [1.0, None] and doc["n"] == 3
+    assert "NaN" not in (tmp_path / "r.json").read_text() and json.loads((tmp_path / "r.json").read_text())["n"] == 3
+
+
 def test_a_benchmark_writes_its_json_with_provenance_and_its_plot_beside_it(tmp_path, capsys):
     output = tmp_path / "coverage.json"
     argv = ["--samples", "300", "--protrusion", "0.03", "--output", str(output)]
