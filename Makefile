@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 THREADS ?= 2
 BENCH_OUT ?= bench_out
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test lint bench clean
 
 $(BIN)/redsdf: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -36,6 +36,10 @@ bench: venv
 	$(BIN)/redsdf bench extrapolation --quick --threads $(THREADS) --output-dir $(BENCH_OUT)
 	$(BIN)/redsdf bench safe-rl --task navigation,table --algo sac,atacom-sac --seeds 1 --quick --fields analytic \
 		--threads $(THREADS) --output-dir $(BENCH_OUT)
+
+## lint: ruff (pycodestyle, pyflakes, import order; line length 120, see pyproject.toml)
+lint: venv
+	$(BIN)/ruff check .
 
 ## test: the default test suite (slow tests excluded)
 test: venv

@@ -48,7 +48,8 @@ def test_result_writer_puts_provenance_first_and_leaves_no_temporary_file(tmp_pa
 
 
 def test_non_finite_numbers_are_written_as_null(tmp_path):
-    doc = provenance.write_result_json(tmp_path / "r.json", {"loss": float("nan"), "curve": [1.0, float("inf")], "n": 3})
+    doc = provenance.write_result_json(tmp_path / "r.json",
+                                       {"loss": float("nan"), "curve": [1.0, float("inf")], "n": 3})
     assert doc["loss"] is None and doc["curve"] == [1.0, None] and doc["n"] == 3
     assert "NaN" not in (tmp_path / "r.json").read_text() and json.loads((tmp_path / "r.json").read_text())["n"] == 3
 

@@ -56,8 +56,9 @@ def union_signed_distance(links: list[LinkDistance], poses: np.ndarray, points: 
     """
     best = np.full(len(points), np.inf)
     normal = np.zeros((len(points), 3))
-    centers = np.einsum("kij,kj->ki", poses[:, :3, :3], np.stack([l.center for l in links])) + poses[:, :3, 3]
-    bounds = np.linalg.norm(points[None] - centers[:, None], axis=-1) - np.array([l.radius for l in links])[:, None]
+    centers = np.einsum("kij,kj->ki", poses[:, :3, :3], np.stack([link.center for link in links])) + poses[:, :3, 3]
+    radii = np.array([link.radius for link in links])[:, None]
+    bounds = np.linalg.norm(points[None] - centers[:, None], axis=-1) - radii
     for k in np.argsort(bounds.min(axis=1)):
         todo = np.flatnonzero(bounds[k] < best)  # a link farther than the best so far cannot win
         if len(todo) == 0:
@@ -102,7 +103,8 @@ def sample_free_configurations(robot, n: int, seed: int, max_tries_factor: int =
         while len(kept) < n:
             if tried >= max_tries_factor * n:
                 raise RedsdfError(f"only {len(kept)} of {tried} random configurations of '{robot.name}' are free of "
-                                  "self-collision: fix joints with Robot.from_urdf(fixed_joints=...) or allow link pairs")
+                                  "self-collision: fix joints with Robot.from_urdf(fixed_joints=...) or "
+                                  "allow link pairs")
             for q in robot.sample_configurations(max(16, n - len(kept)), generator=gen, dtype=torch.float64):
                 tried += 1
                 if not robot.self_collision(q):
@@ -138,9 +140,11 @@ def generate_robot_dataset(robot, configs: torch.Tensor, sampling: SamplingConfi
     for c, q in enumerate(tqdm(configs, desc="labelling configurations", disable=not progress, unit="config")):
         poses = posed.poses(robot, q)
         union = posed.union_mesh(robot, poses)
-        points, surface_normal, region = sample_points(union, SamplingConfig(**{**sampling.as_dict(), "seed": sampling.seed + c}))
+        seeded = SamplingConfig(**{**sampling.as_dict(), "seed": sampling.seed + c})
+        points, surface_normal, region = sample_points(union, seeded)
         distance, normal = union_signed_distance(posed.links, poses, points)
-        on_surface = (region == SURFACE) & (np.abs(distance) < 1e-6)  # surface points inside another link keep their label
+        # surface points inside another link keep their label
+        on_surface = (region == SURFACE) & (np.abs(distance) < 1e-6)
         normal[on_surface] = surface_normal[on_surface]
         for key, value in (("points", points), ("distance", distance), ("normal", normal), ("region", region),
                            ("config_index", np.full(len(points), c, dtype=np.int32))):

@@ -82,7 +82,8 @@ class RandomBatches(torch.utils.data.IterableDataset):
         return max(1, len(self.tensors) // self.batch_size)
 
     def __iter__(self):
-        rank = torch.distributed.get_rank() if torch.distributed.is_available() and torch.distributed.is_initialized() else 0
+        distributed = torch.distributed.is_available() and torch.distributed.is_initialized()
+        rank = torch.distributed.get_rank() if distributed else 0
         gen = torch.Generator().manual_seed(self.seed + 1000003 * rank + 7919 * self.epoch)
         self.epoch += 1
         for _ in range(len(self)):

@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 
 from redsdf.cli import main
-from redsdf.data.articulated import PosedRobot, generate_robot_dataset, sample_free_configurations, union_signed_distance
+from redsdf.data.articulated import (
+    PosedRobot,
+    generate_robot_dataset,
+    sample_free_configurations,
+    union_signed_distance,
+)
 from redsdf.data.dataset import read_dataset
 from redsdf.data.labels import exact_signed_distance
 from redsdf.data.sampling import SamplingConfig
@@ -59,7 +64,8 @@ def test_outside_labels_equal_fcl_distance_from_a_tiny_sphere(panda_arm):
 
 def test_robot_dataset_stores_configurations_and_splits_by_them(tiny_robot):
     configs = sample_free_configurations(tiny_robot, 6, seed=2)
-    data = generate_robot_dataset(tiny_robot, configs, SamplingConfig(surface=20, near=50, mid=20, far=10), progress=False)
+    sampling = SamplingConfig(surface=20, near=50, mid=20, far=10)
+    data = generate_robot_dataset(tiny_robot, configs, sampling, progress=False)
     assert data.configs.shape == (6, tiny_robot.num_joints) and len(data) == 6 * 100
     assert np.bincount(data.config_index).tolist() == [100] * 6
     train, val = split_rows(data, 0.34, seed=0)
