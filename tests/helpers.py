@@ -20,6 +20,13 @@ def fd_jacobian(fn, x: torch.Tensor, h: float = 1e-6) -> torch.Tensor:
     return torch.stack(cols, dim=-1)
 
 
+def stochastic_matrix(n: int, seed: int) -> torch.Tensor:
+    """A random row-stochastic ``(n, n)`` float64 transition matrix, skewed so transitions differ."""
+    g = torch.Generator().manual_seed(seed)
+    p = torch.rand(n, n, generator=g, dtype=torch.float64) ** 2
+    return p / p.sum(1, keepdim=True)
+
+
 class MovingSphere(DistanceField):
     """A sphere of radius 0.1 whose centre is the configuration: d(x, q) = |x - (q0, q1, 0)| - 0.1."""
 

@@ -17,7 +17,7 @@ import gymnasium as gym
 class StepTimer(gym.Wrapper):
     """Accumulate the wall time (s) and the number of calls of ``env.step``; ``clear()`` starts over.
 
-    The first step is kept apart (``first_s``): it pays one-off costs such as a
+    The first step is kept apart (``first_s``): it pays what is paid once, such as a
     ``torch.compile``-d controller compiling, which would otherwise bias the mean of a short run.
     """
 

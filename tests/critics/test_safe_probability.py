@@ -13,6 +13,7 @@ from redsdf.critics import (
     sukb,
 )
 from redsdf.errors import RedsdfError
+from tests.helpers import stochastic_matrix
 
 D = torch.float64
 GAMMA = 0.9
@@ -20,9 +21,7 @@ GAMMA = 0.9
 
 def chain():
     """Five states under a fixed policy: stochastic transitions, and how safe each state is."""
-    g = torch.Generator().manual_seed(3)
-    p = torch.rand(5, 5, generator=g, dtype=D) ** 2
-    p = p / p.sum(1, keepdim=True)
+    p = stochastic_matrix(5, seed=3)
     p_b = torch.tensor([1.0, 0.9, 0.0, 1.0, 0.6], dtype=D)
     return p, p_b
 

@@ -5,6 +5,7 @@ import torch
 
 from redsdf.critics import FeasibilityBatch, FeasibilityCritic, FeasibilityNetwork, feasibility_targets
 from redsdf.errors import RedsdfError
+from tests.helpers import stochastic_matrix
 
 D = torch.float64
 GAMMA = 0.9
@@ -12,9 +13,7 @@ GAMMA = 0.9
 
 def chain():
     """Five states, stochastic transitions, two constraint rows (violated in some states)."""
-    g = torch.Generator().manual_seed(1)
-    p = torch.rand(5, 5, generator=g, dtype=D) ** 2
-    p = p / p.sum(1, keepdim=True)
+    p = stochastic_matrix(5, seed=1)
     k = torch.tensor([[-0.2, 0.3], [0.5, -0.1], [-0.4, -0.3], [0.1, 0.2], [-0.1, 0.6]], dtype=D)
     return p, k
 
