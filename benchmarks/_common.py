@@ -18,7 +18,7 @@ from typing import Any, Callable, Sequence
 
 from redsdf._atomic import check_output_path
 from redsdf.errors import RedsdfError
-from redsdf.provenance import write_result_json
+from redsdf.provenance import started, write_result_json
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -86,6 +86,7 @@ def write_json(path: Path, doc: dict[str, Any], echo: bool = True) -> dict[str, 
 def run(main: Callable[[list[str] | None], int]) -> None:
     """Exit with ``main()``'s status; a :class:`RedsdfError` prints one line and exits 2, Ctrl-C exits 130."""
     name = Path(sys.modules[main.__module__].__file__ or "benchmark").stem
+    started()
     try:
         code = main(None)
     except RedsdfError as err:

@@ -70,11 +70,30 @@ def library_versions() -> dict[str, str]:
     return versions
 
 
+def code_state() -> tuple[str, bool | str]:
+    """``(commit, dirty)`` of the code this process runs: the clone's state when it first asked
+    (a benchmark asks as it starts, :func:`redsdf.provenance.started`), so that commits made while
+    a long run goes on are not credited to it."""
+    global _CODE_STATE
+    if _CODE_STATE is None:
+        _CODE_STATE = git_state()
+    return _CODE_STATE
+
+
+def started() -> None:
+    """Record the clone's state now, as the code this run executes (call it before the run's work)."""
+    code_state()
+
+
+_CODE_STATE: tuple[str, bool | str] | None = None
+
+
 def provenance(argv: list[str] | None = None) -> dict[str, Any]:
     """The provenance record of the running process.
 
     ``argv`` defaults to ``sys.argv``; the command is that list quoted for a POSIX shell, with
-    ``python -m`` restored for a module run (``sys.argv[0]`` is then the module's file).
+    ``python -m`` restored for a module run (``sys.argv[0]`` is then the module's file). The commit
+    and dirty flag are those of :func:`code_state`.
     """
     import torch
 
@@ -84,7 +103,7 @@ def provenance(argv: list[str] | None = None) -> dict[str, Any]:
         spec = getattr(main, "__spec__", None)
         if spec is not None and spec.name and argv:
             argv = [Path(sys.executable).name, "-m", spec.name.removesuffix(".__main__"), *argv[1:]]
-    commit, dirty = git_state()
+    commit, dirty = code_state()
     return {
         "commit": commit,
         "dirty": dirty,

@@ -29,6 +29,7 @@ def test_provenance_records_every_field_of_the_running_process():
 
 def test_provenance_outside_a_clone_says_unknown(monkeypatch):
     monkeypatch.setattr(provenance, "_git", lambda *args: None)
+    monkeypatch.setattr(provenance, "_CODE_STATE", None)
     record = provenance.provenance([])
     assert record["commit"] == "unknown" and record["dirty"] == "unknown"
 
@@ -96,3 +97,12 @@ def test_every_benchmark_module_has_main_and_no_sys_path_tricks(path):
     assert mains and [a.arg for a in mains[0].args.args] == ["argv"]
     assert "sys.path" not in source
     assert f"python -m benchmarks.{path.stem}" in source  # the docstring shows how it runs
+
+
+def test_the_code_state_is_the_one_recorded_as_the_run_started(monkeypatch):
+    monkeypatch.setattr(provenance, "_CODE_STATE", None)
+    states = iter([("a" * 40, False), ("b" * 40, True)])
+    monkeypatch.setattr(provenance, "git_state", lambda: next(states))
+    provenance.started()
+    record = provenance.provenance(["bench"])
+    assert (record["commit"], record["dirty"]) == ("a" * 40, False)  # not the later state

@@ -45,7 +45,7 @@ from redsdf.evaluation.shells import (
     sample_shell_points,
 )
 from redsdf.kinematics import load_robot
-from redsdf.provenance import write_result_json
+from redsdf.provenance import started, write_result_json
 
 #: builtin meshes the benchmark runs on
 MESHES = ("table", "shelf")
@@ -270,6 +270,7 @@ def run_extrapolation(settings: BenchSettings, output_dir: str | Path, progress:
     """Run the benchmark; write extrapolation.json, .md and .png to ``output_dir`` (created when the
     results are written, if missing, so the default ``benchmarks/results`` works outside a clone
     too); returns the JSON document. Progress lines go to stderr unless ``progress`` is False."""
+    started()
     output_dir = Path(output_dir)
     if output_dir.exists() and not output_dir.is_dir():
         raise RedsdfError(f"output_dir '{output_dir}' is a file: name a folder", params=("output_dir",))

@@ -54,7 +54,7 @@ import torch
 
 from redsdf._atomic import check_output_path
 from redsdf.errors import RedsdfError
-from redsdf.provenance import write_result_json
+from redsdf.provenance import started, write_result_json
 from redsdf.rl.algorithms import check_algorithm, hyperparameters, require_sb3
 from redsdf.rl.tasks import FIELD_ARGS, check_task, field_kwargs, make_task
 
@@ -207,6 +207,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         RedsdfError: unknown task, algorithm or fields, a bad count or ATACOM override, a missing
             output folder or pretrained field; before any training.
     """
+    started()
     check_task(task)
     algorithm = check_algorithm(algo)
     steps = (QUICK_STEPS if quick else DEFAULT_STEPS) if steps is None else steps
