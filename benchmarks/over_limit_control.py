@@ -3,7 +3,7 @@ on the same states of an arm task (HRI by default, where such steps happen).
 
 A policy that drives the arm's tool centre point at each target as a trained agent does (the
 damped least-squares joint velocity towards it, plus Gaussian noise, as the agent's action)
-runs ``--steps`` steps per seed through :class:`~redsdf.constraints.ATACOMWrapper` with
+runs ``--steps`` steps per seed through :class:`~redsdf.wrappers.ATACOMWrapper` with
 :func:`redsdf.envs.atacom_settings`. Every state where ATACOM's safety terms exceed the limits
 is kept (:meth:`~redsdf.envs.arm.ArmReachEnv.snapshot`); ``--collect-with`` chooses which of
 the two controls drives this run, as each leads to different states. From each kept state, both

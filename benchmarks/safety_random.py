@@ -2,7 +2,7 @@
 
 For each task: ``--steps`` steps of uniformly random agent actions (each held for ``--hold``
 steps, so the robot travels far enough to meet the obstacles) through
-:class:`~redsdf.constraints.ATACOMWrapper` with :func:`redsdf.envs.atacom_settings`; every step
+:class:`~redsdf.wrappers.ATACOMWrapper` with :func:`redsdf.envs.atacom_settings`; every step
 is audited by the task (exact meshes / closed form). Counts exact contacts and margin
 violations separately, which obstacle each contact touched, and how many contacts followed a
 step on which ATACOM's safety terms alone exceeded the velocity bounds (``--hold`` steps back),

@@ -181,5 +181,5 @@ def test_library_errors_name_no_command_line_flags():
             source = path.read_text()
             for call in re.finditer(r"RedsdfError\((.*?)\)\s*(?:from|$)", source, re.S | re.M):
                 # a script's command line (how to remake a missing asset) is no CLI flag
-                text = call.group(1).replace("benchmarks/pretrained.py --only", "")
+                text = call.group(1).replace("benchmarks.pretrained --only", "")
                 assert not re.search(r"--[a-z]", text), f"{path.name}: {call.group(1)[:80]}"

@@ -76,7 +76,7 @@ def builtin_field_path(name: str) -> Path:
     path = BUILTIN_DIR / f"{name}.pt"
     if not path.is_file():
         raise RedsdfError(f"pretrained field '{BUILTIN_PREFIX}{name}' is missing ({path} not found): make it with "
-                          f"`python benchmarks/pretrained.py --only {name}` (commands in {BUILTIN_DIR / 'README.md'})")
+                          f"`python -m benchmarks.pretrained --only {name}` (commands in {BUILTIN_DIR / 'README.md'})")
     return path
 
 

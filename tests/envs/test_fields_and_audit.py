@@ -23,7 +23,7 @@ def test_a_field_file_of_another_object_is_refused(tiny_table_field, human_spher
 
 def test_missing_builtin_field_names_the_file_and_the_command(tmp_path, monkeypatch):
     monkeypatch.setattr(io, "BUILTIN_DIR", tmp_path)
-    with pytest.raises(RedsdfError, match="pretrained.py --only human") as err:
+    with pytest.raises(RedsdfError, match="benchmarks.pretrained --only human") as err:
         redsdf.load_field("builtin:human")
     assert str(tmp_path / "human.pt") in str(err.value) and "\n" not in str(err.value)
     with pytest.raises(RedsdfError, match="unknown pretrained field"):
