@@ -462,7 +462,7 @@ def _add_bench_extrapolation(benchmarks) -> None:
     x.add_argument("--threads", type=int, default=BenchSettings.threads, help="torch CPU threads (default %(default)s)")
     x.add_argument("--json", action="store_true", help="print the JSON document instead of the Markdown table")
     x.add_argument("--output-dir", default="benchmarks/results",
-                   help="folder for extrapolation.json, .md and .png (must exist; default %(default)s)")
+                   help="folder for extrapolation.json, .md and .png (created if missing; default %(default)s)")
     x.set_defaults(func=cmd_bench_extrapolation)
 
 
