@@ -22,6 +22,28 @@ def mlp(sizes: Sequence[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def mlp_with_input_jacobian(body: nn.Sequential, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The output ``y`` ``(B, O)`` of an :func:`mlp` at inputs ``x`` ``(B, D)`` and ``dy/dx`` ``(B, O, D)``.
+
+    Forward mode in closed form, layer by layer (``J ← W J``, then ``J ← silu'(h) J``; the body
+    starts with a Linear layer): no autograd
+    graph, so a constraint built on a critic gets its Jacobian at the cost of a few small matrix
+    products, also under ``torch.no_grad`` and ``torch.compile``.
+    """
+    y, jac = x, None
+    for layer in body:
+        if isinstance(layer, nn.Linear):
+            y = torch.nn.functional.linear(y, layer.weight, layer.bias)
+            jac = layer.weight.expand(x.shape[0], -1, -1) if jac is None else layer.weight @ jac
+        elif isinstance(layer, nn.SiLU):
+            gate = torch.sigmoid(y)
+            jac = (gate * (1.0 + y * (1.0 - gate)))[..., None] * jac
+            y = y * gate
+        else:
+            raise RedsdfError(f"mlp_with_input_jacobian handles Linear and SiLU layers, not {type(layer).__name__}")
+    return y, jac
+
+
 def check_dims(owner: str, **dims: tuple[int, int]) -> None:
     """Raise :class:`RedsdfError` unless each ``name=(value, lowest)`` is an integer >= lowest."""
     for name, (value, low) in dims.items():

@@ -3,7 +3,8 @@
 A state whose feasibility value (discounted violations ahead, :mod:`redsdf.critics.targets`)
 is likely to stay small is safe in the long run; :class:`CVaRConstraint` puts that in the
 :class:`~redsdf.constraints.Constraint` protocol, so ATACOM keeps it on its manifold beside
-the known constraints (joint limits, distance fields), Jacobian by autograd.
+the known constraints (joint limits, distance fields), its Jacobian in closed form through
+the critic's layers.
 
 The threshold ``δ`` (units of k) is how much discounted violation a state may be expected to
 lead to. :class:`AdaptiveThreshold` tunes it to a cost budget ``b`` once per episode: with
@@ -19,9 +20,9 @@ from __future__ import annotations
 
 import torch
 
-from redsdf.constraints import Constraint
+from redsdf.constraints import Constraint, ConstraintValue
 from redsdf.critics.feasibility import FeasibilityCritic
-from redsdf.critics.risk import check_level, gaussian_cvar
+from redsdf.critics.risk import VARIANCE_FLOOR, check_level, cvar_factor, gaussian_cvar
 from redsdf.critics.targets import check_discount
 from redsdf.errors import RedsdfError
 
@@ -53,6 +54,7 @@ class CVaRConstraint(Constraint):
         super().__init__(critic.rows, critic.online.state_dim - external_dim, external_dim)
         self.critic = critic
         self.alpha = check_level(alpha)
+        self._factor = cvar_factor(self.alpha)
         self.register_buffer("threshold", torch.zeros(critic.rows, dtype=next(critic.parameters()).dtype))
         self.set_threshold(threshold)
 
@@ -72,6 +74,20 @@ class CVaRConstraint(Constraint):
     def value(self, s, z=None):
         x = s if self.external_dim == 0 else torch.cat([s, z.to(s)], dim=-1)
         return self.cvar(x) - self.threshold.to(s)
+
+    def evaluate(self, s: torch.Tensor, z: torch.Tensor | None = None, with_z: bool = False) -> ConstraintValue:
+        """Value and Jacobians in closed form (:meth:`FeasibilityNetwork.with_input_jacobian`):
+        ``dk = dμ + c / (2 σ) dΣ`` with ``c`` the CVaR factor (no ``Σ`` term where ``Σ`` is below
+        the floor of :func:`~redsdf.critics.gaussian_cvar`); no autograd graph."""
+        x = s if self.external_dim == 0 else torch.cat([s, z.to(s)], dim=-1)
+        mu, var, d_mu, d_var = self.critic.target.with_input_jacobian(x.to(self.threshold.dtype))
+        sigma = torch.sqrt(var.clamp_min(VARIANCE_FLOOR))
+        factor = self._factor
+        k = (mu + factor * sigma - self.threshold).to(s.dtype)
+        slope = torch.where(var > VARIANCE_FLOOR, 0.5 * factor / sigma, torch.zeros_like(sigma))
+        jac = (d_mu + slope[..., None] * d_var).to(s.dtype)
+        state_dim = self.state_dim
+        return ConstraintValue(k, jac[..., :state_dim], jac[..., state_dim:] if with_z and self.external_dim else None)
 
 
 def discounted_cost_to_go(costs: torch.Tensor, gamma: float) -> torch.Tensor:

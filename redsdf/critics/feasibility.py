@@ -16,7 +16,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from redsdf.critics.base import TargetCritic, check_dims, mlp
+from redsdf.critics.base import TargetCritic, check_dims, mlp, mlp_with_input_jacobian
 from redsdf.critics.targets import feasibility_targets
 from redsdf.errors import RedsdfError
 
@@ -58,6 +58,14 @@ class FeasibilityNetwork(nn.Module):
         raw = self.body(s if a is None else torch.cat([s, a], dim=-1))
         mu, var = raw.chunk(2, dim=-1)
         return F.softplus(mu), F.softplus(var) + self.min_var
+
+    def with_input_jacobian(self, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(μ, Σ)`` ``(B, N)`` of a state-only critic and their Jacobians ``(B, N, S)`` in closed form
+        (:func:`~redsdf.critics.base.mlp_with_input_jacobian`; ``softplus' = sigmoid``)."""
+        raw, jac = mlp_with_input_jacobian(self.body, s)
+        slope = torch.sigmoid(raw)[..., None] * jac
+        mu, var = raw.chunk(2, dim=-1)
+        return F.softplus(mu), F.softplus(var) + self.min_var, slope[:, :self.rows], slope[:, self.rows:]
 
 
 @dataclass

@@ -122,7 +122,7 @@ class FeasibilityLearner(gym.Wrapper):
         self._episode[0].append(x)
         self._episode[1].append(k)
         if self.transitions > self.settings.learning_starts:
-            self.critic.update(self._sample())
+            self.critic.update(self.sample_batch())
             self.updates += 1
         if done:
             states, costs = (torch.as_tensor(np.stack(v), dtype=torch.float32) for v in self._episode)
@@ -136,7 +136,10 @@ class FeasibilityLearner(gym.Wrapper):
         self._x[i], self._k[i], self._x_next[i], self._done[i] = x, k, x_next, done
         self.transitions += 1
 
-    def _sample(self) -> FeasibilityBatch:
+    def sample_batch(self) -> FeasibilityBatch:
+        """``batch_size`` transitions drawn uniformly, with replacement, from those stored (at least one)."""
+        if not self.transitions:
+            raise RedsdfError("no transition stored yet: step the environment before sampling a batch")
         filled = min(self.transitions, self.settings.buffer_size)
         i = self._rng.integers(0, filled, self.settings.batch_size)
         return FeasibilityBatch(torch.as_tensor(self._x[i]), torch.as_tensor(self._k[i]),

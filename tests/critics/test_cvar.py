@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from redsdf.constraints import ATACOM, ConstraintSet, ControlAffine, JointLimits
+from redsdf.constraints import ATACOM, Constraint, ConstraintSet, ControlAffine, JointLimits
 from redsdf.critics import (
     AdaptiveThreshold,
     CVaRConstraint,
@@ -12,6 +12,7 @@ from redsdf.critics import (
     discounted_cost_to_go,
     gaussian_cvar,
 )
+from redsdf.critics.base import mlp, mlp_with_input_jacobian
 from redsdf.errors import RedsdfError
 from tests.helpers import fd_jacobian
 
@@ -115,3 +116,20 @@ def test_a_cvar_constraint_of_state_and_external_state_differentiates_both():
 def test_an_untrained_critic_makes_an_inactive_constraint():
     c = CVaRConstraint(FeasibilityCritic(FeasibilityNetwork(3, 2)), 0.9, 0.05)
     assert (c(torch.randn(64, 3)) < 0).all()
+
+
+def test_the_closed_form_jacobians_match_autograd():
+    torch.manual_seed(2)
+    body = mlp([4, 8, 8, 3]).double()
+    x = torch.randn(5, 4, dtype=D)
+    y, jac = mlp_with_input_jacobian(body, x)
+    torch.testing.assert_close(y, body(x))
+    torch.testing.assert_close(jac, torch.func.vmap(torch.func.jacrev(body))(x))
+    critic = FeasibilityCritic(FeasibilityNetwork(5, 2, hidden=(16, 16))).double()
+    torch.nn.init.normal_(critic.target.body[-1].weight, std=0.5)
+    c = CVaRConstraint(critic, 0.9, 0.1, external_dim=2)
+    s, z = torch.randn(6, 3, dtype=D), torch.randn(6, 2, dtype=D)
+    closed, autograd = c.evaluate(s, z, with_z=True), Constraint.evaluate(c, s, z, with_z=True)
+    for a, b in ((closed.k, autograd.k), (closed.jac, autograd.jac), (closed.jac_z, autograd.jac_z)):
+        torch.testing.assert_close(a, b)
+    assert c.evaluate(s, z).jac_z is None
