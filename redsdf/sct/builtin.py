@@ -1,0 +1,70 @@
+"""The built-in templates of the paper: ``"pour"`` (Fig. 3, Table 2) and ``"insert"`` (Sect. 5.2).
+
+Both follow the frame conventions of the SCT task protocol (``redsdf/Pour-v0``,
+``redsdf/Insert-v0``): poses of the tool tip in the task frame, z up.
+
+**pour** (task frame: the mug tip frame; tool: the thermos tip, upright = task orientation):
+
+=============  ==============================  ==========================================  ========================
+phase          input mapping                   active constraints                          transition
+=============  ==============================  ==========================================  ========================
+translational  a -> (x, y, z), 0.1 m/s         upright; keep-outs "mug", "table"           tip distance < 0.15 m
+tilt           a -> (x, y, z), 0.05 m/s        tilt from 0 at 0.15 m to 1.0 rad at 0.04 m  tip distance < 0.04 m
+                                               (about +x); keep-outs
+pour           a₃ -> z 0.05 m/s,               tilt in [1.0, 2.2] rad; keep-outs           |α - 2.0 rad| < 0.05
+               [a₁ a₂ 0] -> tilt 0.5 rad/s                                                 (final)
+=============  ==============================  ==========================================  ========================
+
+The keep-outs hold three thermos points (tool frame: the tip and 0.1 m, 0.2 m down its axis)
+0.02 m from the mug and the table. The tilt target 2.0 rad lies past the balls' release at
+``redsdf.envs.pour.BALL_RELEASE_TILT`` (1.75 rad). Shaped reward as eq. 10: ``k = 200``,
+``R_a = I``, no force cost.
+
+**insert** (task frame: the hole frame; tool: the peg tip): one phase, the three translations at
+0.02 m/s, the orientation fixed to the hole's, the tip kept in a 0.8 cm x 0.8 cm x 10 cm cuboid
+centred on the hole's entry (z in [-0.05, 0.05] m); ``d_t = |z + 0.05|``, the height above the
+cuboid's floor, final below 2 mm. Shaped reward as eq. 15: ``k = 300``, ``R_a = I``,
+``R_f = I / 12``.
+"""
+
+from __future__ import annotations
+
+from redsdf.errors import RedsdfError
+from redsdf.sct.constraints import Cuboid, FixedOrientation, KeepOut, TiltBound, TiltFromDistance
+from redsdf.sct.mappings import TiltProjection, Translation
+from redsdf.sct.template import Phase, SharedControlTemplate, Transition
+
+#: thermos points (tool frame, m) kept out of the mug and the table: the tip and two points down its axis
+THERMOS_POINTS = ((0.0, 0.0, 0.0), (0.0, 0.0, -0.1), (0.0, 0.0, -0.2))
+
+
+def _pour() -> SharedControlTemplate:
+    keep_out = (KeepOut("mug", 0.02, THERMOS_POINTS), KeepOut("table", 0.02, THERMOS_POINTS))
+    return SharedControlTemplate((
+        Phase("translational", Translation(speed=0.1), (FixedOrientation(), *keep_out),
+              Transition("tip", threshold=0.15, to="tilt")),
+        Phase("tilt", Translation(speed=0.05),
+              (TiltFromDistance(near_distance=0.04, far_distance=0.15, near_tilt=1.0, far_tilt=0.0), *keep_out),
+              Transition("tip", threshold=0.04, to="pour")),
+        Phase("pour", TiltProjection(speed=0.05, angular_speed=0.5), (TiltBound(1.0, 2.2), *keep_out),
+              Transition("tilt", threshold=0.05, target=2.0)),
+    ), k=200.0, action_cost=1.0, force_cost=0.0)
+
+
+def _insert() -> SharedControlTemplate:
+    return SharedControlTemplate((
+        Phase("insert", Translation(speed=0.02),
+              (FixedOrientation(), Cuboid(size=(0.008, 0.008, 0.1), center=(0.0, 0.0, 0.0))),
+              Transition("z", threshold=0.002, target=-0.05)),
+    ), k=300.0, action_cost=1.0, force_cost=1.0 / 12.0)
+
+
+BUILTINS = {"pour": _pour, "insert": _insert}
+
+
+def builtin_template(name: str) -> SharedControlTemplate:
+    """The built-in template ``name`` (``"pour"`` or ``"insert"``; see the module docstring)."""
+    if name not in BUILTINS:
+        raise RedsdfError(f"template: unknown built-in {name!r}: choose one of {sorted(BUILTINS)} or pass a "
+                          "SharedControlTemplate")
+    return BUILTINS[name]()
