@@ -4,6 +4,8 @@
 * :class:`BackupShield`: an optional look-ahead filter on ATACOM's control for moving obstacles.
 * :class:`FeasibilityLearner`: learns a task's feasibility value online, for D-ATACOM's
   learned constraint (:class:`~redsdf.critics.CVaRConstraint`).
+* :class:`SCTWrapper`: the agent acts through a shared control template (:mod:`redsdf.sct`) on a
+  tool-twist task (:class:`SCTTask`), with the template's sparse or shaped reward.
 
 Example (a task of :mod:`redsdf.envs`, whose settings :func:`redsdf.envs.atacom_settings` gives)::
 
@@ -15,8 +17,9 @@ Example (a task of :mod:`redsdf.envs`, whose settings :func:`redsdf.envs.atacom_
 
 from redsdf.wrappers.atacom import ATACOMWrapper
 from redsdf.wrappers.feasibility import FeasibilityLearner, FeasibilitySettings
+from redsdf.wrappers.sct import SCTTask, SCTWrapper, sct_task
 from redsdf.wrappers.shield import BackupShield, ConstantVelocity, ShieldDecision
 from redsdf.wrappers.task import SafeTask, safe_task
 
 __all__ = ["ATACOMWrapper", "BackupShield", "ConstantVelocity", "FeasibilityLearner", "FeasibilitySettings", "SafeTask",
-           "ShieldDecision", "safe_task"]
+           "SCTTask", "SCTWrapper", "ShieldDecision", "safe_task", "sct_task"]
