@@ -55,7 +55,7 @@ class FakeToolTask(gym.Env):
         self.dt, self.floor, self.stiffness, self.success_radius = dt, floor, stiffness, success_radius
         self.start = np.asarray(start, dtype=np.float64)
         self.action_space = gym.spaces.Box(-np.asarray(high, np.float32), np.asarray(high, np.float32))
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (6,), dtype=np.float64)
+        self.observation_space = gym.spaces.Box(-10.0, 10.0, (6,), dtype=np.float64)
         self.sct_fields = {} if fields is None else dict(fields)
         self.tool_pose = make_pose(self.start)
         self.commands: list[np.ndarray] = []

@@ -111,13 +111,13 @@ class SCTWrapper(gym.Wrapper):
     def __init__(self, env: gym.Env, template: SharedControlTemplate | str, reward: str = "sparse",
                  phase_observation: bool = True):
         super().__init__(env)
-        base = sct_task(env)
         inner = env
         while isinstance(inner, gym.Wrapper):
             if isinstance(inner, ATACOMWrapper):
                 raise RedsdfError("SCTWrapper cannot wrap an ATACOMWrapper (its action is not a twist): keep joint "
                                   "limits in the task's Cartesian controller (see redsdf.wrappers.sct)")
             inner = inner.env
+        base = sct_task(env)
         if isinstance(template, str):
             template = builtin_template(template)
         if not isinstance(template, SharedControlTemplate):
