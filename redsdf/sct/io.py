@@ -113,7 +113,7 @@ def _fields(obj: Any, path: str) -> dict[str, Any]:
             continue
         if not isinstance(value, (str, int, float, tuple)):
             raise RedsdfError(f"{path}.{f.name} is a {type(value).__name__}, which TOML cannot hold: use a name "
-                              "(e.g. a keep-out field of the task's sct_fields)")
+                              "instead (a distance of redsdf.sct.DISTANCES, a field of the task's sct_fields)")
         out[f.name] = value
     return out
 

@@ -10,7 +10,10 @@ Each step the wrapper reads the tool pose ``H_t``, computes the desired pose
 ``[(p' - p) / dt, rotvec(R' R_tᵀ) / dt]`` that reaches it in one period, which the task's
 Cartesian controller tracks. After the step it advances the FSM from the *measured* pose and
 computes the reward (sparse ``r_T - aᵀa``, or the SCT-shaped eq. 7 from ``r_T``, the agent's
-input, the transition distance and ``tool_force``; see :mod:`redsdf.sct.template`).
+input, the transition distance and ``tool_force``; see :mod:`redsdf.sct.template`). Every step
+starts from the measured pose, so tracking errors and contacts (a peg that cannot go deeper) do
+not accumulate into a runaway reference; a task that starts outside the first phase's
+constraints is brought onto them over the first steps, at the action space's speed.
 
 **Stacking with ATACOMWrapper (joint limits): not supported, by design.** ATACOM needs a
 control-affine system ``ṡ = f(s) + G(s) u`` whose control ``u`` is what the wrapped environment

@@ -346,3 +346,10 @@ def test_unreachable_and_dimension_messages_say_what_to_do():
         SharedControlTemplate((phase("a"), phase("b")))
     with pytest.raises(RedsdfError, match="takes 1 inputs but phases\\[0\\].mapping takes 3"):
         SharedControlTemplate((phase("a", to="b"), phase("b", mapping=Linear())))
+
+
+def test_the_template_package_does_not_import_gymnasium():
+    import subprocess
+    import sys
+    code = "import sys, redsdf.sct; assert 'gymnasium' not in sys.modules, 'gymnasium imported'"
+    subprocess.run([sys.executable, "-c", code], check=True)
