@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
-from redsdf.sct.mappings import floats, positive
+from redsdf.sct.mappings import floats, horizontal_unit, positive
 from redsdf.sct.se3 import rotate, tilt_angle, tilt_axis
 
 
@@ -35,14 +35,6 @@ class ActiveConstraint:
     def resolved(self, fields: Mapping[str, DistanceField]) -> ActiveConstraint:
         """This constraint with its named distance fields looked up in ``fields`` (only :class:`KeepOut` has any)."""
         return self
-
-
-def _horizontal_axis(direction: tuple[float, ...], name: str) -> tuple[float, ...]:
-    """The unit horizontal ``direction`` (3,), checked."""
-    d = np.asarray(floats(direction, 3, name))
-    if abs(d[2]) > 1e-9 or np.linalg.norm(d) < 1e-9:
-        raise RedsdfError(f"{name} must be a non-zero horizontal vector (z = 0), got {direction!r}")
-    return tuple(float(v) for v in d / np.linalg.norm(d))
 
 
 @dataclass(frozen=True)
@@ -64,7 +56,7 @@ class TiltBound(ActiveConstraint):
         object.__setattr__(self, "low", low)
         object.__setattr__(self, "high", high)
 
-    def project(self, pose):
+    def project(self, pose: np.ndarray) -> np.ndarray:
         alpha = tilt_angle(pose)
         target = min(max(alpha, self.low), self.high)
         if target == alpha:
@@ -106,14 +98,14 @@ class TiltFromDistance(ActiveConstraint):
             object.__setattr__(self, name, float(getattr(self, name)))
         object.__setattr__(self, "near_distance", near)
         object.__setattr__(self, "far_distance", far)
-        object.__setattr__(self, "direction", _horizontal_axis(self.direction, "direction"))
+        object.__setattr__(self, "direction", horizontal_unit(self.direction, "direction"))
         object.__setattr__(self, "target", floats(self.target, 3, "target"))
 
     def tilt(self, distance: float) -> float:
         """The tilt (rad) this constraint prescribes at ``distance`` (m) from the target."""
         return float(np.interp(distance, (self.near_distance, self.far_distance), (self.near_tilt, self.far_tilt)))
 
-    def project(self, pose):
+    def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
         alpha = self.tilt(float(np.linalg.norm(out[:3, 3] - self.target)))
         axis = np.cross((0.0, 0.0, 1.0), self.direction)
@@ -139,7 +131,7 @@ class Cuboid(ActiveConstraint):
         object.__setattr__(self, "size", size)
         object.__setattr__(self, "center", floats(self.center, 3, "center"))
 
-    def project(self, pose):
+    def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
         half, c = np.asarray(self.size) / 2, np.asarray(self.center)
         out[:3, 3] = np.clip(out[:3, 3], c - half, c + half)
@@ -169,7 +161,7 @@ class Cone(ActiveConstraint):
             raise RedsdfError("cone axis must be non-zero")
         object.__setattr__(self, "axis", tuple(float(v) for v in a / np.linalg.norm(a)))
 
-    def project(self, pose):
+    def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
         axis = np.asarray(self.axis)
         v = out[:3, 3] - self.apex
@@ -197,7 +189,7 @@ class FixedOrientation(ActiveConstraint):
     def __post_init__(self):
         object.__setattr__(self, "rotvec", floats(self.rotvec, 3, "rotvec"))
 
-    def project(self, pose):
+    def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
         out[:3, :3] = Rotation.from_rotvec(self.rotvec).as_matrix()
         return out
@@ -245,7 +237,7 @@ class KeepOut(ActiveConstraint):
         object.__setattr__(self, "iterations", int(self.iterations))
         object.__setattr__(self, "tolerance", positive(self.tolerance, "tolerance"))
 
-    def resolved(self, fields):
+    def resolved(self, fields: Mapping[str, DistanceField]) -> KeepOut:
         if not isinstance(self.field, str):
             return self
         if self.field not in fields:
@@ -261,7 +253,7 @@ class KeepOut(ActiveConstraint):
         d, g = self.field.distance_and_gradient(torch.as_tensor(x, dtype=torch.float64))
         return d.detach().cpu().double().numpy(), g.detach().cpu().double().numpy()
 
-    def project(self, pose):
+    def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
         for _ in range(self.iterations):
             d, g = self.clearance(out)

@@ -36,6 +36,14 @@ def positive(value: float, name: str) -> float:
     return v
 
 
+def horizontal_unit(direction: Sequence[float], name: str) -> tuple[float, float, float]:
+    """``direction`` (3,) normalised, checked horizontal (z = 0) and non-zero."""
+    d = np.asarray(floats(direction, 3, name))
+    if abs(d[2]) > 1e-9 or np.linalg.norm(d) < 1e-9:
+        raise RedsdfError(f"{name} must be a non-zero horizontal vector (z = 0), got {direction!r}")
+    return tuple(float(v) for v in d / np.linalg.norm(d))
+
+
 class InputMapping:
     """Base of the input mappings: ``dim`` inputs, :meth:`displacement` of an input."""
 
@@ -92,7 +100,7 @@ class Translation(InputMapping):
     def dim(self) -> int:
         return 3
 
-    def rates(self, a):
+    def rates(self, a: np.ndarray) -> np.ndarray:
         return np.concatenate([self.speed * a, np.zeros(3)])
 
 
@@ -121,10 +129,7 @@ class TiltProjection(InputMapping):
     def __post_init__(self):
         object.__setattr__(self, "speed", positive(self.speed, "speed"))
         object.__setattr__(self, "angular_speed", positive(self.angular_speed, "angular_speed"))
-        d = np.asarray(floats(self.direction, 3, "direction"))
-        if abs(d[2]) > 1e-9 or np.linalg.norm(d) < 1e-9:
-            raise RedsdfError(f"direction must be a non-zero horizontal vector (z = 0), got {self.direction!r}")
-        object.__setattr__(self, "direction", tuple(float(v) for v in d / np.linalg.norm(d)))
+        object.__setattr__(self, "direction", horizontal_unit(self.direction, "direction"))
         self._check_dt()
 
     @property
@@ -136,7 +141,7 @@ class TiltProjection(InputMapping):
         """The task-frame tilt axis ``z × direction`` (3,)."""
         return np.cross((0.0, 0.0, 1.0), self.direction)
 
-    def rates(self, a):
+    def rates(self, a: np.ndarray) -> np.ndarray:
         tilt = self.angular_speed * float(np.dot((a[0], a[1], 0.0), self.direction))
         return np.concatenate([(0.0, 0.0, self.speed * a[2]), tilt * self.axis])
 
@@ -168,7 +173,7 @@ class Linear(InputMapping):
     def dim(self) -> int:
         return len(self.matrix[0])
 
-    def rates(self, a):
+    def rates(self, a: np.ndarray) -> np.ndarray:
         return np.asarray(self.matrix) @ a
 
 
