@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from redsdf.errors import RedsdfError
+from redsdf.fields.base import DistanceField
 from redsdf.fields.primitives import Box, Plane, Sphere
 from redsdf.sct import (
     Cone,
@@ -178,6 +179,19 @@ def test_keep_out_projection_leaves_every_tool_point_margin_away(field):
     for h in poses:
         once = keep_out.project(h)
         np.testing.assert_allclose(keep_out.project(once), once, atol=1e-6)
+
+
+class ScaledSphere(DistanceField):
+    """Not a true SDF: d = (|x - c|² - r²) / (2 r), zero on the sphere, gradient by autograd (as a learned field)."""
+
+    def distance(self, x, q=None):
+        return ((x - 0.1).pow(2).sum(-1) - 0.15 ** 2) / 0.3
+
+
+def test_keep_out_converges_on_a_field_that_is_not_a_true_distance():
+    keep_out = KeepOut(ScaledSphere(), margin=0.02, points=((0.0, 0.0, 0.0), (0.0, 0.05, 0.0)))
+    for h in random_poses(40, 10, spread=0.2):
+        assert keep_out.clearance(keep_out.project(h))[0].min() >= 0.02 - 1e-6
 
 
 def test_keep_out_by_name_resolves_in_the_task_fields_and_refuses_unresolved_use():

@@ -9,7 +9,7 @@ from redsdf.errors import RedsdfError
 from redsdf.fields.primitives import Plane, Sphere
 from redsdf.sct import builtin_template
 from redsdf.sct.se3 import displacement, tilt_angle
-from redsdf.wrappers import ATACOMWrapper, SCTWrapper
+from redsdf.wrappers import ATACOMWrapper, SCTTask, SCTWrapper
 from tests.helpers import FakeToolTask
 from tests.wrappers.test_atacom_wrapper import DiscEnv
 
@@ -22,6 +22,7 @@ def pour_fields():
 def test_wrapped_fake_task_passes_the_gymnasium_checker():
     env = SCTWrapper(FakeToolTask(fields=pour_fields()), "pour", reward="shaped")
     check_env(env, skip_render_check=True)
+    assert isinstance(env.unwrapped, SCTTask)
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
     assert env.observation_space.shape == (6 + 3,)
 
