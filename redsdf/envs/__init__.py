@@ -1,8 +1,9 @@
 """Safe-RL tasks on gymnasium, registered on ``import redsdf.envs``.
 
 ``gymnasium.make(ID, **kwargs)`` for ID in ``"redsdf/Navigation-v0"``, ``"redsdf/Table-v0"``,
-``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``, ``"redsdf/AirHockey-v0"``; the kwargs go to the
-classes below. Wrap any of them with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's
+``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``, ``"redsdf/AirHockey-v0"`` (the safe-RL tasks,
+:data:`TASKS`) and ``"redsdf/Insert-v0"`` (a shared-control-template task, :data:`SCT_TASKS`);
+the kwargs go to the classes below. Wrap any of them with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's
 safe action space::
 
     import gymnasium as gym
@@ -49,6 +50,19 @@ AirHockey-v0        q (3) / q̇ (3) rad/s,   ``joints``: limits − 0.05 rad (6)
                                            (+ 2 mm for the Euler step)
 ==================  =====================  =======================================  =============================
 
+The SCT tasks (seed 002) implement the SCT task protocol instead (``docs/tasks.md``): ``dt``,
+``tool_pose`` (4, 4), ``tool_force`` (3,) N, ``sct_fields``, a 6-D tool twist as the action, and
+``info["terminal_reward"]``, ``["success"]``, ``["collision"]`` every step; ``reward="sparse"`` or
+``"shaped"``.
+
+==================  ======================================  =======================================
+task (class)        state / action                          episode
+==================  ======================================  =======================================
+Insert-v0           [x (3) m, f (3) N] of the peg tip in    the true hole x-y ±3 mm off, unknown;
+(InsertEnv)         the nominal hole frame / tool twist     success: tip 1 cm deep (+50); dt 0.1 s,
+                    (6), |v_i| ≤ 0.02 m/s, ω ignored        200 steps; shaped reward eq. 15
+==================  ======================================  =======================================
+
 Observations (float32 Box, unbounded):
 
 * Navigation: ``[x, y, cos θ, sin θ, goal (2), disc centre (2), disc velocity (2)]`` (10).
@@ -89,6 +103,7 @@ import gymnasium as gym
 from redsdf.constraints import Slack
 from redsdf.envs.airhockey import AirHockeyEnv
 from redsdf.envs.hri import HRIEnv
+from redsdf.envs.insert import InsertEnv
 from redsdf.envs.navigation import NavigationEnv
 from redsdf.envs.shelf import ShelfEnv
 from redsdf.envs.table import TableEnv
@@ -104,7 +119,12 @@ TASKS = {
     "airhockey": ("redsdf/AirHockey-v0", AirHockeyEnv, 200),
 }
 
-for _id, _cls, _steps in TASKS.values():
+#: the shared-control-template tasks (seed 002): name -> (gymnasium id, class, episode length in steps)
+SCT_TASKS = {
+    "insert": ("redsdf/Insert-v0", InsertEnv, 200),
+}
+
+for _id, _cls, _steps in (*TASKS.values(), *SCT_TASKS.values()):
     if _id not in gym.registry:
         gym.register(id=_id, entry_point=f"{_cls.__module__}:{_cls.__name__}", max_episode_steps=_steps)
 
@@ -157,5 +177,5 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     return settings
 
 
-__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "AirHockeyEnv", "HRIEnv",
-           "NavigationEnv", "ShelfEnv", "TableEnv"]
+__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "SCT_TASKS", "TASKS", "atacom_settings", "AirHockeyEnv", "HRIEnv",
+           "InsertEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]
