@@ -19,7 +19,7 @@ approaching hand from 10-30 cm out instead of within a few cm of the margin; ``s
 :class:`~redsdf.wrappers.BackupShield`, triggered by the ``"human"`` constraint, its backups
 chosen by ``"table"`` and ``"human"``.
 
-Kinematic simulation, explicit Euler, velocity control. Every task implements
+The safe-RL tasks: kinematic simulation, explicit Euler, velocity control. Each implements
 :class:`~redsdf.wrappers.SafeTask` on ``env.unwrapped``: ``state`` (NumPy (S,)), ``dt``,
 ``dynamics`` (:class:`~redsdf.constraints.ControlAffine`, its control = the action),
 ``constraints`` (a named :class:`~redsdf.constraints.ConstraintSet`, ``k < 0`` safe), and
@@ -50,19 +50,6 @@ AirHockey-v0        q (3) / q̇ (3) rad/s,   ``joints``: limits − 0.05 rad (6)
                                            (+ 2 mm for the Euler step)
 ==================  =====================  =======================================  =============================
 
-The SCT tasks (seed 002) implement the SCT task protocol instead (``docs/tasks.md``): ``dt``,
-``tool_pose`` (4, 4), ``tool_force`` (3,) N, ``sct_fields``, a 6-D tool twist as the action, and
-``info["terminal_reward"]``, ``["success"]``, ``["collision"]`` every step; ``reward="sparse"`` or
-``"shaped"``.
-
-==================  ======================================  =======================================
-task (class)        state / action                          episode
-==================  ======================================  =======================================
-Insert-v0           [x (3) m, f (3) N] of the peg tip in    the true hole x-y ±3 mm off, unknown;
-(InsertEnv)         the nominal hole frame / tool twist     success: tip 1 cm deep (+50); dt 0.1 s,
-                    (6), |v_i| ≤ 0.02 m/s, ω ignored        200 steps; shaped reward eq. 15
-==================  ======================================  =======================================
-
 Observations (float32 Box, unbounded):
 
 * Navigation: ``[x, y, cos θ, sin θ, goal (2), disc centre (2), disc velocity (2)]`` (10).
@@ -92,6 +79,19 @@ a field file, or ``"builtin:NAME"`` (default: the shipped pretrained fields, see
 ``redsdf/assets/fields/README.md``); a file for another object raises :class:`RedsdfError`.
 :mod:`redsdf.envs.analytic` has exact box unions of the table and shelf and a conservative
 bounding-sphere field of the human.
+
+The SCT tasks (seed 002) implement the SCT task protocol that ``SCTWrapper`` reads instead: ``dt``,
+``tool_pose`` (4, 4), ``tool_force`` (3,) N, ``sct_fields``, a 6-D tool twist as the action, and
+``info["terminal_reward"]``, ``["success"]``, ``["collision"]`` every step; ``reward="sparse"`` or
+``"shaped"``.
+
+==================  ======================================  =======================================
+task (class)        state / action                          episode
+==================  ======================================  =======================================
+Insert-v0           [x (3) m, f (3) N] of the peg tip in    the true hole x-y ±3 mm off, unknown;
+(InsertEnv)         the nominal hole frame / tool twist     success: tip 1 cm deep (+50); dt 0.1 s,
+                    (6), |v_i| ≤ 0.02 m/s, ω ignored        200 steps; shaped reward eq. 15
+==================  ======================================  =======================================
 """
 
 from __future__ import annotations

@@ -22,10 +22,13 @@ With ``u = p_xy - h`` the peg's offset from the hole's axis, ``e = |u| - clearan
 its footprint reaches over the solid on the side ``sign(u)`` (per axis), ``e⁺ = max(e, 0)``:
 
 * entry (top face or hole walls), where ``z < 0`` and ``e⁺ ≠ 0``: the peg overlaps the solid
-  around the hole and is pushed out along the shorter way: up by ``δ = -z`` (the top face,
-  normal +z) if ``δ ≤ |e⁺|``, else sideways by ``e⁺_i`` towards the hole's axis on each axis
-  with ``e⁺_i > 0`` (the walls, normal ``-sign(u_i)`` along ``i``). The switch acts as an edge
-  rounded to the penetration depth, a fraction of a millimetre at the default constants.
+  around the hole. It is pushed out across the face it came through: up by ``δ = -z`` (the top
+  face, normal +z) if it was above the top face when the overlap began, sideways by ``e⁺_i``
+  towards the hole's axis on each axis with ``e⁺_i > 0`` (the walls, normal ``-sign(u_i)`` along
+  ``i``) if its footprint was inside the hole's; the face is kept while the overlap lasts (an
+  overlap present from the start takes the shorter way out). So the hole's rim is a sharp edge:
+  a peg whose footprint reaches over the top face by any amount rests on it (its orientation is
+  fixed, it cannot tip in), and a peg in the hole cannot be pushed up onto the top face sideways.
 * bottom, where ``z < -hole_depth``: up by ``δ = -hole_depth - z``.
 
 Each contact's normal force is the spring-damper ``f_n = max(0, k_c δ + d_c δ̇)`` (no adhesion),
@@ -109,29 +112,39 @@ class CompliantPeg:
         self.command = self.position.copy()
         self.hole = np.array(hole, dtype=np.float64).reshape(2)
         self.force = np.zeros(3)
+        self._face: str | None = None  # the entry contact's face, "top" or "walls", while it lasts
+        self._above, self._inside = False, False  # at the last contact check: above the top face, footprint in the hole
+        self._contacts(self.position, self.velocity)
 
-    def contacts(self, position, velocity) -> list[tuple[int, float, float]]:
+    def _contacts(self, position, velocity) -> list[tuple[int, float, float]]:
         """The active contacts at a state: ``(axis, normal sign, normal force ≥ 0)`` per contact.
 
-        ``position`` and ``velocity`` are 3-sequences (m, m/s, hole frame of ``hole`` = 0).
-        ``axis`` 0-2 is the normal's axis, the sign its direction (the force on the peg is
-        ``sign f_n`` along that axis); at most three contacts (two walls, or the top face, and the
-        bottom), in the order friction treats them.
+        ``position`` and ``velocity`` are 3-sequences (m, m/s, hole frame of ``hole`` = 0), the
+        substeps' in order: the entry contact's face depends on the previous call (module
+        docstring), so this advances that memory. ``axis`` 0-2 is the normal's axis, the sign its
+        direction (the force on the peg is ``sign f_n`` along that axis); at most three contacts
+        (two walls, or the top face, and the bottom), in the order friction treats them.
         """
         m = self.model
         k_c, d_c, z = m.contact_stiffness, m.contact_damping, position[2]
+        u = (position[0] - self.hole[0], position[1] - self.hole[1])
+        over = (max(abs(u[0]) - m.clearance, 0.0), max(abs(u[1]) - m.clearance, 0.0))
+        outside = over[0] > 0.0 or over[1] > 0.0
         found = []
-        if z < 0.0:
-            u = (position[0] - self.hole[0], position[1] - self.hole[1])
-            over = (max(abs(u[0]) - m.clearance, 0.0), max(abs(u[1]) - m.clearance, 0.0))
-            if over[0] > 0.0 or over[1] > 0.0:
-                if -z <= math.hypot(*over):
-                    found.append((2, 1.0, -k_c * z - d_c * velocity[2]))
-                else:
-                    for i in (0, 1):
-                        if over[i] > 0.0:
-                            side = 1.0 if u[i] > 0.0 else -1.0
-                            found.append((i, -side, k_c * over[i] + d_c * side * velocity[i]))
+        if z < 0.0 and outside:
+            if self._face is None:
+                self._face = "top" if self._above else "walls" if self._inside else (
+                    "top" if -z <= math.hypot(*over) else "walls")
+            if self._face == "top":
+                found.append((2, 1.0, -k_c * z - d_c * velocity[2]))
+            else:
+                for i in (0, 1):
+                    if over[i] > 0.0:
+                        side = 1.0 if u[i] > 0.0 else -1.0
+                        found.append((i, -side, k_c * over[i] + d_c * side * velocity[i]))
+        else:
+            self._face = None
+        self._above, self._inside = z >= 0.0, not outside
         if z < -m.hole_depth:
             found.append((2, 1.0, k_c * (-m.hole_depth - z) - d_c * velocity[2]))
         return [(axis, sign, f_n) for axis, sign, f_n in found if f_n > 0.0]
@@ -152,7 +165,7 @@ class CompliantPeg:
         p, v = self.position.tolist(), self.velocity.tolist()
         total = [0.0, 0.0, 0.0]
         for n in range(substeps):  # forces at the substep's start, the command's included
-            found = self.contacts(p, v)
+            found = self._contacts(p, v)
             contact = [0.0, 0.0, 0.0]
             for axis, sign, f_n in found:
                 contact[axis] += sign * f_n

@@ -7,12 +7,14 @@ which has to find it by feeling the contact forces. The paper gives no dimension
 pegs; ours (:class:`~redsdf.envs.contact.PegHoleModel`): a 10 mm square peg, a 12 mm square hole
 (1 mm clearance per side), 15 mm deep. The hole's centre is drawn per episode uniformly in
 ``[-hole_uncertainty, hole_uncertainty]²`` (3 mm by default, so that it stays inside the paper's
-0.8 cm x 0.8 cm SCT cuboid about the nominal axis; straight down succeeds for 1 in 9 draws).
+0.8 cm x 0.8 cm SCT cuboid about the nominal axis). Straight down succeeds only within the
+clearance, the hole's rim being a sharp edge: for (2 mm / 6 mm)² = 1/9 of the draws.
 
-Frames (the SCT protocol, ``docs/tasks.md``): the task frame is the nominal hole frame, origin at
-the centre of the hole's entry on the plate's top face, z up; the tool is the peg tip (centre of
-the peg's bottom face), its orientation fixed and equal to the hole frame's. The true hole frame
-is the nominal one shifted by :attr:`InsertEnv.hole_offset` (x-y only), so z is the same in both.
+Frames (the SCT task protocol that :class:`~redsdf.wrappers.SCTWrapper` reads): the task frame
+is the nominal hole frame, origin at the centre of the hole's entry on the plate's top face, z up;
+the tool is the peg tip (centre of the peg's bottom face), its orientation fixed and equal to the
+hole frame's. The true hole frame is the nominal one shifted by :attr:`InsertEnv.hole_offset`
+(x-y only), so z is the same in both.
 
 Control: the action is the tool twist ``[v (3) m/s, ω (3) rad/s]`` in the hole frame,
 ``|v_i| ≤ max_speed`` (2 cm/s), ``|ω_i| ≤ 0.2`` rad/s. The commanded tip position integrates

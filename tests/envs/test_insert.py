@@ -148,7 +148,7 @@ def test_the_scripted_search_to_the_true_hole_inserts_and_succeeds():
     assert env.tool_pose[2, 3] < -INSERT_DEPTH
 
 
-@pytest.mark.parametrize("offset,inserted", [(0.0008, True), (0.0015, False), (0.002, False), (0.003, False)])
+@pytest.mark.parametrize("offset,inserted", [(0.0008, True), (0.00105, False), (0.002, False), (0.003, False)])
 def test_straight_down_goes_in_only_within_the_clearance(offset, inserted):
     env = make()
     env.reset(seed=0, options={"hole_offset": (offset, -0.5 * offset)})
