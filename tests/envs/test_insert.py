@@ -22,13 +22,14 @@ def twist(v=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)) -> np.ndarray:
     return np.array([*v, *omega], dtype=np.float32)
 
 
-def press(env: InsertEnv, windup: float, settle: int = 10) -> None:
-    """Drive the commanded tip ``windup`` (m) below the plate's top face, then hold it there."""
+def press(env: InsertEnv, windup: float, settle: int = 10) -> np.ndarray:
+    """Drive the commanded tip ``windup`` (m) below the plate's top face, hold it there; the last observation."""
     steps = round((env.start_height + windup) / (0.02 * env.dt))
     for _ in range(steps):
         env.step(twist((0.0, 0.0, -(env.start_height + windup) / (steps * env.dt))))
     for _ in range(settle):
-        env.step(twist())
+        obs = env.step(twist())[0]
+    return obs
 
 
 def static_normal_force(windup: float) -> float:
@@ -90,14 +91,14 @@ def test_free_motion_tracks_the_commanded_twist_and_ignores_the_rotation():
 def test_pressing_on_the_plate_gives_the_normal_force_that_balances_the_impedance(windup):
     env = make()
     env.reset(seed=0, options={"hole_offset": FAR})
-    press(env, windup)
+    obs = press(env, windup)
     force, tip, command = env.tool_force, env.tool_pose[:3, 3], env.commanded_pose[:3, 3]
     np.testing.assert_allclose(command[2], -windup, atol=1e-9)
     np.testing.assert_allclose(force[2], static_normal_force(windup), rtol=1e-4)
     np.testing.assert_allclose(force[2], MODEL.stiffness * (tip[2] - command[2]), rtol=1e-4)  # the impedance
     np.testing.assert_allclose(force[2], MODEL.contact_stiffness * -tip[2], rtol=1e-4)  # the penetration
     np.testing.assert_allclose(force[:2], 0.0, atol=1e-9)
-    np.testing.assert_allclose(env._observation()[3:], force, rtol=1e-6)
+    np.testing.assert_allclose(obs, np.r_[tip, force], rtol=1e-6)  # float32
 
 
 def test_sliding_on_the_plate_meets_friction_no_larger_than_mu_times_the_normal_force():
@@ -146,6 +147,37 @@ def test_the_scripted_search_to_the_true_hole_inserts_and_succeeds():
             break
     assert terminated and info["success"] and info["terminal_reward"] == 50.0
     assert env.tool_pose[2, 3] < -INSERT_DEPTH
+
+
+def blind_spiral_search(env: gym.Env, seed: int, press: float = 3.0, pitch: float = 0.0015):
+    """Feel for the hole from the observation alone: press ``press`` N onto the plate, spiral out, go down once in.
+
+    Returns (success, steps, the largest contact force in N).
+    """
+    obs, _ = env.reset(seed=seed)
+    theta, largest = 0.0, 0.0
+    for t in range(200):
+        x, f = obs[:3].astype(np.float64), obs[3:].astype(np.float64)
+        v = np.zeros(3)
+        if x[2] < -0.001 or f[2] < 0.5 * press:  # in the hole, or not yet pressing: down
+            v[2] = -0.02 if x[2] < -0.001 or f[2] == 0.0 else -0.005
+        else:
+            theta += 0.6
+            target = pitch * theta / (2 * np.pi) * np.array([np.cos(theta), np.sin(theta)])
+            v[:2] = np.clip((target - x[:2]) / env.unwrapped.dt, -0.02, 0.02)
+            v[2] = 0.002 * np.clip((press - f[2]) / press, -1.0, 1.0)
+        obs, _, terminated, truncated, info = env.step(twist(v))
+        largest = max(largest, float(np.linalg.norm(obs[3:])))
+        if terminated or truncated:
+            break
+    return info["success"], t + 1, largest
+
+
+def test_a_blind_force_guided_spiral_search_finds_every_hole():
+    env = gym.make("redsdf/Insert-v0")  # with the time limit
+    results = [blind_spiral_search(env, seed) for seed in range(20)]
+    assert all(success for success, _, _ in results)
+    assert max(steps for _, steps, _ in results) < 100 and max(force for _, _, force in results) < 5.0
 
 
 @pytest.mark.parametrize("offset,inserted", [(0.0008, True), (0.00105, False), (0.002, False), (0.003, False)])
