@@ -258,6 +258,30 @@ def test_the_hole_walls_and_bottom_push_back_by_their_penetration():
     assert peg.position[2] < -MODEL.hole_depth
 
 
+def test_random_held_actions_keep_the_peg_out_of_the_solid_and_the_force_at_the_leash():
+    env = gym.make("redsdf/Insert-v0")
+    task, rng = env.unwrapped, np.random.default_rng(0)
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    depth, largest, contacts = 0.0, 0.0, 0
+    for t in range(4000):
+        if t % 10 == 0:  # held, mostly downwards, so that the peg meets the plate, the rim and the walls
+            action = env.action_space.sample()
+            action[2] = -abs(action[2]) if rng.random() < 0.7 else action[2]
+        obs, _, terminated, truncated, _ = env.step(action)
+        assert np.all(np.isfinite(obs))
+        tip, over = task.tool_pose[:3, 3], np.abs(task.tool_pose[:2, 3] - task.hole_offset) - MODEL.clearance
+        if tip[2] < 0.0 and over.max() > 0.0:  # the shorter way out of the solid
+            depth = max(depth, min(-tip[2], over.max()))
+        largest = max(largest, float(np.abs(obs[3:]).max()))
+        contacts += bool(obs[3:].any())
+        if terminated or truncated:
+            env.reset()
+    leash_force = MODEL.stiffness * MODEL.leash
+    assert contacts > 1000 and largest > 0.9 * leash_force  # it did push hard, often
+    assert largest < 1.1 * leash_force and depth < 1.1 * leash_force / MODEL.contact_stiffness
+
+
 def test_bad_settings_raise_one_line_errors():
     with pytest.raises(RedsdfError, match="unknown reward 'dense'"):
         InsertEnv(reward="dense")
