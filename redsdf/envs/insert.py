@@ -38,6 +38,8 @@ Rewards (``a`` the clipped action scaled to [-1, 1] per component, all six):
 * ``reward="shaped"`` (eq. 15): ``r_t = r_T + 300 (d_{t-1} - d_t) - force_weight f_tᵀ f_t - aᵀa``,
   ``force_weight`` = 1/12 (0 for the paper's runs without force cost), ``d_t = z_t +
   INSERT_DEPTH`` the z distance of the tip to the inserted depth (m), in SI units throughout.
+  Eq. 15 is the reward the paper derives from its insertion SCT; it hand-designs no other shaped
+  reward for this task, so without an SCT ``"shaped"`` is the same formula.
 
 Info keys of ``step`` (and ``reset``): ``success``, ``collision`` (always False: the paper
 defines no damaging contact for this task, and the controller's leash bounds the force, 30 N per
