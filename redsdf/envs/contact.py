@@ -3,7 +3,8 @@
 Frames and geometry (m). The hole frame has its origin at the centre of the hole's entry on the
 plate's top face, z up (out of the plate). The peg is a square prism of side ``peg_side``, its
 axis along z and its orientation fixed (equal to the hole frame's); its tip ``p`` (3,) is the
-centre of its bottom face. The plate fills ``z < 0`` except the hole, a square prism of side
+centre of its bottom face; its length (30 mm for the task, longer than the hole is deep) plays no
+part, as only its bottom end can meet the plate. The plate fills ``z < 0`` except the hole, a square prism of side
 ``peg_side + 2 clearance`` and depth ``hole_depth`` centred at ``h = (h_x, h_y)``, the hole's
 true centre (the env draws it; a nominal hole frame has ``h = 0``).
 

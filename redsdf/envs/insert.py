@@ -4,8 +4,8 @@ Seed 002's grid-clamp placement (Sect. 5.2) as a peg-in-hole task: the robot hol
 the hole it believes in (the nominal hole frame), but the true hole is off by a few millimetres
 in x-y (the grasp, the kinematics and the table calibration in the paper), unknown to the policy,
 which has to find it by feeling the contact forces. The paper gives no dimensions of the clamp's
-pegs; ours (:class:`~redsdf.envs.contact.PegHoleModel`): a 10 mm square peg, a 12 mm square hole
-(1 mm clearance per side), 15 mm deep. The hole's centre is drawn per episode uniformly in
+pegs; ours (:class:`~redsdf.envs.contact.PegHoleModel`): a 10 mm square peg 30 mm long, a 12 mm
+square hole (1 mm clearance per side), 15 mm deep. The hole's centre is drawn per episode uniformly in
 ``[-hole_uncertainty, hole_uncertainty]²`` (3 mm by default, so that it stays inside the paper's
 0.8 cm x 0.8 cm SCT cuboid about the nominal axis). Straight down succeeds only within the
 clearance, the hole's rim being a sharp edge: for (2 mm / 6 mm)² = 1/9 of the draws.

@@ -233,6 +233,8 @@ def test_the_force_cost_is_lower_at_a_lower_force():
             _, rewards[weight, windup], _, _, _ = env.step(twist())  # at rest: the force cost alone
             forces[windup] = env.tool_force @ env.tool_force
     assert forces[0.004] < forces[0.02]
+    for windup in (0.004, 0.02):  # by hand: -f²/12 with f the two springs' series force
+        np.testing.assert_allclose(rewards[1 / 12, windup], -static_normal_force(windup) ** 2 / 12, rtol=1e-3)
     assert rewards[1 / 12, 0.004] > rewards[1 / 12, 0.02]
     np.testing.assert_allclose(rewards[1 / 12, 0.004] - rewards[1 / 12, 0.02], (forces[0.02] - forces[0.004]) / 12,
                                rtol=1e-6)
