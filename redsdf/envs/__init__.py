@@ -1,8 +1,9 @@
 """Safe-RL tasks on gymnasium, registered on ``import redsdf.envs``.
 
 ``gymnasium.make(ID, **kwargs)`` for ID in ``"redsdf/Navigation-v0"``, ``"redsdf/Table-v0"``,
-``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``, ``"redsdf/AirHockey-v0"``; the kwargs go to the
-classes below. Wrap any of them with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's
+``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``, ``"redsdf/AirHockey-v0"`` (the safe-RL tasks,
+:data:`TASKS`) and ``"redsdf/Insert-v0"`` (a shared-control-template task, :data:`SCT_TASKS`);
+the kwargs go to the classes below. Wrap any of them with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's
 safe action space::
 
     import gymnasium as gym
@@ -18,7 +19,7 @@ approaching hand from 10-30 cm out instead of within a few cm of the margin; ``s
 :class:`~redsdf.wrappers.BackupShield`, triggered by the ``"human"`` constraint, its backups
 chosen by ``"table"`` and ``"human"``.
 
-Kinematic simulation, explicit Euler, velocity control. Every task implements
+The safe-RL tasks: kinematic simulation, explicit Euler, velocity control. Each implements
 :class:`~redsdf.wrappers.SafeTask` on ``env.unwrapped``: ``state`` (NumPy (S,)), ``dt``,
 ``dynamics`` (:class:`~redsdf.constraints.ControlAffine`, its control = the action),
 ``constraints`` (a named :class:`~redsdf.constraints.ConstraintSet`, ``k < 0`` safe), and
@@ -78,6 +79,19 @@ a field file, or ``"builtin:NAME"`` (default: the shipped pretrained fields, see
 ``redsdf/assets/fields/README.md``); a file for another object raises :class:`RedsdfError`.
 :mod:`redsdf.envs.analytic` has exact box unions of the table and shelf and a conservative
 bounding-sphere field of the human.
+
+The SCT tasks (seed 002) implement the SCT task protocol that ``SCTWrapper`` reads instead: ``dt``,
+``tool_pose`` (4, 4), ``tool_force`` (3,) N, ``sct_fields``, a 6-D tool twist as the action, and
+``info["terminal_reward"]``, ``["success"]``, ``["collision"]`` every step; ``reward="sparse"`` or
+``"shaped"``.
+
+==================  ======================================  =======================================
+task (class)        state / action                          episode
+==================  ======================================  =======================================
+Insert-v0           [x (3) m, f (3) N] of the peg tip in    the true hole x-y ±3 mm off, unknown;
+(InsertEnv)         the nominal hole frame / tool twist     success: tip 1 cm deep (+50); dt 0.1 s,
+                    (6), |v_i| ≤ 0.02 m/s, ω ignored        200 steps; shaped reward eq. 15
+==================  ======================================  =======================================
 """
 
 from __future__ import annotations
@@ -89,6 +103,7 @@ import gymnasium as gym
 from redsdf.constraints import Slack
 from redsdf.envs.airhockey import AirHockeyEnv
 from redsdf.envs.hri import HRIEnv
+from redsdf.envs.insert import InsertEnv
 from redsdf.envs.navigation import NavigationEnv
 from redsdf.envs.shelf import ShelfEnv
 from redsdf.envs.table import TableEnv
@@ -104,7 +119,12 @@ TASKS = {
     "airhockey": ("redsdf/AirHockey-v0", AirHockeyEnv, 200),
 }
 
-for _id, _cls, _steps in TASKS.values():
+#: the shared-control-template tasks (seed 002): name -> (gymnasium id, class, episode length in steps)
+SCT_TASKS = {
+    "insert": ("redsdf/Insert-v0", InsertEnv, 200),
+}
+
+for _id, _cls, _steps in (*TASKS.values(), *SCT_TASKS.values()):
     if _id not in gym.registry:
         gym.register(id=_id, entry_point=f"{_cls.__module__}:{_cls.__name__}", max_episode_steps=_steps)
 
@@ -157,5 +177,5 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     return settings
 
 
-__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "AirHockeyEnv", "HRIEnv",
-           "NavigationEnv", "ShelfEnv", "TableEnv"]
+__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "SCT_TASKS", "TASKS", "atacom_settings", "AirHockeyEnv", "HRIEnv",
+           "InsertEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]
