@@ -254,6 +254,24 @@ def cmd_bench_safe_rl(args) -> int:
     return 0
 
 
+def cmd_bench_sct(args) -> int:
+    from redsdf.rl.sct_bench import run_sct, sct_summary_table
+
+    def listed(text: str) -> list[str]:  # run_sct checks the names
+        return _names(text, lambda name: None)
+
+    doc = run_sct(args.task, None if args.settings is None else listed(args.settings), listed(args.algo), args.seeds,
+                  args.episodes, args.quick, args.threads, args.output_dir, first_seed=args.first_seed)
+    if args.json:
+        print(json.dumps(doc), flush=True)
+    else:
+        print(sct_summary_table(doc), end="", flush=True)
+    if doc["interrupted"]:
+        print(f"redsdf: interrupted: wrote what was logged to {doc['files']['json']}", file=sys.stderr)
+        return 130
+    return 0
+
+
 def cmd_show(args) -> int:
     if args.path.endswith((".h5", ".hdf5")):
         from redsdf.data.dataset import read_dataset
@@ -439,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     benchmarks = b.add_subparsers(dest="benchmark", required=True, metavar="BENCHMARK")
     _add_bench_extrapolation(benchmarks)  # one _add_bench_NAME(benchmarks) per benchmark
     _add_bench_safe_rl(benchmarks)
+    _add_bench_sct(benchmarks)
 
     s = sub.add_parser("show", help="print the metadata of a dataset (.h5) or field file")
     s.add_argument("path")
@@ -520,6 +539,29 @@ def _add_bench_safe_rl(benchmarks) -> None:
     r.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for safe_rl_TASK_ALGO.json and .png (must exist; default %(default)s)")
     r.set_defaults(func=cmd_bench_safe_rl)
+
+
+def _add_bench_sct(benchmarks) -> None:
+    """`redsdf bench sct`: RL against RL with a shared control template, sparse against shaped rewards."""
+    from redsdf.rl.sct_bench import ALGOS, DEFAULT_EPISODES, DEFAULT_SETTINGS, SCT_TASK_NAMES, SETTINGS
+
+    r = benchmarks.add_parser("sct", help="shared control templates: RL-SCT against RL on pouring and insertion")
+    r.add_argument("--task", required=True, choices=SCT_TASK_NAMES)
+    r.add_argument("--settings", default=None,
+                   help=f"comma-separated, of {', '.join(SETTINGS)} (default: pour "
+                        f"{','.join(DEFAULT_SETTINGS['pour'])}; insert {','.join(DEFAULT_SETTINGS['insert'])})")
+    r.add_argument("--algo", default="sac", help=f"comma-separated, of {', '.join(ALGOS)} (default %(default)s)")
+    r.add_argument("--seeds", type=int, default=5, help="seeds FIRST .. FIRST+K-1 per setting (default %(default)s)")
+    r.add_argument("--first-seed", type=int, default=0, help="FIRST, the first seed (default %(default)s)")
+    r.add_argument("--episodes", type=int, default=None,
+                   help="training episodes per run (default: pour "
+                        f"{DEFAULT_EPISODES['pour']}, insert {DEFAULT_EPISODES['insert']})")
+    r.add_argument("--quick", action="store_true", help="smoke run: 3 short episodes, tiny networks")
+    r.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    r.add_argument("--json", action="store_true", help="print the JSON document instead of the summary table")
+    r.add_argument("--output-dir", default="benchmarks/results",
+                   help="folder for sct_TASK.json and its PNGs (must exist; default %(default)s)")
+    r.set_defaults(func=cmd_bench_sct)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -42,9 +42,7 @@ with ddof 0). Ctrl-C or SIGTERM (``kill PID``) stops training, writes what was l
 
 from __future__ import annotations
 
-import contextlib
 import signal
-import threading
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -53,6 +51,7 @@ import numpy as np
 import torch
 
 from redsdf._atomic import check_output_path
+from redsdf._signals import signals_raise
 from redsdf.errors import RedsdfError
 from redsdf.provenance import started, write_result_json
 from redsdf.rl.algorithms import check_algorithm, hyperparameters, require_sb3
@@ -85,22 +84,10 @@ def _final(values: list, fraction: float = 0.1) -> float | None:
     return float(np.mean(values[-max(1, int(round(fraction * len(values)))):]))
 
 
-@contextlib.contextmanager
-def _sigterm_interrupts():
+def sigterm_interrupts():
     """Let SIGTERM (``kill PID``) stop training as Ctrl-C does: a run started in the background
     (``nohup ... &``) ignores SIGINT, so ``kill`` is its only way to stop and keep what was logged."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    return signals_raise((signal.SIGTERM,), lambda signum: KeyboardInterrupt())
 
 
 def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwargs: dict, max_episode_steps,
@@ -231,7 +218,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     recorded = {"sac": hp["sac"], **{name: hp[name] for name in own}}  # the algorithm's own settings
     max_episode_steps = QUICK_EPISODE_STEPS if quick else None
     runs = []
-    with _sigterm_interrupts():
+    with sigterm_interrupts():
         for seed in seed_list:
             runs.append(_train_seed(task, algo, seed, steps, hp, kwargs, max_episode_steps, progress, callbacks))
             if runs[-1]["interrupted"]:

@@ -53,3 +53,79 @@ def plot_learning_curves(doc: dict, path: str | Path) -> None:
              f"moving average of {window} episode(s)")
     fig.suptitle(title, fontsize=10)
     save_png(fig, path)
+
+
+def _groups(doc: dict) -> dict[str, list[dict]]:
+    """The runs of an SCT benchmark document by ``setting/algo``, in the document's order."""
+    groups: dict[str, list[dict]] = {}
+    for run in doc["runs"]:
+        groups.setdefault(f"{run['setting']}/{run['algo']}", []).append(run)
+    return groups
+
+
+#: (curve key, y label) of the SCT learning curves; ``mean_force`` only where a task has contact forces
+SCT_PANELS = (("success", "success rate"), ("spill", "spill rate"), ("collision", "collision rate"),
+              ("mean_force", "mean contact force (N)"))
+
+
+def plot_sct_curves(doc: dict, path: str | Path) -> None:
+    """The paper's Fig. 6 (seed 002): per setting and algorithm the success, spill and collision
+    rates (and, where forces occur, the mean contact force) against the episode, mean ± std over
+    seeds of a trailing moving average of ``max(1, n // 20)`` episodes (``n``: the episodes every
+    run of the group has). PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = _groups(doc)
+    forces = any(any(run["curves"]["mean_force"]) for run in doc["runs"])
+    panels = [p for p in SCT_PANELS if p[0] != "mean_force" or forces]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), constrained_layout=True)
+    for name, runs in groups.items():
+        n = min(run["episodes"] for run in runs)
+        if not n:
+            continue
+        window = max(1, n // 20)
+        for ax, (key, _) in zip(axes, panels):
+            curves = np.array([_smooth(np.asarray(run["curves"][key][:n], dtype=float), window) for run in runs])
+            mean, std = curves.mean(0), curves.std(0)
+            ax.plot(np.arange(1, n + 1), mean, lw=1.5, label=name)
+            ax.fill_between(np.arange(1, n + 1), mean - std, mean + std, alpha=0.15)
+    for ax, (key, label) in zip(axes, panels):
+        ax.set_xlabel("episode")
+        ax.set_ylabel(label)
+        if key != "mean_force":
+            ax.set_ylim(-0.05, 1.05)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{doc['task']}{' (--quick)' if doc['quick'] else ''}: mean ± std over seeds, "
+                 f"trailing moving average", fontsize=10)
+    save_png(fig, path)
+
+
+def plot_sct_boxes(doc: dict, path: str | Path) -> None:
+    """The paper's Fig. 9 (seed 002): per setting and algorithm, box plots over seeds of the
+    episodes until convergence (a run that never converged is drawn at its episode count, with the count of
+    converged runs over the box), % spills and % collisions. PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = _groups(doc)
+    names = list(groups)
+    fig, axes = plt.subplots(1, 3, figsize=(4.6 * 3, 3.8), constrained_layout=True)
+    columns = (("episodes_to_converge", "# episodes until convergence"), ("spill_pct", "% spills"),
+               ("collision_pct", "% collisions"))
+    for ax, (key, label) in zip(axes, columns):
+        data = [[(run[key] if run[key] is not None else run["episodes"]) if key == "episodes_to_converge"
+                 else (run[key] or 0.0) for run in groups[name]] for name in names]
+        ax.boxplot(data)
+        ax.set_xticks(range(1, len(names) + 1), names, rotation=30, ha="right", fontsize=8)
+        ax.set_ylabel(label)
+        if key == "episodes_to_converge":
+            for i, name in enumerate(names, start=1):
+                done = sum(run[key] is not None for run in groups[name])
+                ax.annotate(f"{done}/{len(groups[name])} converged", (i, 0.98), ha="center", va="top", fontsize=7,
+                            xycoords=("data", "axes fraction"))
+    fig.suptitle(f"{doc['task']}{' (--quick)' if doc['quick'] else ''}: {len(doc['settings']['seeds'])} seed(s) "
+                 f"per setting; converged = {doc['settings']['convergence']}", fontsize=10)
+    save_png(fig, path)

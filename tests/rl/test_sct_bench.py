@@ -1,0 +1,34 @@
+"""The SCT benchmark: a quick run writes its JSON and figures; convergence is counted as the paper counts it."""
+
+import json
+
+import pytest
+
+from redsdf.errors import RedsdfError
+from redsdf.rl.sct_bench import CONVERGENCE, episodes_to_converge, run_sct
+
+
+def test_episodes_to_converge_counts_until_the_first_run_of_successes_ends():
+    assert episodes_to_converge([True] * CONVERGENCE) == CONVERGENCE
+    assert episodes_to_converge([False, True, False] + [True] * CONVERGENCE + [False]) == 3 + CONVERGENCE
+    assert episodes_to_converge([True] * (CONVERGENCE - 1) + [False]) is None
+
+
+def test_a_quick_insertion_run_records_every_episode(tmp_path):
+    doc = run_sct("insert", ["rl-sct-shaped"], ["sac"], seeds=1, quick=True, output_dir=tmp_path, progress=False)
+    run = doc["runs"][0]
+    assert run["episodes"] == 3 and len(run["curves"]["success"]) == 3
+    assert run["env_steps"] == sum(run["curves"]["length"]) and run["ms_per_step"]["sct"] > 0
+    assert json.loads((tmp_path / "sct_insert.json").read_text())["summary"]["rl-sct-shaped/sac"]
+    assert (tmp_path / "sct_insert_curves.png").stat().st_size > 0 and (tmp_path / "sct_insert_boxes.png").exists()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"task": "juggle"}, "unknown SCT task"),
+    ({"task": "insert", "settings": ["rl-magic"]}, "unknown setting"),
+    ({"task": "insert", "algos": ["ppo"]}, "unknown algorithm"),
+    ({"task": "insert", "seeds": 0}, "seeds must be a positive integer"),
+])
+def test_bad_benchmark_arguments_fail_before_training(tmp_path, kwargs, message):
+    with pytest.raises(RedsdfError, match=message):
+        run_sct(**{"output_dir": tmp_path, "quick": True, **kwargs})
