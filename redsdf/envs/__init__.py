@@ -49,6 +49,20 @@ AirHockey-v0        q (3) / q̇ (3) rad/s,   ``joints``: limits − 0.05 rad (6)
                                            (+ 2 mm for the Euler step)
 ==================  =====================  =======================================  =============================
 
+The shared-control-template tasks (:data:`SCT_TASKS`) follow another protocol (``dt``,
+``tool_pose``, ``tool_force``, ``sct_fields``, a 6-D tool twist action; ``docs/tasks.md``), for
+:class:`~redsdf.wrappers.SCTWrapper`:
+
+==================  =====================  =======================================  =============================
+task (class)        observation / action   ends (r_T)                               scene
+==================  =====================  =======================================  =============================
+Pour-v0             thermos tip pose in    both balls in the mug (+200), a contact  iiwa with a thermos, table,
+(PourEnv)           the mug tip frame,     of arm or thermos with mug or table      mug; two 4 cm balls leave at
+                    Euler xyz, balls left  (−10), a spill (0); ``reward=`` sparse   tilt > 1.75 rad, fly
+                    (8) / tool twist (6);  (eq. 8-9) or shaped (eq. 11-13)          ballistically
+                    dt 0.1 s, 200 steps
+==================  =====================  =======================================  =============================
+
 Observations (float32 Box, unbounded):
 
 * Navigation: ``[x, y, cos θ, sin θ, goal (2), disc centre (2), disc velocity (2)]`` (10).
@@ -90,6 +104,7 @@ from redsdf.constraints import Slack
 from redsdf.envs.airhockey import AirHockeyEnv
 from redsdf.envs.hri import HRIEnv
 from redsdf.envs.navigation import NavigationEnv
+from redsdf.envs.pour import PourEnv
 from redsdf.envs.shelf import ShelfEnv
 from redsdf.envs.table import TableEnv
 from redsdf.errors import RedsdfError
@@ -104,7 +119,13 @@ TASKS = {
     "airhockey": ("redsdf/AirHockey-v0", AirHockeyEnv, 200),
 }
 
-for _id, _cls, _steps in TASKS.values():
+#: the tasks of the shared-control-template protocol (:mod:`redsdf.envs.pour`; not SafeTasks, so
+#: not in :data:`TASKS`, the ATACOM benchmarks' list): task name -> (gymnasium id, class, episode length)
+SCT_TASKS = {
+    "pour": ("redsdf/Pour-v0", PourEnv, 200),
+}
+
+for _id, _cls, _steps in (*TASKS.values(), *SCT_TASKS.values()):
     if _id not in gym.registry:
         gym.register(id=_id, entry_point=f"{_cls.__module__}:{_cls.__name__}", max_episode_steps=_steps)
 
@@ -157,5 +178,5 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     return settings
 
 
-__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "AirHockeyEnv", "HRIEnv",
-           "NavigationEnv", "ShelfEnv", "TableEnv"]
+__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "SCT_TASKS", "TASKS", "atacom_settings", "AirHockeyEnv",
+           "HRIEnv", "NavigationEnv", "PourEnv", "ShelfEnv", "TableEnv"]

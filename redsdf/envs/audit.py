@@ -61,11 +61,15 @@ class LinkSet:
         meshes: ``{link name: mesh in the link frame}`` (m), e.g. ``robot.collision_meshes``.
         link_names: the order of the poses given to :meth:`place` (``robot.link_names``).
         prefix: prepended to link names in :attr:`AuditResult.closest`.
+        carriers: ``{mesh name: link name}`` for meshes that are not links, e.g. a held tool in
+            its carrying link's frame; the other meshes are named after their links.
     """
 
-    def __init__(self, meshes: dict[str, trimesh.Trimesh], link_names: list[str], prefix: str = ""):
+    def __init__(self, meshes: dict[str, trimesh.Trimesh], link_names: list[str], prefix: str = "",
+                 carriers: dict[str, str] | None = None):
+        carriers = carriers or {}
         self.names = [prefix + n for n in meshes]
-        self.rows = np.array([link_names.index(n) for n in meshes])
+        self.rows = np.array([link_names.index(carriers.get(n, n)) for n in meshes])
         self.objects = [_bvh(m) for m in meshes.values()]
         spheres = [enclosing_sphere(m) for m in meshes.values()]
         self.local_centres = np.array([c for c, _ in spheres])

@@ -415,19 +415,57 @@ class Robot:
         """
         return self._points_and_jacobian(q, self._spheres_key(protrusion))
 
+    @staticmethod
+    def _joint_columns(poses: torch.Tensor, t: _Tensors) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per chain joint, for link poses (L, B, 4, 4): ``(axis, constant)``, each (B, 3, C), such that
+        a point x moved by joint c moves at ``axis_c x x + constant_c`` per unit joint velocity:
+        revolute ``(z_c, o_c x z_c)``, prismatic ``(0, z_c)`` (world axis z_c through o_c)."""
+        joint_frames = poses[t.joint_frame]  # (C, B, 4, 4)
+        axis = torch.einsum("abij,aj->bia", joint_frames[..., :3, :3], t.joint_axis)  # (B, 3, C)
+        origin = joint_frames[..., :3, 3].permute(1, 2, 0)  # (B, 3, C)
+        if t.all_revolute:
+            return axis, torch.linalg.cross(origin, axis, dim=1)
+        constant = torch.linalg.cross(origin, axis * t.joint_revolute, dim=1) + axis * ~t.joint_revolute
+        return axis * t.joint_revolute, constant
+
+    def frame_jacobian(self, q: torch.Tensor, link: str,
+                       offset: torch.Tensor | np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pose and geometric Jacobian of a frame fixed to ``link``, e.g. a tool's tip.
+
+        Args:
+            q: (..., Q) configuration in rad / m.
+            link: the carrying link, one of :attr:`link_names`.
+            offset: (4, 4) pose of the frame in the link's frame (default identity).
+
+        Returns:
+            ``(pose (..., 4, 4) in the world frame, jacobian (..., 6, Q))``: rows 0-2 the velocity
+            (m/s) of the frame's origin, rows 3-5 its angular velocity (rad/s), both in world
+            axes, per unit joint velocity; same dtype and device as ``q``.
+        """
+        if link not in self._link_index:
+            raise RedsdfError(f"'{link}' is not a link of '{self.name}': use one of robot.link_names")
+        q, t = self._check(q)
+        poses = self._poses(q, t)
+        index = self._link_index[link]
+        pose = poses[index]  # (B, 4, 4)
+        if offset is not None:
+            pose = pose @ torch.as_tensor(np.asarray(offset), dtype=q.dtype, device=q.device)
+        axis, constant = self._joint_columns(poses, t)
+        moves = t.ancestor[:, index]  # (C,)
+        linear = torch.linalg.cross(axis, pose[:, None, :3, 3].expand(-1, axis.shape[2], -1).transpose(1, 2),
+                                    dim=1) + constant
+        jacobian = torch.cat((linear, axis), dim=1) * moves
+        if t.jacobian_select is not None:
+            jacobian = jacobian @ t.jacobian_select
+        lead = q.shape[:-1]
+        return pose.reshape(*lead, 4, 4), jacobian.reshape(*lead, 6, self.num_joints)
+
     def _points_and_jacobian(self, q: torch.Tensor, key: tuple) -> tuple[torch.Tensor, torch.Tensor]:
         q, t = self._check(q)
         poses = self._poses(q, t)
         ps = self._point_set(key, t)
         points = self._posed_points(poses, ps)
-        joint_frames = poses[t.joint_frame]  # (C, B, 4, 4)
-        axis = torch.einsum("abij,aj->bia", joint_frames[..., :3, :3], t.joint_axis)  # (B, 3, C)
-        origin = joint_frames[..., :3, 3].permute(1, 2, 0)  # (B, 3, C)
-        if t.all_revolute:
-            constant = torch.linalg.cross(origin, axis, dim=1)
-        else:
-            constant = torch.linalg.cross(origin, axis * t.joint_revolute, dim=1) + axis * ~t.joint_revolute
-            axis = axis * t.joint_revolute
+        axis, constant = self._joint_columns(poses, t)
         # z x (x - o) = -[x]_x z + o x z = [-[x]_x, I] @ [z; o x z], with [x]_x the cross-product matrix.
         batch, size = points.shape[0], len(ps.gather)
         rows = torch.addmm(t.rows_offset, points.reshape(-1, 3), t.rows_linear)  # (B * P, 18), one GEMM
