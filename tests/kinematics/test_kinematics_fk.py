@@ -87,3 +87,38 @@ def test_first_use_under_inference_mode_keeps_autograd_working(tiny_urdf):
 def test_velocity_limits_come_from_the_urdf(tiny):
     # actuated joints swing (1 rad/s) and slide (0.5 m/s); the mimic joint follows swing
     assert tiny.velocity_limits.tolist() == [1.0, 0.5]
+
+
+def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """The rotation vector of a (3, 3) rotation (rad)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(rotation).as_rotvec()
+
+
+@pytest.mark.parametrize("model", ["tiny", "panda"])
+def test_frame_jacobian_matches_finite_differences_of_the_frame_pose(model, request):
+    robot = request.getfixturevalue(model)
+    q = 0.5 * robot.sample_configurations(3, torch.Generator().manual_seed(1), dtype=torch.float64)
+    q = robot.clip(q)
+    link = robot.link_names[-1]  # tiny: "twin", moved by a prismatic joint and a mimic joint
+    offset = np.eye(4)
+    offset[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    offset[:3, 3] = [0.05, -0.02, 0.1]
+    pose, jacobian = robot.frame_jacobian(q, link, offset)
+    assert pose.shape == (3, 4, 4) and jacobian.shape == (3, 6, robot.num_joints)
+    np.testing.assert_allclose(pose.numpy(), robot.fk(q)[:, robot.link_names.index(link)].numpy() @ offset, atol=1e-12)
+    eps = 1e-6
+    for i in range(robot.num_joints):
+        step = torch.zeros(robot.num_joints, dtype=torch.float64)
+        step[i] = eps
+        ahead, behind = robot.frame_jacobian(q + step, link, offset)[0], robot.frame_jacobian(q - step, link, offset)[0]
+        linear = (ahead - behind)[:, :3, 3].numpy() / (2 * eps)
+        angular = np.stack([_rotation_vector(a[:3, :3] @ b[:3, :3].T) for a, b in zip(ahead.numpy(), behind.numpy())])
+        np.testing.assert_allclose(jacobian[:, :3, i].numpy(), linear, atol=1e-7)
+        np.testing.assert_allclose(jacobian[:, 3:, i].numpy(), angular / (2 * eps), atol=1e-7)
+
+
+def test_frame_jacobian_refuses_an_unknown_link(tiny):
+    with pytest.raises(RedsdfError, match="not a link"):
+        tiny.frame_jacobian(tiny.home, "flange")
