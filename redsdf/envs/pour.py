@@ -19,7 +19,9 @@ about its x axis (positive roll) turns the opening towards the task's -y; at the
 Control: the action is the tool twist [v (3) m/s, ω (3) rad/s] in task axes, bounded by
 :data:`MAX_SPEED` and :data:`MAX_ANGULAR_SPEED`; :class:`~redsdf.envs.cartesian.CartesianArm`
 turns it into joint velocities by damped least squares at 100 Hz (the paper's Cartesian
-controller rate for the simulated iiwa), :data:`DT` / 0.01 periods per environment step. The
+controller rate for the simulated iiwa), :data:`DT` / 0.01 periods per environment step, with a
+null-space pull towards the upright start's posture, within the URDF's joint speeds (10 rad/s;
+the action's bounds keep the joints far slower away from singularities). The
 paper does not give the agent's step; :data:`DT` = 0.1 s is its real robot's (9700 steps in
 16 min for pouring, 9820 in 17 min for insertion, both ≈ 0.1 s a step). Nor does it give the
 time limit: ``max_episode_steps`` = 200 (20 s).

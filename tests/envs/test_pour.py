@@ -8,6 +8,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from redsdf.envs import SCT_TASKS, pour
+from redsdf.envs.cartesian import CartesianArm
 from redsdf.envs.pour import PourEnv, ball_outcome, euler, shaped_reward
 from redsdf.errors import RedsdfError
 
@@ -80,6 +81,18 @@ def test_the_controller_tracks_a_twist(env):
         np.testing.assert_allclose(after[:3, 3] - before[:3, 3], twist[:3] * env.dt, atol=5e-4)
         turned = Rotation.from_matrix(after[:3, :3] @ before[:3, :3].T).as_rotvec()  # ω in task axes
         np.testing.assert_allclose(turned, twist[3:] * env.dt, atol=2e-3)
+
+
+def test_the_null_space_pull_leaves_the_tool_where_it_is(env):
+    rest = env.nominal + np.array([0.3, 0.0, -0.3, 0.0, 0.3, 0.0, 0.0])
+    arm = CartesianArm(env.robot, pour.TOOL_LINK, pour.tool_offset(), pour.task_pose(), rest=rest)
+    q = env.nominal.copy()
+    start = arm.tool(q)[0]
+    for _ in range(100):
+        q, velocity = arm.advance(q, np.zeros(6))
+        assert np.abs(velocity).max() < 1e-9
+    np.testing.assert_allclose(arm.tool(q)[0], start, atol=1e-4)
+    assert np.linalg.norm(q - rest) < 0.8 * np.linalg.norm(env.nominal - rest)  # only its null-space part can go
 
 
 def test_a_scripted_pour_puts_both_balls_in_the_mug(env):
