@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from gymnasium.utils.env_checker import check_env
 from scipy.spatial.transform import Rotation
 
 from redsdf.envs import SCT_TASKS, pour
@@ -47,6 +48,7 @@ def test_registered_with_the_protocol_and_seeded(env):
     made = gym.make(SCT_TASKS["pour"][0], reward="shaped")
     assert made.spec.max_episode_steps == SCT_TASKS["pour"][2] == 200
     assert made.action_space.shape == (6,) and made.observation_space.shape == (8,)
+    check_env(made.unwrapped, skip_render_check=True)
     first, info = env.reset(seed=5)
     again, _ = env.reset(seed=5)
     other, _ = env.reset(seed=6)
