@@ -231,7 +231,7 @@ class PourEnv(gym.Env):
         self.arm.rest = self.nominal  # the upright start's posture: the controller's and the start's pull
         self.state = self.nominal.copy()
         self.tool_pose = self.arm.tool(self.state)[0]
-        self.time = 0.0
+        self._period = 0  # controller periods since the reset
         self._balls: list[tuple[float, bool]] = []  # (the time it crosses the rim plane, poured) per released ball
         self._last_release = -np.inf
 
@@ -240,6 +240,11 @@ class PourEnv(gym.Env):
     def tilt(self) -> float:
         """α (rad), the angle between the thermos axis and the vertical."""
         return float(np.arccos(np.clip(self.tool_pose[2, 2], -1.0, 1.0)))
+
+    @property
+    def time(self) -> float:
+        """Seconds since the reset."""
+        return self._period * CONTROL_DT
 
     @property
     def balls_in_thermos(self) -> int:
@@ -274,7 +279,7 @@ class PourEnv(gym.Env):
             self.state = self.nominal.copy()
             result = self._audit()
         self.tool_pose = self.arm.tool(self.state)[0]
-        self.time, self._balls, self._last_release = 0.0, [], -np.inf
+        self._period, self._balls, self._last_release = 0, [], -np.inf
         info = {"exact_distance": result.exact_distance, "closest_pair": result.closest, "tilt": self.tilt,
                 "balls_in_thermos": N_BALLS, "poured": 0}
         return self._observation(), info
@@ -288,7 +293,7 @@ class PourEnv(gym.Env):
             moved, velocity = self.arm.advance(self.state, twist)
             limit_hit |= bool(np.any((moved <= self.arm.lower) | (moved >= self.arm.upper)))
             self.state = moved
-            self.time += CONTROL_DT
+            self._period += 1
             self.tool_pose = self.arm.tool(self.state)[0]
             if (self.balls_in_thermos and self.tilt > BALL_RELEASE_TILT
                     and self.time - self._last_release >= BALL_INTERVAL - 1e-9):
