@@ -3,8 +3,9 @@
 Scene (world frame: the robot's base at the origin, z up; metres):
 
 * the iiwa (``load_robot("iiwa")``, pybullet_data's model) holds a thermos, a closed cylinder of
-  radius 3 cm and length 22 cm lying across its flange: its axis is ``lbr_iiwa_link_7``'s x axis,
-  its centre 7.5 cm out along the flange normal (link 7's z axis; the flange face is at 4.5 cm);
+  radius 3 cm and length 22 cm lying across its flange: its axis is ``lbr_iiwa_link_7``'s x axis
+  turned by -:data:`GRASP_ANGLE` about the flange normal (link 7's z axis), its centre 7.5 cm out
+  along that normal (the flange face is at 4.5 cm);
 * a table, the box x ∈ [0.3, 1.0], y ∈ [-0.5, 0.5], z ∈ [0, 0.4];
 * a mug on it, an open cup of outer radius 5 cm, inner radius 4.5 cm, height 10 cm with a 1 cm
   bottom, its axis at (0.55, 0).
@@ -103,6 +104,10 @@ COLLISION_REWARD = -10.0
 SHAPED_NEAR = 0.04
 
 TOOL_LINK = "lbr_iiwa_link_7"
+#: the thermos lies across the flange turned by -GRASP_ANGLE (rad) about link 7's z axis, so the
+#: upright start has joint 7 at +GRASP_ANGLE: pouring (positive roll) turns joint 7 negative, and
+#: this leaves it room for the 1.75 rad tilt from any start (its limits are ±3.05 rad)
+GRASP_ANGLE = 1.2
 THERMOS_RADIUS = 0.03
 THERMOS_LENGTH = 0.22
 #: the thermos axis' offset from link 7's origin along its z axis (m): the flange at 4.5 cm plus the radius
@@ -111,7 +116,7 @@ TABLE_LOWER, TABLE_UPPER = np.array([0.3, -0.5, 0.0]), np.array([1.0, 0.5, 0.4])
 MUG_AXIS = np.array([0.55, 0.0])
 MUG_HEIGHT, MUG_OUTER_RADIUS, MUG_INNER_RADIUS, MUG_BOTTOM = 0.10, 0.05, 0.045, 0.01
 #: the arm's rest posture (rad): forearm forward, flange horizontal towards +x (the inverse kinematics' pull)
-REST = np.array([0.0, 0.7, 0.0, -1.4, 0.0, -1.07, 0.0])
+REST = np.array([0.0, 0.7, 0.0, -1.4, 0.0, -1.07, GRASP_ANGLE])
 #: the start's tip position box in the mug tip frame (m) and the bounds of its roll, pitch, yaw (rad)
 START_LOWER, START_UPPER = np.array([-0.1, -0.25, 0.25]), np.array([0.1, 0.25, 0.35])
 START_ANGLES = np.array([0.05, 0.05, 0.2])
@@ -125,20 +130,25 @@ def task_pose() -> np.ndarray:
     return pose
 
 
+def _grasp() -> np.ndarray:
+    """(4, 4) the rotation by -GRASP_ANGLE about link 7's z axis."""
+    return trimesh.transformations.rotation_matrix(-GRASP_ANGLE, [0.0, 0.0, 1.0])
+
+
 def tool_offset() -> np.ndarray:
-    """(4, 4) pose of the thermos tip frame in link 7's frame: z (the opening) along -x of link 7,
-    x along -z (the flange normal, away from the opening), y along -y."""
+    """(4, 4) pose of the thermos tip frame in link 7's frame: before the grasp's turn, the opening
+    (z) along link 7's -x, x along its -z (into the flange), y along its -y."""
     offset = np.eye(4)
     offset[:3, :3] = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
     offset[:3, 3] = [-THERMOS_LENGTH / 2, 0.0, THERMOS_OFFSET]
-    return offset
+    return _grasp() @ offset
 
 
 def thermos_mesh() -> trimesh.Trimesh:
     """The thermos (closed cylinder) in link 7's frame (m)."""
     mesh = trimesh.creation.cylinder(radius=THERMOS_RADIUS, height=THERMOS_LENGTH, sections=32)
     mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0.0, 1.0, 0.0]))
-    return mesh.apply_translation([0.0, 0.0, THERMOS_OFFSET])
+    return mesh.apply_translation([0.0, 0.0, THERMOS_OFFSET]).apply_transform(_grasp())
 
 
 def mug_mesh() -> trimesh.Trimesh:

@@ -66,6 +66,16 @@ def test_registered_with_the_protocol_and_seeded(env):
     assert reward == info["terminal_reward"] == 0.0
 
 
+def test_the_tip_frame_sits_at_the_centre_of_the_thermos_opening():
+    mesh, tip = pour.thermos_mesh(), pour.tool_offset()
+    along = lambda z: tip[:3, :3] @ np.array([0.0, 0.0, z]) + tip[:3, 3]  # noqa: E731
+    depth = trimesh.proximity.signed_distance(mesh, np.stack([along(0.0), along(-0.01), along(0.01)]))
+    np.testing.assert_allclose(depth, [0.0, 0.01, -0.01], atol=1e-9)  # trimesh: positive inside
+    local = (mesh.vertices - tip[:3, 3]) @ tip[:3, :3]  # the mesh in the tip frame: a can below the opening
+    np.testing.assert_allclose([local[:, 2].min(), local[:, 2].max()], [-pour.THERMOS_LENGTH, 0.0], atol=1e-12)
+    assert np.hypot(local[:, 0], local[:, 1]).max() == pytest.approx(pour.THERMOS_RADIUS)
+
+
 def test_bad_arguments_are_refused():
     with pytest.raises(RedsdfError, match="reward"):
         PourEnv(reward="dense")
