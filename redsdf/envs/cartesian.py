@@ -121,4 +121,7 @@ class CartesianArm:
                 break
             twist *= min(1.0, MAX_IK_STEP / max(np.linalg.norm(twist), tolerance))  # short steps: no jumps
             q = np.clip(q + self.joint_velocity(jacobian, twist) + pull, self.lower, self.upper)
+        else:  # out of iterations: the error where the last step went
+            twist = pose_error(target, self.tool(q)[0])
+            error = max(np.linalg.norm(twist[:3]), np.linalg.norm(twist[3:]))
         return q, float(error)
