@@ -290,8 +290,9 @@ class PourEnv(gym.Env):
             result = self._audit()
         self.tool_pose = self.arm.tool(self.state)[0]
         self._period, self._balls, self._last_release = 0, [], -np.inf
-        info = {"exact_distance": result.exact_distance, "closest_pair": result.closest, "tilt": self.tilt,
-                "balls_in_thermos": N_BALLS, "poured": 0}
+        info = {"terminal_reward": 0.0, "success": False, "collision": False, "spill": False, "poured": 0,
+                "balls_in_thermos": N_BALLS, "tilt": self.tilt, "exact_distance": result.exact_distance,
+                "closest_pair": result.closest}
         return self._observation(), info
 
     def step(self, action: np.ndarray):
