@@ -2,7 +2,8 @@
 
 ``gymnasium.make(ID, **kwargs)`` for ID in ``"redsdf/Navigation-v0"``, ``"redsdf/Table-v0"``,
 ``"redsdf/Shelf-v0"``, ``"redsdf/HRI-v0"``, ``"redsdf/AirHockey-v0"`` (the safe-RL tasks,
-:data:`TASKS`) and ``"redsdf/Insert-v0"`` (a shared-control-template task, :data:`SCT_TASKS`);
+:data:`TASKS`), ``"redsdf/Pour-v0"`` and ``"redsdf/Insert-v0"`` (the shared-control-template
+tasks, :data:`SCT_TASKS`);
 the kwargs go to the classes below. Wrap any of them with :class:`~redsdf.wrappers.ATACOMWrapper` to act in ATACOM's
 safe action space::
 
@@ -50,6 +51,26 @@ AirHockey-v0        q (3) / q̇ (3) rad/s,   ``joints``: limits − 0.05 rad (6)
                                            (+ 2 mm for the Euler step)
 ==================  =====================  =======================================  =============================
 
+The shared-control-template tasks (:data:`SCT_TASKS`) follow another protocol (``dt``,
+``tool_pose``, ``tool_force``, ``sct_fields``, a 6-D tool twist action; ``docs/tasks.md``), for
+:class:`~redsdf.wrappers.SCTWrapper`:
+
+==================  =====================  =======================================  =============================
+task (class)        observation / action   ends (r_T)                               scene
+==================  =====================  =======================================  =============================
+Pour-v0             thermos tip pose in    both balls in the mug (+200), a contact  iiwa with a thermos, table,
+(PourEnv)           the mug tip frame,     of arm or thermos with mug or table      mug; two 4 cm balls leave at
+                    Euler xyz, balls left  (−10), a spill (0); ``reward=`` sparse   tilt > 1.75 rad, fly
+                    (8) / tool twist (6);  (eq. 8-9) or shaped (eq. 11-13)          ballistically
+                    dt 0.1 s, 200 steps
+Insert-v0           peg tip position and   the tip 1 cm deep in the hole (+50);     a 10 mm square peg on a
+(InsertEnv)         contact force in the   ``reward=`` sparse (eq. 14) or shaped    compliant impedance over a
+                    nominal hole frame     (eq. 15); the hole's x-y ±3 mm off,      plate with a 12 mm hole
+                    (6) / tool twist (6),  unknown to the policy
+                    |v_i| ≤ 0.02 m/s;
+                    dt 0.1 s, 200 steps
+==================  =====================  =======================================  =============================
+
 Observations (float32 Box, unbounded):
 
 * Navigation: ``[x, y, cos θ, sin θ, goal (2), disc centre (2), disc velocity (2)]`` (10).
@@ -79,19 +100,6 @@ a field file, or ``"builtin:NAME"`` (default: the shipped pretrained fields, see
 ``redsdf/assets/fields/README.md``); a file for another object raises :class:`RedsdfError`.
 :mod:`redsdf.envs.analytic` has exact box unions of the table and shelf and a conservative
 bounding-sphere field of the human.
-
-The SCT tasks (seed 002) implement the SCT task protocol that ``SCTWrapper`` reads instead: ``dt``,
-``tool_pose`` (4, 4), ``tool_force`` (3,) N, ``sct_fields``, a 6-D tool twist as the action, and
-``info["terminal_reward"]``, ``["success"]``, ``["collision"]`` every step; ``reward="sparse"`` or
-``"shaped"``.
-
-==================  ======================================  =======================================
-task (class)        state / action                          episode
-==================  ======================================  =======================================
-Insert-v0           [x (3) m, f (3) N] of the peg tip in    the true hole x-y ±3 mm off, unknown;
-(InsertEnv)         the nominal hole frame / tool twist     success: tip 1 cm deep (+50); dt 0.1 s,
-                    (6), |v_i| ≤ 0.02 m/s, ω ignored        200 steps; shaped reward eq. 15
-==================  ======================================  =======================================
 """
 
 from __future__ import annotations
@@ -105,6 +113,7 @@ from redsdf.envs.airhockey import AirHockeyEnv
 from redsdf.envs.hri import HRIEnv
 from redsdf.envs.insert import InsertEnv
 from redsdf.envs.navigation import NavigationEnv
+from redsdf.envs.pour import PourEnv
 from redsdf.envs.shelf import ShelfEnv
 from redsdf.envs.table import TableEnv
 from redsdf.errors import RedsdfError
@@ -119,8 +128,10 @@ TASKS = {
     "airhockey": ("redsdf/AirHockey-v0", AirHockeyEnv, 200),
 }
 
-#: the shared-control-template tasks (seed 002): name -> (gymnasium id, class, episode length in steps)
+#: the tasks of the shared-control-template protocol (seed 002; :class:`~redsdf.wrappers.SCTTask`, not
+#: SafeTasks, so not in :data:`TASKS`, the ATACOM benchmarks' list): name -> (gymnasium id, class, episode length)
 SCT_TASKS = {
+    "pour": ("redsdf/Pour-v0", PourEnv, 200),
     "insert": ("redsdf/Insert-v0", InsertEnv, 200),
 }
 
@@ -177,5 +188,5 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     return settings
 
 
-__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "SCT_TASKS", "TASKS", "atacom_settings", "AirHockeyEnv", "HRIEnv",
-           "InsertEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]
+__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "SCT_TASKS", "TASKS", "atacom_settings", "AirHockeyEnv",
+           "HRIEnv", "InsertEnv", "NavigationEnv", "PourEnv", "ShelfEnv", "TableEnv"]
