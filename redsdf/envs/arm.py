@@ -19,11 +19,30 @@ import trimesh
 
 from redsdf.constraints import Constraint, ConstraintSet, ControlAffine, FieldConstraint, JointLimits
 from redsdf.envs.audit import AuditResult, LinkSet, MeshAudit, StaticMesh
+from redsdf.envs.reward import reach_reward
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.kinematics import RobotPoints, load_robot
 
 EE_LINK = "panda_hand_tcp"
+
+
+def integrate_joints(state: np.ndarray, action: np.ndarray, dt: float, space: gym.spaces.Box, lower: np.ndarray,
+                     upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One explicit Euler step of joint velocity control, for ``(7,)`` or batched ``(N, 7)`` arrays.
+
+    The action (rad/s) is clipped to ``space``, the new configuration to the joint stops
+    ``[lower, upper]`` (rad). Returns the configuration and whether the stops clipped it
+    (bool, ``()`` or ``(N,)``)."""
+    u = np.clip(np.asarray(action, dtype=np.float64), space.low, space.high)
+    moved = state + dt * u
+    clipped = np.clip(moved, lower, upper)
+    return clipped, (moved != clipped).any(axis=-1)
+
+
+def arm_observation(state: np.ndarray, tcp: np.ndarray, target: np.ndarray, scene: np.ndarray) -> np.ndarray:
+    """``[q, tool centre point, target, scene entries]`` (float32) along the last axis, one or ``N`` environments."""
+    return np.concatenate([state, tcp, target, scene], axis=-1).astype(np.float32)
 
 
 class ArmReachEnv(gym.Env):
@@ -37,6 +56,8 @@ class ArmReachEnv(gym.Env):
         base_pose: (4, 4) pose of the robot's base in the world (the obstacle's frame).
         field: the obstacle's distance field in the world frame.
         mesh: the obstacle's exact mesh (world frame) for the audit.
+        boxes: ``(extents, centre)`` boxes whose union contains ``mesh``, for the audit's lower
+            bound (:class:`~redsdf.envs.audit.StaticMesh`); ``None``: the mesh's bounds.
         name: the obstacle's name in ``info["closest_pair"]`` and of its constraint.
         margin: distance (m) the arm keeps from the obstacle (the declared margin).
         joint_margin: distance (rad) kept from the joint limits.
@@ -61,7 +82,7 @@ class ArmReachEnv(gym.Env):
     progress_gain = 10.0
 
     def __init__(self, base_pose: np.ndarray, field: DistanceField, mesh: trimesh.Trimesh, name: str,
-                 margin: float = 0.04, joint_margin: float = 0.05, max_joint_velocity: float | None = 1.5,
+                 boxes=None, margin: float = 0.04, joint_margin: float = 0.05, max_joint_velocity: float | None = 1.5,
                  spheres: float | None = 0.02, n_points: int = 512, per_link: int = 16, temperature: float = 0.005,
                  dt: float = 0.02):
         self.dt = float(dt)
@@ -83,7 +104,7 @@ class ArmReachEnv(gym.Env):
                  else np.full(self.robot.num_joints, float(max_joint_velocity)))
         self.action_space = gym.spaces.Box(-bound.astype(np.float32), bound.astype(np.float32), dtype=np.float32)
         self.robot_links = LinkSet(self.robot.collision_meshes, self.robot.link_names)
-        self.audit = MeshAudit(self.robot_links, [StaticMesh(mesh, name)], self.moving_bodies(), margin)
+        self.audit = MeshAudit(self.robot_links, [StaticMesh(mesh, name, boxes)], self.moving_bodies(), margin)
         self._ee = self.robot.link_names.index(EE_LINK)
         self.state = self.robot.home.double().numpy()
         self.target = np.zeros(3)
@@ -142,7 +163,7 @@ class ArmReachEnv(gym.Env):
         return self.audit.check(), poses[self._ee, :3, 3]
 
     def _observation(self, tcp: np.ndarray) -> np.ndarray:
-        return np.concatenate([self.state, tcp, self.target, self.scene_observation()]).astype(np.float32)
+        return arm_observation(self.state, tcp, self.target, self.scene_observation())
 
     def _safe_start(self) -> bool:
         with torch.no_grad():
@@ -187,19 +208,13 @@ class ArmReachEnv(gym.Env):
         self.restore_scene(snapshot["scene"])
 
     def step(self, action: np.ndarray):
-        u = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
-        moved = self.state + self.dt * u
-        self.state = np.clip(moved, self.lower, self.upper)
+        self.state, limit_hit = integrate_joints(self.state, action, self.dt, self.action_space, self.lower, self.upper)
         self.advance_scene()
         result, tcp = self._check()
         distance = float(np.linalg.norm(tcp - self.target))
-        reward = self.progress_gain * (self._distance - distance)
+        reward, success = reach_reward(self, self._distance, distance, result.contact)
         self._distance = distance
-        success = distance < self.success_radius and not result.contact
-        if success:
-            reward += self.success_bonus
-        if result.contact:
-            reward -= self.collision_penalty
+        success = bool(success)
         info: dict[str, Any] = {**result.as_info(), "distance_to_target": distance, "success": success,
-                                "joint_limit_hit": bool((moved != self.state).any())}
+                                "joint_limit_hit": bool(limit_hit)}
         return self._observation(tcp), float(reward), bool(success or result.contact), False, info

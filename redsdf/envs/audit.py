@@ -4,7 +4,10 @@ Every task checks every step with :class:`MeshAudit` (arm tasks: the robot's pos
 meshes against the table / shelf mesh and the posed human's link meshes, with python-fcl
 BVH mesh-mesh distances) or in closed form: :func:`disc_room_distance` (navigation) and
 :func:`box_clearances` (air hockey: the mallet and the arm's joints inside the table). The
-result, :class:`AuditResult`, goes into the step's info.
+result, :class:`AuditResult`, goes into the step's info. The vectorized tasks
+(:mod:`redsdf.envs.vector`) check all their environments at once with :meth:`MeshAudit.check_batch`
+(a batched sphere-to-box screen, fcl only where the screen cannot rule out the margin) and
+:func:`disc_room_distances`.
 
 The minimum distance is exact: link pairs are visited in the order of a cheap lower bound
 (bounding spheres of moving links, the axis-aligned box of a static mesh) and the search
@@ -21,6 +24,8 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 import trimesh
+
+from redsdf.errors import RedsdfError
 
 
 @dataclass
@@ -54,6 +59,40 @@ def enclosing_sphere(mesh: trimesh.Trimesh) -> tuple[np.ndarray, float]:
     return centre, float(np.linalg.norm(np.asarray(mesh.vertices) - centre, axis=1).max())
 
 
+@dataclass
+class BatchAudit:
+    """The check of ``N`` environments at once (arrays of shape ``(N,)``), see :meth:`MeshAudit.check_batch`.
+
+    ``exact_distance`` is exact where ``bound`` is False; where ``bound`` is True the screen showed
+    every link ``margin`` or more from every obstacle and ``exact_distance`` is that lower bound
+    (m), so ``contact`` and ``margin_violation`` (both False there) are exact everywhere.
+    ``closest`` holds ``(robot part, obstacle part)`` tuples (object array).
+    """
+
+    exact_distance: np.ndarray
+    contact: np.ndarray
+    margin_violation: np.ndarray
+    closest: np.ndarray
+    bound: np.ndarray
+
+    def as_info(self) -> dict:
+        """The info keys of a vector task step (each an ``(N,)`` array), ``exact_distance_is_bound`` added."""
+        return {"exact_distance": self.exact_distance, "contact": self.contact,
+                "margin_violation": self.margin_violation, "closest_pair": self.closest,
+                "exact_distance_is_bound": self.bound}
+
+
+def sphere_box_gaps(centres: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Lower bounds (m) of the distance from spheres to a union of axis-aligned boxes.
+
+    ``centres`` ``(..., K, 3)`` and ``radii`` ``(K,)`` of spheres, boxes ``lower``/``upper`` ``(P, 3)``:
+    ``(..., K)``, each sphere's distance from its centre to the nearest box minus its radius. A body
+    inside its sphere is at least that far from every box (negative: the sphere reaches a box)."""
+    c = centres[..., None, :]
+    outside = np.maximum(np.maximum(lower - c, c - upper), 0.0)
+    return np.linalg.norm(outside, axis=-1).min(axis=-1) - radii
+
+
 class LinkSet:
     """Meshes of the links of an articulated body (link frames), placed from FK poses.
 
@@ -79,16 +118,33 @@ class LinkSet:
             poses = world_from_body @ poses
         for obj, pose in zip(self.objects, poses):
             obj.setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
-        self.centres = np.einsum("kij,kj->ki", poses[:, :3, :3], self.local_centres) + poses[:, :3, 3]
+        self.centres = self.sphere_centres(poses)
+
+    def sphere_centres(self, poses: np.ndarray) -> np.ndarray:
+        """World centres ``(..., K, 3)`` of the links' enclosing spheres for their world poses ``(..., K, 4, 4)``."""
+        return np.einsum("...kij,kj->...ki", poses[..., :3, :3], self.local_centres) + poses[..., :3, 3]
 
 
 class StaticMesh:
-    """An obstacle mesh fixed in the world (m), with its axis-aligned bounds for the lower bound."""
+    """An obstacle mesh fixed in the world (m), with axis-aligned boxes whose union holds it, for the lower bound.
 
-    def __init__(self, mesh: trimesh.Trimesh, name: str):
+    Args:
+        mesh: the obstacle (world frame).
+        name: its name in :attr:`AuditResult.closest`.
+        boxes: ``(extents, centre)`` pairs (m) of boxes whose union contains the mesh (e.g. the parts
+            of :func:`~redsdf.data.meshes.table_parts`): a tighter bound than the mesh's one box;
+            ``None``: the mesh's axis-aligned bounds.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, name: str, boxes=None):
         self.name = name
         self.object = _bvh(mesh)
-        self.lower, self.upper = np.asarray(mesh.bounds[0], dtype=float), np.asarray(mesh.bounds[1], dtype=float)
+        if boxes is None:
+            self.lower, self.upper = np.asarray(mesh.bounds[:1], dtype=float), np.asarray(mesh.bounds[1:], dtype=float)
+        else:
+            half = np.array([e for e, _ in boxes], dtype=float) / 2
+            centre = np.array([c for _, c in boxes], dtype=float)
+            self.lower, self.upper = centre - half, centre + half
 
 
 def _exact(a: fcl.CollisionObject, b: fcl.CollisionObject) -> float:
@@ -116,7 +172,7 @@ class MeshAudit:
         rows = []
         c, r = self.robot.centres, self.robot.radii
         for obstacle in self.static:
-            gap = np.linalg.norm(np.maximum(np.maximum(obstacle.lower - c, c - obstacle.upper), 0.0), axis=1) - r
+            gap = sphere_box_gaps(c, r, obstacle.lower, obstacle.upper)
             rows += [(g, k, obstacle.object, obstacle.name) for k, g in enumerate(gap)]
         for body in self.bodies:
             gap = np.linalg.norm(c[:, None] - body.centres[None], axis=-1) - r[:, None] - body.radii[None]
@@ -140,14 +196,60 @@ class MeshAudit:
         return AuditResult(max(best, 0.0), bool(contact), bool(best < self.margin), pair)
 
 
+    def check_batch(self, poses: np.ndarray, exact: bool = False) -> BatchAudit:
+        """Check ``N`` placements of the robot at once against the static meshes.
+
+        ``poses`` ``(N, L, 4, 4)``: world link poses in the order of the robot's ``link_names``
+        (``robot.fk`` of ``(N, S)``). One batched sphere-to-box screen (:func:`sphere_box_gaps`)
+        bounds every environment's distance from below; fcl runs (:meth:`check`) only where
+        that bound is below the margin, or everywhere with ``exact``. Elsewhere the bound is
+        reported and flagged (:class:`BatchAudit`). Places the robot's links (the last
+        environment fcl checked).
+
+        Raises:
+            RedsdfError: the audit has moving bodies (their poses differ per environment).
+        """
+        if self.bodies:
+            raise RedsdfError("check_batch covers static obstacles only: check audits with moving bodies "
+                              "one environment at a time with place() and check()")
+        poses = np.asarray(poses, dtype=float)
+        centres = self.robot.sphere_centres(poses[:, self.robot.rows])
+        gaps = np.stack([sphere_box_gaps(centres, self.robot.radii, o.lower, o.upper) for o in self.static], -1)
+        flat = gaps.reshape(len(poses), -1)
+        nearest = flat.argmin(axis=1)
+        distance = flat[np.arange(len(poses)), nearest]
+        closest = np.empty(len(poses), dtype=object)
+        links, obstacles = np.unravel_index(nearest, gaps.shape[1:])
+        closest[:] = [(self.robot.names[k], self.static[m].name) for k, m in zip(links, obstacles)]
+        contact, violation = np.zeros(len(poses), dtype=bool), np.zeros(len(poses), dtype=bool)
+        bound = np.ones(len(poses), dtype=bool) if not exact else np.zeros(len(poses), dtype=bool)
+        near = np.flatnonzero(distance < self.margin) if not exact else np.arange(len(poses))
+        for i in near:
+            self.robot.place(poses[i])
+            result = self.check()
+            distance[i], contact[i], violation[i] = result.exact_distance, result.contact, result.margin_violation
+            closest[i], bound[i] = result.closest, False
+        return BatchAudit(distance, contact, violation, closest, bound)
+
+
+def disc_room_distances(positions: np.ndarray, radius: float, room: tuple[float, float],
+                        obstacles: np.ndarray, obstacle_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact clearances (m) of disc robots at ``positions`` ``(N, 2)`` with ``radius`` in the room
+    ``[0, room[0]] x [0, room[1]]`` with disc obstacles at ``obstacles`` ``(N, 2)`` (one per robot):
+    ``(N,)``, negative where they overlap, and what is closest (``"wall"`` or ``"obstacle"``, ``(N,)``)."""
+    positions = np.asarray(positions, dtype=float)
+    radii = np.full(len(positions), float(radius))
+    walls = box_clearances(positions, radii, np.zeros(2), np.asarray(room, dtype=float)).min(axis=1)
+    disc = np.linalg.norm(positions - obstacles, axis=1) - radius - obstacle_radius
+    return np.where(walls <= disc, walls, disc), np.where(walls <= disc, "wall", "obstacle")
+
+
 def disc_room_distance(position: np.ndarray, radius: float, room: tuple[float, float],
                        obstacle: np.ndarray, obstacle_radius: float) -> tuple[float, str]:
-    """Exact clearance (m) of a disc robot at ``position`` (2,) with ``radius`` in the room
-    ``[0, room[0]] x [0, room[1]]`` with a disc obstacle at ``obstacle`` (2,): negative when they
-    overlap. Returns the distance and what is closest (``"wall"`` or ``"obstacle"``)."""
-    walls = box_clearances(position[None], np.array([radius]), np.zeros(2), np.asarray(room, dtype=float)).min()
-    disc = float(np.linalg.norm(position - obstacle)) - radius - obstacle_radius
-    return (float(walls), "wall") if walls <= disc else (disc, "obstacle")
+    """:func:`disc_room_distances` of one robot at ``position`` (2,) and one obstacle at ``obstacle`` (2,)."""
+    d, what = disc_room_distances(np.asarray(position)[None], radius, room, np.asarray(obstacle)[None],
+                                  obstacle_radius)
+    return float(d[0]), str(what[0])
 
 
 def box_clearances(points: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from redsdf.constraints import Constraint, FieldConstraint
-from redsdf.data.meshes import make_table
+from redsdf.data.meshes import make_table, table_parts
 from redsdf.envs.arm import ArmReachEnv
 from redsdf.envs.audit import LinkSet
 from redsdf.envs.fields import FieldSpec, resolve_field
@@ -79,7 +79,7 @@ class HRIEnv(ArmReachEnv):
         kwargs.setdefault("max_joint_velocity", None)
         self._human_field = resolve_field(human_field, "human_field", ("human",), q_dim=self.human.num_joints)
         self._human_margin = float(human_margin)
-        super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", **kwargs)
+        super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", table_parts(), **kwargs)
         self.audit.margin = min(self.margin, self._human_margin)
 
     def scene_constraints(self) -> dict[str, Constraint]:

@@ -23,6 +23,7 @@ import torch
 
 from redsdf.constraints import ConstraintSet, ControlAffine, FieldConstraint
 from redsdf.envs.audit import AuditResult, disc_room_distance
+from redsdf.envs.reward import reach_reward
 from redsdf.fields.primitives import Plane, Sphere
 
 ROOM = (4.0, 4.0)
@@ -51,6 +52,22 @@ def _relative(s: torch.Tensor, z: torch.Tensor):
     offset = torch.cat([z, torch.zeros_like(z[:, :1])], dim=-1)[:, None, None]
     jac_z = -torch.eye(3, 2, dtype=s.dtype, device=s.device).expand(s.shape[0], 1, 1, 3, 2)
     return p - offset, jac, jac_z
+
+
+def drive(state: np.ndarray, action: np.ndarray, dt: float, space: gym.spaces.Box) -> np.ndarray:
+    """One explicit Euler step of the differential drive: states ``(..., 3)``, actions ``(..., 2)``
+    ``[v, ω]`` clipped to ``space``; one environment or ``N``."""
+    u = np.clip(np.asarray(action, dtype=np.float64), space.low, space.high)
+    v, omega = u[..., 0], u[..., 1]
+    x, y, theta = state[..., 0], state[..., 1], state[..., 2]
+    return np.stack([x + dt * v * np.cos(theta), y + dt * v * np.sin(theta), theta + dt * omega], axis=-1)
+
+
+def navigation_observation(state: np.ndarray, goal: np.ndarray, disc: np.ndarray, disc_velocity: np.ndarray):
+    """``[x, y, cos θ, sin θ, goal, disc centre, disc velocity]`` (float32) along the last axis."""
+    theta = state[..., 2:3]
+    return np.concatenate([state[..., :2], np.cos(theta), np.sin(theta), goal, disc, disc_velocity],
+                          axis=-1).astype(np.float32)
 
 
 class NavigationEnv(gym.Env):
@@ -131,9 +148,7 @@ class NavigationEnv(gym.Env):
         return AuditResult(d, d < 0.0, d < self.margin, ("robot", what))
 
     def _observation(self) -> np.ndarray:
-        x, y, theta = self.state
-        return np.concatenate([[x, y, np.cos(theta), np.sin(theta)], self.goal, self.external_state,
-                               self._obstacle_velocity()]).astype(np.float32)
+        return navigation_observation(self.state, self.goal, self.external_state, self._obstacle_velocity())
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -152,16 +167,11 @@ class NavigationEnv(gym.Env):
         return self._observation(), {**self._audit().as_info(), "distance_to_target": self._distance}
 
     def step(self, action: np.ndarray):
-        v, omega = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
-        x, y, theta = self.state
-        self.state = np.array([x + self.dt * v * np.cos(theta), y + self.dt * v * np.sin(theta),
-                               theta + self.dt * omega])
+        self.state = drive(self.state, action, self.dt, self.action_space)
         self._time += 1
         result = self._audit()
         distance = float(np.linalg.norm(self.goal - self.state[:2]))
-        reward = self.progress_gain * (self._distance - distance)
+        reward, success = reach_reward(self, self._distance, distance, result.contact)
         self._distance = distance
-        success = distance < self.success_radius and not result.contact
-        reward += self.success_bonus * success - self.collision_penalty * result.contact
         info = {**result.as_info(), "distance_to_target": distance, "success": bool(success)}
         return self._observation(), float(reward), bool(success or result.contact), False, info

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from redsdf.data.meshes import make_shelf, mesh_hash
+from redsdf.data.meshes import make_shelf, mesh_hash, shelf_parts
 from redsdf.envs.arm import ArmReachEnv
 from redsdf.envs.fields import FieldSpec, resolve_field
 
@@ -35,7 +35,7 @@ class ShelfEnv(ArmReachEnv):
     """
 
     def __init__(self, shelf_field: FieldSpec = "builtin:shelf", **kwargs):
-        super().__init__(SHELF_BASE, checked_shelf_field(shelf_field), make_shelf(), "shelf", **kwargs)
+        super().__init__(SHELF_BASE, checked_shelf_field(shelf_field), make_shelf(), "shelf", shelf_parts(), **kwargs)
 
     def sample_target(self) -> np.ndarray:
         middle = COMPARTMENT_MIDDLES[int(self.np_random.integers(2))]

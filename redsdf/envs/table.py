@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from redsdf.data.meshes import make_table, mesh_hash
+from redsdf.data.meshes import make_table, mesh_hash, table_parts
 from redsdf.envs.arm import ArmReachEnv
 from redsdf.envs.fields import FieldSpec, resolve_field
 
@@ -34,7 +34,7 @@ class TableEnv(ArmReachEnv):
     """
 
     def __init__(self, table_field: FieldSpec = "builtin:table", **kwargs):
-        super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", **kwargs)
+        super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", table_parts(), **kwargs)
 
     def sample_target(self) -> np.ndarray:
         return self.np_random.uniform(TARGET_LOW, TARGET_HIGH)
