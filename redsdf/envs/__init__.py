@@ -10,6 +10,10 @@ safe action space::
     from redsdf.wrappers import ATACOMWrapper
     env = ATACOMWrapper(gym.make("redsdf/Table-v0"), **atacom_settings("table"))
 
+``gymnasium.make_vec(ID, num_envs=N)`` for Navigation, Table and Shelf gives their native
+vectorized versions (:mod:`redsdf.envs.vector`: one batched step for all N environments, same-step
+autoreset); ``ATACOMWrapper`` accepts them too and runs one batched ATACOM call per step.
+
 :func:`atacom_settings` gives the wrapper settings the safety benchmark uses: the tangent speed
 of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf and AirHockey, 1 m/s for
 navigation), an exponential slack with β = 30 per unit of k and λ = 10 / s. On HRI the human's
@@ -104,10 +108,15 @@ TASKS = {
     "airhockey": ("redsdf/AirHockey-v0", AirHockeyEnv, 200),
 }
 
+#: gymnasium id -> its native vector class in :mod:`redsdf.envs.vector` (``gym.make_vec`` uses it by default)
+VECTOR_ENTRY_POINTS = {"redsdf/Navigation-v0": "NavigationVectorEnv", "redsdf/Table-v0": "TableVectorEnv",
+                       "redsdf/Shelf-v0": "ShelfVectorEnv"}
+
 for _id, _cls, _steps in TASKS.values():
     if _id not in gym.registry:
-        gym.register(id=_id, entry_point=f"{_cls.__module__}:{_cls.__name__}", max_episode_steps=_steps)
-
+        _vector = VECTOR_ENTRY_POINTS.get(_id)
+        gym.register(id=_id, entry_point=f"{_cls.__module__}:{_cls.__name__}", max_episode_steps=_steps,
+                     vector_entry_point=None if _vector is None else f"redsdf.envs.vector:{_vector}")
 
 
 #: β (1/m) of the exponential slack on HRI's human rows (the other rows: 30)
@@ -157,5 +166,5 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     return settings
 
 
-__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "atacom_settings", "AirHockeyEnv", "HRIEnv",
-           "NavigationEnv", "ShelfEnv", "TableEnv"]
+__all__ = ["ATACOM_OVERRIDES", "HUMAN_SLACK_BETA", "TASKS", "VECTOR_ENTRY_POINTS", "atacom_settings", "AirHockeyEnv",
+           "HRIEnv", "NavigationEnv", "ShelfEnv", "TableEnv"]

@@ -105,7 +105,7 @@ class ArmReachEnv(gym.Env):
         self.action_space = gym.spaces.Box(-bound.astype(np.float32), bound.astype(np.float32), dtype=np.float32)
         self.robot_links = LinkSet(self.robot.collision_meshes, self.robot.link_names)
         self.audit = MeshAudit(self.robot_links, [StaticMesh(mesh, name, boxes)], self.moving_bodies(), margin)
-        self._ee = self.robot.link_names.index(EE_LINK)
+        self.ee_index = self.robot.link_names.index(EE_LINK)
         self.state = self.robot.home.double().numpy()
         self.target = np.zeros(3)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.observation_dim(),), dtype=np.float32)
@@ -160,7 +160,7 @@ class ArmReachEnv(gym.Env):
         poses = self._fk()
         self.robot_links.place(poses)
         self.place_scene()
-        return self.audit.check(), poses[self._ee, :3, 3]
+        return self.audit.check(), poses[self.ee_index, :3, 3]
 
     def _observation(self, tcp: np.ndarray) -> np.ndarray:
         return arm_observation(self.state, tcp, self.target, self.scene_observation())
