@@ -2,6 +2,8 @@
 
 * :class:`ATACOMWrapper`: the agent acts in ATACOM's safe action space ``[-1, 1]^U``.
 * :class:`BackupShield`: an optional look-ahead filter on ATACOM's control for moving obstacles.
+* :class:`VectorATACOMWrapper`: ATACOM over a vector environment (N at once, one batched call);
+  ``ATACOMWrapper(vector_env, ...)`` builds one.
 * :class:`FeasibilityLearner`: learns a task's feasibility value online, for D-ATACOM's
   learned constraint (:class:`~redsdf.critics.CVaRConstraint`).
 
@@ -16,7 +18,8 @@ Example (a task of :mod:`redsdf.envs`, whose settings :func:`redsdf.envs.atacom_
 from redsdf.wrappers.atacom import ATACOMWrapper
 from redsdf.wrappers.feasibility import FeasibilityLearner, FeasibilitySettings
 from redsdf.wrappers.shield import BackupShield, ConstantVelocity, ShieldDecision
-from redsdf.wrappers.task import SafeTask, safe_task
+from redsdf.wrappers.task import SafeTask, safe_task, safe_vector_task
+from redsdf.wrappers.vector import VectorATACOMWrapper
 
 __all__ = ["ATACOMWrapper", "BackupShield", "ConstantVelocity", "FeasibilityLearner", "FeasibilitySettings", "SafeTask",
-           "ShieldDecision", "safe_task"]
+           "ShieldDecision", "VectorATACOMWrapper", "safe_task", "safe_vector_task"]

@@ -6,6 +6,12 @@ times ``action_scale`` is the tangent action ``a``. Symmetric finite bounds of t
 environment's action space become ATACOM's control limits, so only the tangent part is scaled
 to meet them. A :class:`~redsdf.wrappers.BackupShield` may check each control against the
 coming motion of a moving obstacle and replace it by a backup.
+
+Given a vector environment (:class:`gymnasium.vector.VectorEnv` with the batched
+:class:`~redsdf.wrappers.SafeTask` members, e.g. ``gym.make_vec("redsdf/Table-v0", num_envs=N)``),
+``ATACOMWrapper(...)`` returns a :class:`~redsdf.wrappers.vector.VectorATACOMWrapper` instead:
+the same settings, one batched ATACOM call per step for all N environments. Both wrappers compute
+their controls and diagnostics with :func:`safe_controls` (the single one with a batch of 1).
 """
 
 from __future__ import annotations
@@ -30,6 +36,59 @@ def _with_extra(constraints: ConstraintSet, extra: Mapping[str, Constraint] | No
     if clash:
         raise RedsdfError(f"extra constraints {clash} have names of the task's own: choose other names")
     return ConstraintSet({**dict(constraints.items()), **extra})
+
+
+def build_atacom(task, space: gym.spaces.Space, atacom: ATACOM | None,
+                 extra_constraints: Mapping[str, Constraint] | None, atacom_kwargs: dict[str, Any]) -> ATACOM:
+    """``atacom``, or one built from the task's constraints (and ``extra_constraints``) and dynamics
+    with ``atacom_kwargs``; symmetric finite bounds of the (one environment's) action ``space``
+    become its control limits unless ``atacom_kwargs`` has ``control_limits``.
+
+    Raises:
+        RedsdfError: ``space`` is not a Box of the dynamics' control, its bounds are not
+            symmetric, or ``extra_constraints`` come with a ready ``atacom``.
+    """
+    if not isinstance(space, gym.spaces.Box) or space.shape != (task.dynamics.control_dim,):
+        raise RedsdfError(
+            f"the environment's action space must be a Box of shape ({task.dynamics.control_dim},) "
+            "holding the dynamics' control"
+        )
+    if atacom is not None:
+        if extra_constraints:
+            raise RedsdfError("extra_constraints go into the ATACOM built here: add them to your own ATACOM instead")
+        return atacom
+    if "control_limits" not in atacom_kwargs and np.isfinite(space.high).all():
+        if not np.allclose(space.low, -space.high):
+            raise RedsdfError("ATACOMWrapper needs symmetric control bounds: pass control_limits yourself")
+        atacom_kwargs["control_limits"] = torch.as_tensor(space.high, dtype=torch.float64)
+    return ATACOM(_with_extra(task.constraints, extra_constraints), task.dynamics, **atacom_kwargs)
+
+
+def _batch(value: Any, batch: int, dtype: torch.dtype) -> torch.Tensor | None:
+    """``value`` as a ``(batch, -1)`` tensor of ``dtype`` (``None`` stays ``None``)."""
+    return None if value is None else torch.as_tensor(np.asarray(value, dtype=np.float64)).to(dtype).reshape(batch, -1)
+
+
+def safe_controls(atacom: ATACOM, task, actions: np.ndarray, action_scale: float, dtype: torch.dtype,
+                  row_names: list[str]) -> tuple[torch.Tensor, dict[str, np.ndarray]]:
+    """Safe controls ``(B, U)`` for agent actions ``(B, U)`` (clipped to ``[-1, 1]``) at the task's
+    current state(s), in one :meth:`ATACOM.control` call, and the per-row diagnostics.
+
+    ``task`` has the :class:`~redsdf.wrappers.SafeTask` members for ``B`` environments: ``state``
+    ``(S,)`` for ``B = 1`` or ``(B, S)``. Diagnostics, ``(B,)`` arrays: ``atacom_bounds_violated``,
+    ``atacom_scale``, ``atacom_max_violation`` (largest ``k + μ`` of the row) and ``atacom_worst``
+    (the name of the constraint with that row, ``""`` on the manifold; ``row_names`` names each
+    row of the violation).
+    """
+    batch = len(actions)
+    a = _batch(np.clip(actions, -1.0, 1.0), batch, dtype) * action_scale
+    with torch.no_grad():
+        u, info = atacom.control(_batch(task.state, batch, dtype), a, _batch(task.external_state, batch, dtype),
+                                 _batch(task.external_velocity, batch, dtype))
+    largest, row = info.violation.max(dim=1)
+    worst = np.array([row_names[int(r)] if bool(m > 0) else "" for m, r in zip(largest, row)], dtype=object)
+    return u, {"atacom_bounds_violated": info.bounds_violated.numpy(), "atacom_scale": info.scale.numpy(),
+               "atacom_max_violation": largest.numpy(), "atacom_worst": worst}
 
 
 def _row_members(atacom: ATACOM) -> list[str]:
@@ -63,25 +122,21 @@ class ATACOMWrapper(gym.ActionWrapper):
             :class:`~redsdf.critics.CVaRConstraint`), when ATACOM is built here.
     """
 
+    def __new__(cls, env: gym.Env | gym.vector.VectorEnv | None = None, *args: Any, **kwargs: Any):
+        """A :class:`~redsdf.wrappers.vector.VectorATACOMWrapper` for a vector environment, else this wrapper."""
+        if cls is ATACOMWrapper and isinstance(env, gym.vector.VectorEnv):
+            from redsdf.wrappers.vector import VectorATACOMWrapper
+
+            return VectorATACOMWrapper(env, *args, **kwargs)
+        return super().__new__(cls)
+
     def __init__(self, env: gym.Env, atacom: ATACOM | None = None, action_scale: float = 1.0,
                  dtype: torch.dtype = torch.float64, shield: BackupShield | None = None,
                  extra_constraints: Mapping[str, Constraint] | None = None, **atacom_kwargs: Any):
         super().__init__(env)
         base = safe_task(env)
         space = env.action_space
-        if not isinstance(space, gym.spaces.Box) or space.shape != (base.dynamics.control_dim,):
-            raise RedsdfError(
-                f"the environment's action space must be a Box of shape ({base.dynamics.control_dim},) "
-                "holding the dynamics' control"
-            )
-        if atacom is None:
-            if "control_limits" not in atacom_kwargs and np.isfinite(space.high).all():
-                if not np.allclose(space.low, -space.high):
-                    raise RedsdfError("ATACOMWrapper needs symmetric control bounds: pass control_limits yourself")
-                atacom_kwargs["control_limits"] = torch.as_tensor(space.high, dtype=torch.float64)
-            atacom = ATACOM(_with_extra(base.constraints, extra_constraints), base.dynamics, **atacom_kwargs)
-        elif extra_constraints:
-            raise RedsdfError("extra_constraints go into the ATACOM built here: add them to your own ATACOM instead")
+        atacom = build_atacom(base, space, atacom, extra_constraints, atacom_kwargs)
         if shield is not None and not np.isfinite(space.high).all():
             raise RedsdfError("a BackupShield samples its backups within the control limits: give the "
                               "environment a finite action space")
@@ -96,29 +151,12 @@ class ATACOMWrapper(gym.ActionWrapper):
         self._last: dict[str, Any] = {}
         self._row_names = _row_members(atacom)
 
-    def _worst(self, violation: torch.Tensor) -> str:
-        """The name of the constraint with the largest row of ``violation`` ``(N + L,)``; ``""`` on the manifold."""
-        return self._row_names[int(violation.argmax())] if bool(violation.max() > 0) else ""
-
-    def _tensor(self, value: Any) -> torch.Tensor:
-        return torch.as_tensor(np.asarray(value, dtype=np.float64)).to(self.dtype).reshape(1, -1)
-
     def action(self, action: np.ndarray) -> np.ndarray:
         """Safe control for the agent's action ``(U,)`` at the environment's current state."""
         base = self.task
-        a = self._tensor(np.clip(action, -1.0, 1.0)) * self.action_scale
-        z, z_dot = base.external_state, base.external_velocity
-        with torch.no_grad():
-            u, info = self.atacom.control(
-                self._tensor(base.state), a,
-                None if z is None else self._tensor(z), None if z_dot is None else self._tensor(z_dot),
-            )
-        self._last = {
-            "atacom_bounds_violated": bool(info.bounds_violated[0]),
-            "atacom_scale": float(info.scale[0]),
-            "atacom_max_violation": float(info.violation.max()),
-            "atacom_worst": self._worst(info.violation[0]),
-        }
+        u, diagnostics = safe_controls(self.atacom, base, np.asarray(action)[None], self.action_scale, self.dtype,
+                                       self._row_names)
+        self._last = {key: value[0].item() if value.dtype != object else value[0] for key, value in diagnostics.items()}
         control = u[0]
         if self.shield is not None:
             control, decision = self.shield(base, control, torch.as_tensor(self.env.action_space.high,

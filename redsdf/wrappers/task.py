@@ -3,7 +3,10 @@
 :class:`~redsdf.wrappers.ATACOMWrapper` and :class:`~redsdf.wrappers.BackupShield` read a task
 through these members of its ``env.unwrapped``, and nothing else. Every task of
 :mod:`redsdf.envs` implements them; a task of your own needs the eight attributes (or
-properties) below, ``None`` where it has no such thing.
+properties) below, ``None`` where it has no such thing. A vector environment
+(:class:`gymnasium.vector.VectorEnv`, e.g. :mod:`redsdf.envs.vector`) implements them batched:
+``state`` ``(N, S)`` and ``external_state`` / ``external_velocity`` ``(N, Z)`` for its N
+environments (:func:`safe_vector_task`).
 """
 
 from __future__ import annotations
@@ -57,7 +60,31 @@ def safe_task(env: gym.Env) -> SafeTask:
         RedsdfError: a member is missing, the constraints are not a named set, or the dynamics
             are not a :class:`~redsdf.constraints.ControlAffine`.
     """
-    base = env.unwrapped
+    return _checked(env.unwrapped)
+
+
+def safe_vector_task(env: gym.vector.VectorEnv) -> SafeTask:
+    """``env.unwrapped`` of a vector environment, checked to implement :class:`SafeTask` batched:
+    ``state`` ``(N, S)`` and, where there is one, ``external_state`` / ``external_velocity``
+    ``(N, Z)`` for its ``N = env.num_envs`` environments.
+
+    Raises:
+        RedsdfError: as :func:`safe_task`, or the state or external state has no batch axis of N.
+    """
+    base = _checked(env.unwrapped)
+    n, dim = env.num_envs, base.dynamics.state_dim
+    shape = np.shape(base.state)
+    if shape != (n, dim):
+        raise RedsdfError(f"{type(base).__name__}.state must be batched, shape ({n}, {dim}) for its {n} environments, "
+                          f"got {shape}: give the vector environment an (N, S) state array")
+    for name in ("external_state", "external_velocity"):
+        value = getattr(base, name)
+        if value is not None and (np.ndim(value) != 2 or len(value) != n):
+            raise RedsdfError(f"{type(base).__name__}.{name} must be batched, shape ({n}, Z), got {np.shape(value)}")
+    return base
+
+
+def _checked(base) -> SafeTask:
     missing = [m for m in TASK_MEMBERS if not hasattr(base, m)]
     if missing:
         raise RedsdfError(f"{type(base).__name__} does not implement redsdf.wrappers.SafeTask: it lacks "
