@@ -1,0 +1,136 @@
+"""The native vector tasks: N environments as one batch, against N single tasks stepped alike.
+
+The reference is gymnasium's ``SyncVectorEnv`` over the single tasks (``make_vec(...,
+vectorization_mode="sync")`` with same-step autoreset): the same seeding (``seed + i``), the
+same autoreset and info layout. Floats are compared to 1e-12 rather than bitwise: the vector
+tasks' batched forward kinematics (``(N, 7)``) and norms over an axis may round in another order
+than the single tasks' ``(7,)`` calls (on this machine they agree bitwise).
+"""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.vector import AutoresetMode
+
+import redsdf.envs  # noqa: F401  (registers the tasks)
+from redsdf.envs.vector import NavigationVectorEnv, ShelfVectorEnv, TableVectorEnv
+from redsdf.errors import RedsdfError
+
+IDS = {"navigation": "redsdf/Navigation-v0", "table": "redsdf/Table-v0", "shelf": "redsdf/Shelf-v0"}
+FLAGS = ("contact", "margin_violation", "success")
+
+
+def _pair(task: str, n: int, steps: int, **kwargs):
+    native = gym.make_vec(IDS[task], num_envs=n, max_episode_steps=steps, **kwargs)
+    reference = gym.make_vec(IDS[task], num_envs=n, max_episode_steps=steps, vectorization_mode="sync",
+                             vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs)
+    return native, reference
+
+
+def _same_infos(native: dict, reference: dict) -> None:
+    """Every key of the reference info (masks, flags exactly; distances where the native one is exact)."""
+    for key, value in reference.items():
+        if key.startswith("_") or key in ("final_obs", "final_info"):
+            continue
+        mask = reference[f"_{key}"]
+        np.testing.assert_array_equal(native[f"_{key}"], mask, err_msg=key)
+        if key in FLAGS or key == "joint_limit_hit":
+            np.testing.assert_array_equal(native[key][mask], value[mask], err_msg=key)
+        elif key == "exact_distance":
+            exact = mask & ~native["exact_distance_is_bound"]
+            np.testing.assert_allclose(native[key][exact], value[exact], rtol=0, atol=1e-12)
+            bound = mask & native["exact_distance_is_bound"]
+            assert (native[key][bound] <= value[bound] + 1e-12).all()
+        elif value.dtype != object:
+            np.testing.assert_allclose(native[key][mask], value[mask], rtol=0, atol=1e-12, err_msg=key)
+
+
+@pytest.mark.parametrize("task,steps", [("navigation", 40), ("table", 25), ("shelf", 25)])
+def test_vector_task_reproduces_single_tasks(task, steps):
+    native, reference = _pair(task, 3, steps)
+    assert native.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    obs, info = native.reset(seed=7)
+    ref_obs, ref_info = reference.reset(seed=7)
+    np.testing.assert_allclose(obs, ref_obs, rtol=0, atol=1e-6)
+    _same_infos(info, ref_info)
+    rng = np.random.default_rng(0)
+    done = 0
+    for _ in range(2 * steps + 5):  # through at least two autoresets of every environment
+        actions = (rng.uniform(-1, 1, native.action_space.shape) * native.single_action_space.high).astype(np.float32)
+        obs, reward, terminated, truncated, info = native.step(actions)
+        ref_obs, ref_reward, ref_terminated, ref_truncated, ref_info = reference.step(actions)
+        np.testing.assert_allclose(obs, ref_obs, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(reward, ref_reward, rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(terminated, ref_terminated)
+        np.testing.assert_array_equal(truncated, ref_truncated)
+        _same_infos(info, ref_info)
+        ended = terminated | truncated
+        if ended.any():
+            done += int(ended.sum())
+            np.testing.assert_array_equal(info["_final_obs"], ref_info["_final_obs"])
+            for i in np.flatnonzero(ended):
+                np.testing.assert_allclose(info["final_obs"][i], ref_info["final_obs"][i], rtol=0, atol=1e-6)
+            _same_infos(info["final_info"], ref_info["final_info"])
+    assert done >= 6
+
+
+def test_autoreset_same_step():
+    env = gym.make_vec(IDS["navigation"], num_envs=2, max_episode_steps=3)
+    env.reset(seed=0)
+    for _ in range(2):
+        _, _, _, truncated, info = env.step(np.zeros((2, 2), dtype=np.float32))
+        assert not truncated.any() and "final_obs" not in info
+    obs, _, _, truncated, info = env.step(np.zeros((2, 2), dtype=np.float32))
+    assert truncated.all() and info["_final_obs"].all()
+    # the last observation is the old episode's, the returned one the new episode's first
+    assert all(not np.allclose(info["final_obs"][i], obs[i]) for i in range(2))
+    assert info["final_info"]["_success"].all() and not info["_success"].any()
+    assert (env._elapsed == 0).all()
+
+
+def test_screened_audit_is_exact_where_it_matters():
+    """Over the whole joint range (many contacts with the shelf): the batched screen's flags are the
+    per-environment fcl audit's; its distance is exact or a flagged lower bound at least the margin."""
+    env = ShelfVectorEnv(num_envs=1)
+    task = env.template
+    rng = np.random.default_rng(1)
+    q = rng.uniform(task.lower, task.upper, (60, 7))
+    poses = task.robot.fk(torch.as_tensor(q)).numpy()
+    batch = task.audit.check_batch(poses)
+    exact = []
+    for pose in poses:
+        task.robot_links.place(pose)
+        exact.append(task.audit.check())
+    np.testing.assert_array_equal(batch.contact, [r.contact for r in exact])
+    np.testing.assert_array_equal(batch.margin_violation, [r.margin_violation for r in exact])
+    distance = np.array([r.exact_distance for r in exact])
+    assert batch.contact.any() and batch.bound.any() and not batch.bound.all()
+    np.testing.assert_allclose(batch.exact_distance[~batch.bound], distance[~batch.bound], rtol=0, atol=1e-12)
+    assert (batch.exact_distance[batch.bound] <= distance[batch.bound]).all()
+    assert (batch.exact_distance[batch.bound] >= task.margin).all()
+    full = task.audit.check_batch(poses, exact=True)
+    assert not full.bound.any()
+    np.testing.assert_allclose(full.exact_distance, distance, rtol=0, atol=1e-12)
+
+
+def test_batched_safe_task_members():
+    env = gym.make_vec(IDS["navigation"], num_envs=4)
+    env.reset(seed=0)
+    assert isinstance(env, NavigationVectorEnv)
+    assert env.state.shape == (4, 3) and env.external_state.shape == (4, 2) and env.external_velocity.shape == (4, 2)
+    k = env.constraints.value(torch.as_tensor(env.state), torch.as_tensor(env.external_state))
+    assert k.shape == (4, 5) and (k < 0).all()
+    table = gym.make_vec(IDS["table"], num_envs=2)
+    assert isinstance(table, TableVectorEnv) and table.external_state is None and table.state.shape == (2, 7)
+
+
+def test_bad_input():
+    with pytest.raises(RedsdfError, match="num_envs"):
+        gym.make_vec(IDS["navigation"], num_envs=0)
+    env = gym.make_vec(IDS["navigation"], num_envs=2)
+    with pytest.raises(RedsdfError, match="seeds"):
+        env.reset(seed=[1, 2, 3])
+    env.reset(seed=0)
+    with pytest.raises(RedsdfError, match="shape"):
+        env.step(np.zeros(2, dtype=np.float32))
