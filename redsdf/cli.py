@@ -439,6 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     benchmarks = b.add_subparsers(dest="benchmark", required=True, metavar="BENCHMARK")
     _add_bench_extrapolation(benchmarks)  # one _add_bench_NAME(benchmarks) per benchmark
     _add_bench_safe_rl(benchmarks)
+    _add_bench_vector(benchmarks)
 
     s = sub.add_parser("show", help="print the metadata of a dataset (.h5) or field file")
     s.add_argument("path")
@@ -520,6 +521,34 @@ def _add_bench_safe_rl(benchmarks) -> None:
     r.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for safe_rl_TASK_ALGO.json and .png (must exist; default %(default)s)")
     r.set_defaults(func=cmd_bench_safe_rl)
+
+
+def _add_bench_vector(benchmarks) -> None:
+    """`redsdf bench vector`: steps per second of a batched task with and without ATACOM, per number of environments."""
+    from redsdf.evaluation.vector import VECTOR_TASK_NAMES
+
+    v = benchmarks.add_parser("vector", help="batched tasks: environment steps per second with and without ATACOM, "
+                                             "and the ATACOM share, for each number of environments")
+    v.add_argument("--task", required=True, help=f"one of {', '.join(VECTOR_TASK_NAMES)}")
+    v.add_argument("--envs", default="1,8,64,256", help="comma-separated numbers of environments (default %(default)s)")
+    v.add_argument("--steps", type=int, default=200,
+                   help="timed steps per number of environments (default %(default)s)")
+    v.add_argument("--hold", type=int, default=10, help="steps each random action is held (default %(default)s)")
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    v.add_argument("--no-profile", action="store_true", help="skip the cProfile of the largest N up to 64")
+    v.add_argument("--output-dir", default="benchmarks/results",
+                   help="folder for vector_TASK.json and .png (created if missing; default %(default)s)")
+    v.set_defaults(func=cmd_bench_vector)
+
+
+def cmd_bench_vector(args) -> int:
+    from redsdf.evaluation.vector import parse_envs, run_vector_bench
+
+    doc = run_vector_bench(args.task, parse_envs(args.envs), args.steps, args.threads, args.output_dir, hold=args.hold,
+                           seed=args.seed, profile=not args.no_profile)
+    print(json.dumps({key: doc[key] for key in ("task", "single", "envs")}, indent=2))
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
