@@ -7,6 +7,8 @@ tasks' batched forward kinematics (``(N, 7)``) and norms over an axis may round 
 than the single tasks' ``(7,)`` calls (on this machine they agree bitwise).
 """
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -134,3 +136,17 @@ def test_bad_input():
     env.reset(seed=0)
     with pytest.raises(RedsdfError, match="shape"):
         env.step(np.zeros(2, dtype=np.float32))
+
+
+def test_bench_vector_writes_its_document(tmp_path):
+    from redsdf.cli import main
+    from redsdf.evaluation.vector import parse_envs
+
+    assert main(["bench", "vector", "--task", "navigation", "--envs", "1,2", "--steps", "3", "--no-profile",
+                 "--output-dir", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "vector_navigation.json").read_text())
+    assert [row["num_envs"] for row in doc["envs"]] == [1, 2] and (tmp_path / "vector_navigation.png").exists()
+    assert all(0 < row["atacom_share"] < 1 and row["steps_per_s_with_atacom"] > 0 for row in doc["envs"])
+    with pytest.raises(RedsdfError, match="envs"):
+        parse_envs("1,0")
+    assert main(["bench", "vector", "--task", "hri", "--envs", "1", "--output-dir", str(tmp_path)]) == 2
