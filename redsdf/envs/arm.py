@@ -56,9 +56,9 @@ class ArmReachEnv(gym.Env):
         base_pose: (4, 4) pose of the robot's base in the world (the obstacle's frame).
         field: the obstacle's distance field in the world frame.
         mesh: the obstacle's exact mesh (world frame) for the audit.
+        name: the obstacle's name in ``info["closest_pair"]`` and of its constraint.
         boxes: ``(extents, centre)`` boxes whose union contains ``mesh``, for the audit's lower
             bound (:class:`~redsdf.envs.audit.StaticMesh`); ``None``: the mesh's bounds.
-        name: the obstacle's name in ``info["closest_pair"]`` and of its constraint.
         margin: distance (m) the arm keeps from the obstacle (the declared margin).
         joint_margin: distance (rad) kept from the joint limits.
         max_joint_velocity: bound (rad/s) of every joint velocity (the action space); ``None``:

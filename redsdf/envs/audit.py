@@ -10,7 +10,7 @@ result, :class:`AuditResult`, goes into the step's info. The vectorized tasks
 :func:`disc_room_distances`.
 
 The minimum distance is exact: link pairs are visited in the order of a cheap lower bound
-(bounding spheres of moving links, the axis-aligned box of a static mesh) and the search
+(bounding spheres of moving links, axis-aligned boxes whose union holds a static mesh) and the search
 stops once the bound exceeds the best exact distance found. fcl reports 0 for intersecting
 triangle meshes (it does not measure penetration depth), so a contact has ``exact_distance``
 0 and ``contact`` True. A link wholly inside an obstacle without crossing its surface is not

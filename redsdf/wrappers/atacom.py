@@ -85,10 +85,10 @@ def safe_controls(atacom: ATACOM, task, actions: np.ndarray, action_scale: float
     with torch.no_grad():
         u, info = atacom.control(_batch(task.state, batch, dtype), a, _batch(task.external_state, batch, dtype),
                                  _batch(task.external_velocity, batch, dtype))
-    largest, row = info.violation.max(dim=1)
-    worst = np.array([row_names[int(r)] if bool(m > 0) else "" for m, r in zip(largest, row)], dtype=object)
+    largest, row = (t.numpy() for t in info.violation.max(dim=1))
+    worst = np.where(largest > 0, np.asarray(row_names, dtype=object)[row], "")
     return u, {"atacom_bounds_violated": info.bounds_violated.numpy(), "atacom_scale": info.scale.numpy(),
-               "atacom_max_violation": largest.numpy(), "atacom_worst": worst}
+               "atacom_max_violation": largest, "atacom_worst": worst}
 
 
 def _row_members(atacom: ATACOM) -> list[str]:
