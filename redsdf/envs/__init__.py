@@ -10,7 +10,7 @@ safe action space::
     from redsdf.wrappers import ATACOMWrapper
     env = ATACOMWrapper(gym.make("redsdf/Table-v0"), **atacom_settings("table"))
 
-``gymnasium.make_vec(ID, num_envs=N)`` for Navigation, Table and Shelf gives their native
+``gymnasium.make_vec(ID, num_envs=N)`` for Navigation, Table, Shelf and HRI gives their native
 vectorized versions (:mod:`redsdf.envs.vector`: one batched step for all N environments, same-step
 autoreset); ``ATACOMWrapper`` accepts them too and runs one batched ATACOM call per step.
 
@@ -110,7 +110,7 @@ TASKS = {
 
 #: gymnasium id -> its native vector class in :mod:`redsdf.envs.vector` (``gym.make_vec`` uses it by default)
 VECTOR_ENTRY_POINTS = {"redsdf/Navigation-v0": "NavigationVectorEnv", "redsdf/Table-v0": "TableVectorEnv",
-                       "redsdf/Shelf-v0": "ShelfVectorEnv"}
+                       "redsdf/Shelf-v0": "ShelfVectorEnv", "redsdf/HRI-v0": "HRIVectorEnv"}
 
 for _id, _cls, _steps in TASKS.values():
     if _id not in gym.registry:

@@ -20,6 +20,7 @@ seen; with the tasks' speeds and step lengths a link cannot get there without cr
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import fcl
 import numpy as np
@@ -196,36 +197,44 @@ class MeshAudit:
         return AuditResult(max(best, 0.0), bool(contact), bool(best < self.margin), pair)
 
 
-    def check_batch(self, poses: np.ndarray, exact: bool = False) -> BatchAudit:
-        """Check ``N`` placements of the robot at once against the static meshes.
+    def check_batch(self, poses: np.ndarray, body_poses: Sequence[np.ndarray] = (), exact: bool = False) -> BatchAudit:
+        """Check ``N`` placements of the robot (and of the moving bodies) at once.
 
         ``poses`` ``(N, L, 4, 4)``: world link poses in the order of the robot's ``link_names``
-        (``robot.fk`` of ``(N, S)``). One batched sphere-to-box screen (:func:`sphere_box_gaps`)
-        bounds every environment's distance from below; fcl runs (:meth:`check`) only where
-        that bound is below the margin, or everywhere with ``exact``. Elsewhere the bound is
-        reported and flagged (:class:`BatchAudit`). Places the robot's links (the last
-        environment fcl checked).
+        (``robot.fk`` of ``(N, S)``); ``body_poses``: for each of :attr:`bodies`, its world link
+        poses ``(N, L_b, 4, 4)`` in its ``link_names`` order. One batched screen bounds every
+        environment's distance from below (:func:`sphere_box_gaps` for the static meshes, sphere to
+        sphere for the bodies); fcl runs (:meth:`check`) only where that bound is below the
+        margin, or everywhere with ``exact``. Elsewhere the bound is reported and flagged
+        (:class:`BatchAudit`). Leaves the links placed as the last environment fcl checked.
 
         Raises:
-            RedsdfError: the audit has moving bodies (their poses differ per environment).
+            RedsdfError: ``body_poses`` does not give one array per moving body.
         """
-        if self.bodies:
-            raise RedsdfError("check_batch covers static obstacles only: check audits with moving bodies "
-                              "one environment at a time with place() and check()")
+        if len(body_poses) != len(self.bodies):
+            raise RedsdfError(f"check_batch needs the poses of all {len(self.bodies)} moving bodies, got "
+                              f"{len(body_poses)}: pass one (N, L, 4, 4) array per body")
         poses = np.asarray(poses, dtype=float)
-        centres = self.robot.sphere_centres(poses[:, self.robot.rows])
-        gaps = np.stack([sphere_box_gaps(centres, self.robot.radii, o.lower, o.upper) for o in self.static], -1)
-        flat = gaps.reshape(len(poses), -1)
+        n = len(poses)
+        c, r = self.robot.sphere_centres(poses[:, self.robot.rows]), self.robot.radii
+        gaps = [sphere_box_gaps(c, r, o.lower, o.upper) for o in self.static]
+        names = [(k, o.name) for o in self.static for k in range(len(r))]
+        for body, placed in zip(self.bodies, body_poses):
+            other = body.sphere_centres(np.asarray(placed, dtype=float)[:, body.rows])
+            gap = np.linalg.norm(c[:, :, None] - other[:, None], axis=-1) - r[:, None] - body.radii
+            gaps += [gap.reshape(n, -1)]
+            names += [(k, body.names[j]) for k in range(len(r)) for j in range(len(body.names))]
+        flat = np.concatenate([g.reshape(n, -1) for g in gaps], axis=1)
         nearest = flat.argmin(axis=1)
-        distance = flat[np.arange(len(poses)), nearest]
-        closest = np.empty(len(poses), dtype=object)
-        links, obstacles = np.unravel_index(nearest, gaps.shape[1:])
-        closest[:] = [(self.robot.names[k], self.static[m].name) for k, m in zip(links, obstacles)]
-        contact, violation = np.zeros(len(poses), dtype=bool), np.zeros(len(poses), dtype=bool)
-        bound = np.ones(len(poses), dtype=bool) if not exact else np.zeros(len(poses), dtype=bool)
-        near = np.flatnonzero(distance < self.margin) if not exact else np.arange(len(poses))
-        for i in near:
+        distance = flat[np.arange(n), nearest]
+        closest = np.empty(n, dtype=object)
+        closest[:] = [(self.robot.names[names[m][0]], names[m][1]) for m in nearest]
+        contact, violation = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        bound = np.full(n, not exact)
+        for i in (np.arange(n) if exact else np.flatnonzero(distance < self.margin)):
             self.robot.place(poses[i])
+            for body, placed in zip(self.bodies, body_poses):
+                body.place(placed[i])
             result = self.check()
             distance[i], contact[i], violation[i] = result.exact_distance, result.contact, result.margin_violation
             closest[i], bound[i] = result.closest, False

@@ -30,11 +30,22 @@ from redsdf.envs.arm import ArmReachEnv
 from redsdf.envs.audit import LinkSet
 from redsdf.envs.fields import FieldSpec, resolve_field
 from redsdf.envs.table import TABLE_BASE, TARGET_HIGH, TARGET_LOW, checked_table_field
+from redsdf.envs.tracks import track_at, track_rate
 from redsdf.errors import RedsdfError
 from redsdf.kinematics import human_motion, load_robot
 
 HUMAN_PLACEMENT = np.array([[0, 1.0, 0, 0.05], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
 KEYPOINTS = ("middle_pelvis", "middle_head", "left_hand", "right_hand")
+
+
+def human_observation(poses: np.ndarray, time, keypoints: list[int], dt: float) -> np.ndarray:
+    """The keypoints' positions (4 x 3, m: pelvis, head, left and right hand) at step ``time`` of the
+    world link poses ``poses`` ``(T, L, 4, 4)``, and the hands' velocities over the coming step
+    (2 x 3, m/s): ``(18,)``; or ``(N, 18)`` for ``(N, T, L, 4, 4)`` at steps ``time`` ``(N,)``."""
+    now, later = track_at(poses, time)[..., :3, 3], track_at(poses, np.add(time, 1))[..., :3, 3]
+    points = now[..., keypoints, :]
+    hands = (later[..., keypoints[2:], :] - points[..., 2:, :]) / dt
+    return np.concatenate([points.reshape(*points.shape[:-2], -1), hands.reshape(*hands.shape[:-2], -1)], axis=-1)
 
 
 class HRIEnv(ArmReachEnv):
@@ -100,14 +111,13 @@ class HRIEnv(ArmReachEnv):
 
     def _human_velocity(self, time: int) -> np.ndarray:
         """The human's joint velocities (36,) in rad/s over the step from ``time`` (0 after the motion ends)."""
-        now, later = (min(t, len(self._configs) - 1) for t in (time, time + 1))
-        return (self._configs[later] - self._configs[now]) / self.dt
+        return track_rate(self._configs, time, self.dt)
 
     @property
     def external_state(self) -> np.ndarray:
         """The human's configuration ``z`` (36,) in rad now, followed by its velocity ``ż`` over the
         coming step (36,) in rad/s when the constraint looks ahead (72,)."""
-        config = self._configs[min(self._time, len(self._configs) - 1)]
+        config = track_at(self._configs, self._time)
         if self.look_ahead == 0:
             return config
         return np.concatenate([config, self._human_velocity(self._time)])
@@ -154,13 +164,9 @@ class HRIEnv(ArmReachEnv):
         self._time += 1
 
     def place_scene(self) -> None:
-        t = min(self._time, len(self._poses) - 1)
-        self.human_links.place(self._poses[t])
+        self.human_links.place(track_at(self._poses, self._time))
 
     def scene_observation(self) -> np.ndarray:
         """The human's pelvis, head, left and right hand positions (4 x 3, m) and the hands'
         velocities over the coming step (2 x 3, m/s)."""
-        now, later = (min(t, len(self._poses) - 1) for t in (self._time, self._time + 1))
-        points = self._poses[now, self._keypoints, :3, 3]
-        hands = (self._poses[later, self._keypoints[2:], :3, 3] - points[2:]) / self.dt
-        return np.concatenate([points.reshape(-1), hands.reshape(-1)])
+        return human_observation(self._poses, self._time, self._keypoints, self.dt)

@@ -24,6 +24,7 @@ import torch
 from redsdf.constraints import ConstraintSet, ControlAffine, FieldConstraint
 from redsdf.envs.audit import AuditResult, disc_room_distance
 from redsdf.envs.reward import reach_reward
+from redsdf.envs.tracks import track_at, track_rate
 from redsdf.fields.primitives import Plane, Sphere
 
 ROOM = (4.0, 4.0)
@@ -131,7 +132,7 @@ class NavigationEnv(gym.Env):
     @property
     def external_state(self) -> np.ndarray:
         """The obstacle's centre ``z`` (2,) in m."""
-        return self._path[min(self._time, len(self._path) - 1)]
+        return track_at(self._path, self._time)
 
     @property
     def external_velocity(self) -> np.ndarray:
@@ -139,8 +140,7 @@ class NavigationEnv(gym.Env):
         return np.zeros(2) if self.hidden_dynamics else self._obstacle_velocity()
 
     def _obstacle_velocity(self) -> np.ndarray:
-        now, later = (min(t, len(self._path) - 1) for t in (self._time, self._time + 1))
-        return (self._path[later] - self._path[now]) / self.dt
+        return track_rate(self._path, self._time, self.dt)
 
     # -- simulation -----------------------------------------------------------------------
     def _audit(self) -> AuditResult:

@@ -1,6 +1,6 @@
 """Native vectorized tasks: ``gym.make_vec("redsdf/Table-v0", num_envs=N)`` steps N environments as one batch.
 
-Navigation, Table and Shelf implement gymnasium's :class:`~gymnasium.vector.VectorEnv`: the N
+Navigation, Table, Shelf and HRI implement gymnasium's :class:`~gymnasium.vector.VectorEnv`: the N
 environments' states are one array (``state`` ``(N, S)``), and a step is a few batched calls
 for all of them: the dynamics (:func:`~redsdf.envs.arm.integrate_joints`,
 :func:`~redsdf.envs.navigation.drive`), the kinematics (``robot.fk`` of ``(N, 7)``), the audit
@@ -45,10 +45,12 @@ from gymnasium.vector.utils import batch_space
 
 from redsdf.envs.arm import ArmReachEnv, arm_observation, integrate_joints
 from redsdf.envs.audit import BatchAudit, disc_room_distances
+from redsdf.envs.hri import HRIEnv, human_observation
 from redsdf.envs.navigation import OBSTACLE_RADIUS, ROBOT_RADIUS, ROOM, NavigationEnv, drive, navigation_observation
 from redsdf.envs.reward import reach_reward
 from redsdf.envs.shelf import ShelfEnv
 from redsdf.envs.table import TableEnv
+from redsdf.envs.tracks import track_at, track_rate
 from redsdf.errors import RedsdfError
 
 
@@ -169,17 +171,17 @@ class TaskVectorEnv(gym.vector.VectorEnv):
 
 
 class ArmVectorEnv(TaskVectorEnv):
-    """N arms reaching targets among static obstacles (Table, Shelf), as one batch; see the module docstring.
+    """N arms reaching targets among obstacles (Table, Shelf; HRI's moving human), as one batch; see the module
+    docstring. A scene with moving bodies overrides :meth:`_advance_scene`, :meth:`_body_poses` and
+    :meth:`_scene_observation`.
 
     Args:
         num_envs: N.
         max_episode_steps: the episode length (``make_vec`` passes the registered one).
         exact_audit: run fcl for every environment every step (exact ``exact_distance``
             everywhere, slower) instead of only where the sphere screen cannot rule out the margin.
-        kwargs: the single task's settings (:class:`~redsdf.envs.TableEnv`, :class:`~redsdf.envs.ShelfEnv`).
-
-    Raises:
-        RedsdfError: the task has moving bodies (HRI), which the batched audit does not cover.
+        kwargs: the single task's settings (:class:`~redsdf.envs.TableEnv`, :class:`~redsdf.envs.ShelfEnv`,
+            :class:`~redsdf.envs.HRIEnv`).
     """
 
     task_class: type[ArmReachEnv]
@@ -190,9 +192,6 @@ class ArmVectorEnv(TaskVectorEnv):
                  **kwargs: Any):
         super().__init__(num_envs, max_episode_steps, **kwargs)
         task = self.template
-        if task.moving_bodies():
-            raise RedsdfError(f"{type(task).__name__} has moving bodies, which ArmVectorEnv's batched audit does "
-                              "not cover: use gym.make_vec(..., vectorization_mode='sync')")
         self.exact_audit = bool(exact_audit)
         self.state_bounds = task.state_bounds
         self.state = np.tile(task.state, (self.num_envs, 1))
@@ -203,21 +202,34 @@ class ArmVectorEnv(TaskVectorEnv):
         task = self.template
         self.state[i], self.target[i], self._distance[i] = task.state, task.target, task._distance
 
+    def _advance_scene(self) -> None:
+        """Move the scenes one step (nothing here)."""
+
+    def _body_poses(self) -> list[np.ndarray]:
+        """World link poses ``(N, L_b, 4, 4)`` of each moving body of the audit, now (none here)."""
+        return []
+
+    def _scene_observation(self) -> np.ndarray:
+        """The scenes' observation entries ``(N, E)`` (none here)."""
+        return np.zeros((self.num_envs, 0))
+
     def audit(self) -> tuple[BatchAudit, np.ndarray]:
         """The batched audit of the current states and the tool centre points ``(N, 3)`` (m)."""
         task = self.template
         poses = task.robot.fk(torch.as_tensor(self.state)).numpy()
-        return task.audit.check_batch(poses, exact=self.exact_audit), poses[:, task.ee_index, :3, 3]
+        result = task.audit.check_batch(poses, self._body_poses(), exact=self.exact_audit)
+        return result, poses[:, task.ee_index, :3, 3]
 
     def _step_batch(self, actions: np.ndarray):
         task = self.template
         self.state, limit_hit = integrate_joints(self.state, actions, task.dt, task.action_space, task.lower,
                                                  task.upper)
+        self._advance_scene()
         result, tcp = self.audit()
         distance = np.linalg.norm(tcp - self.target, axis=1)
         reward, success = reach_reward(task, self._distance, distance, result.contact)
         self._distance = distance
-        obs = arm_observation(self.state, tcp, self.target, np.zeros((self.num_envs, 0)))
+        obs = arm_observation(self.state, tcp, self.target, self._scene_observation())
         info = {**result.as_info(), "distance_to_target": distance, "success": success, "joint_limit_hit": limit_hit}
         return obs, reward, success | result.contact, info
 
@@ -232,6 +244,65 @@ class ShelfVectorEnv(ArmVectorEnv):
     """``gym.make_vec("redsdf/Shelf-v0", num_envs=N)``: N :class:`~redsdf.envs.ShelfEnv` as one batch."""
 
     task_class = ShelfEnv
+
+
+class HRIVectorEnv(ArmVectorEnv):
+    """``gym.make_vec("redsdf/HRI-v0", num_envs=N)``: N :class:`~redsdf.envs.HRIEnv` as one batch.
+
+    Each environment keeps its episode's human motion (``(N, T, 36)`` rad) and the human's world
+    link poses (``(N, T, 37, 4, 4)``, about 1 MB per environment for 200-step episodes), so the
+    human's state, its velocity, the audit's human poses and the observation's keypoints are one
+    indexing per step. The audit screens the arm's link spheres against the human's too and runs
+    fcl where either bound is below the margin.
+    """
+
+    task_class = HRIEnv
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, exact_audit: bool = False,
+                 **kwargs: Any):
+        super().__init__(num_envs, max_episode_steps, exact_audit, **kwargs)
+        task = self.template
+        self.external_bounds = task.external_bounds
+        self._configs = np.tile(task._configs, (self.num_envs, 1, 1))
+        self._poses = np.tile(task._poses, (self.num_envs, 1, 1, 1, 1))
+        self._time = np.zeros(self.num_envs, dtype=np.int64)
+
+    def _store(self, i: int) -> None:
+        super()._store(i)
+        task = self.template
+        if self._configs.shape[1:] != task._configs.shape:
+            self._configs = np.zeros((self.num_envs, *task._configs.shape))
+            self._poses = np.zeros((self.num_envs, *task._poses.shape))
+        self._configs[i], self._poses[i], self._time[i] = task._configs, task._poses, task._time
+
+    def _velocity(self, time: np.ndarray) -> np.ndarray:
+        return track_rate(self._configs, time, self.dt)
+
+    @property
+    def external_state(self) -> np.ndarray:
+        """The humans' configurations ``(N, 36)`` (rad), with look-ahead followed by their velocities ``(N, 72)``."""
+        config = track_at(self._configs, self._time)
+        return config if self.template.look_ahead == 0 else np.concatenate([config, self._velocity(self._time)], 1)
+
+    @property
+    def external_velocity(self) -> np.ndarray:
+        """The rate of :attr:`external_state` ``(N, 36)`` (or ``(N, 72)``); zeros with ``hidden_dynamics``."""
+        task = self.template
+        if task.hidden_dynamics:
+            return np.zeros((self.num_envs, task.human.num_joints))
+        velocity = self._velocity(self._time)
+        if task.look_ahead == 0:
+            return velocity
+        return np.concatenate([velocity, (self._velocity(self._time + 1) - velocity) / self.dt], axis=1)
+
+    def _advance_scene(self) -> None:
+        self._time += 1
+
+    def _body_poses(self) -> list[np.ndarray]:
+        return [track_at(self._poses, self._time)]
+
+    def _scene_observation(self) -> np.ndarray:
+        return human_observation(self._poses, self._time, self.template._keypoints, self.dt)
 
 
 class NavigationVectorEnv(TaskVectorEnv):
@@ -259,13 +330,10 @@ class NavigationVectorEnv(TaskVectorEnv):
         self.state[i], self.goal[i], self._path[i] = task.state, task.goal, task._path
         self._time[i], self._distance[i] = task._time, task._distance
 
-    def _path_at(self, time: np.ndarray) -> np.ndarray:
-        return self._path[np.arange(self.num_envs), np.minimum(time, self._path.shape[1] - 1)]
-
     @property
     def external_state(self) -> np.ndarray:
         """The discs' centres ``z`` ``(N, 2)`` in m."""
-        return self._path_at(self._time)
+        return track_at(self._path, self._time)
 
     @property
     def external_velocity(self) -> np.ndarray:
@@ -273,7 +341,7 @@ class NavigationVectorEnv(TaskVectorEnv):
         return np.zeros((self.num_envs, 2)) if self.template.hidden_dynamics else self._disc_velocity()
 
     def _disc_velocity(self) -> np.ndarray:
-        return (self._path_at(self._time + 1) - self._path_at(self._time)) / self.dt
+        return track_rate(self._path, self._time, self.dt)
 
     def _step_batch(self, actions: np.ndarray):
         task = self.template
@@ -296,4 +364,4 @@ class NavigationVectorEnv(TaskVectorEnv):
 
 #: single task id -> its vector class, registered as the id's ``vector_entry_point``
 VECTOR_TASKS = {"redsdf/Navigation-v0": NavigationVectorEnv, "redsdf/Table-v0": TableVectorEnv,
-                "redsdf/Shelf-v0": ShelfVectorEnv}
+                "redsdf/Shelf-v0": ShelfVectorEnv, "redsdf/HRI-v0": HRIVectorEnv}

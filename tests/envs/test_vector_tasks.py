@@ -16,10 +16,11 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 import redsdf.envs  # noqa: F401  (registers the tasks)
-from redsdf.envs.vector import NavigationVectorEnv, ShelfVectorEnv, TableVectorEnv
+from redsdf.envs.vector import HRIVectorEnv, NavigationVectorEnv, ShelfVectorEnv, TableVectorEnv
 from redsdf.errors import RedsdfError
 
-IDS = {"navigation": "redsdf/Navigation-v0", "table": "redsdf/Table-v0", "shelf": "redsdf/Shelf-v0"}
+IDS = {"navigation": "redsdf/Navigation-v0", "table": "redsdf/Table-v0", "shelf": "redsdf/Shelf-v0",
+       "hri": "redsdf/HRI-v0"}
 FLAGS = ("contact", "margin_violation", "success")
 
 
@@ -48,7 +49,7 @@ def _same_infos(native: dict, reference: dict) -> None:
             np.testing.assert_allclose(native[key][mask], value[mask], rtol=0, atol=1e-12, err_msg=key)
 
 
-@pytest.mark.parametrize("task,steps", [("navigation", 40), ("table", 25), ("shelf", 25)])
+@pytest.mark.parametrize("task,steps", [("navigation", 40), ("table", 25), ("shelf", 25), ("hri", 20)])
 def test_vector_task_reproduces_single_tasks(task, steps):
     native, reference = _pair(task, 3, steps)
     assert native.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
@@ -91,18 +92,23 @@ def test_autoreset_same_step():
     assert (env._elapsed == 0).all()
 
 
-def test_screened_audit_is_exact_where_it_matters():
-    """Over the whole joint range (many contacts with the shelf): the batched screen's flags are the
-    per-environment fcl audit's; its distance is exact or a flagged lower bound at least the margin."""
-    env = ShelfVectorEnv(num_envs=1)
-    task = env.template
+@pytest.mark.parametrize("vector_class", [ShelfVectorEnv, HRIVectorEnv])
+def test_screened_audit_is_exact_where_it_matters(vector_class):
+    """Over the whole joint range (many contacts with the shelf, the table, the human at random
+    moments of its motion): the batched screen's flags are the per-environment fcl audit's; its
+    distance is exact or a flagged lower bound at least the margin."""
+    task = vector_class(num_envs=1).template
+    task.reset(seed=0)
     rng = np.random.default_rng(1)
     q = rng.uniform(task.lower, task.upper, (60, 7))
     poses = task.robot.fk(torch.as_tensor(q)).numpy()
-    batch = task.audit.check_batch(poses)
+    bodies = [] if vector_class is ShelfVectorEnv else [task._poses[rng.integers(0, len(task._poses), 60)]]
+    batch = task.audit.check_batch(poses, bodies)
     exact = []
-    for pose in poses:
+    for i, pose in enumerate(poses):
         task.robot_links.place(pose)
+        for body, placed in zip(task.audit.bodies, bodies):
+            body.place(placed[i])
         exact.append(task.audit.check())
     np.testing.assert_array_equal(batch.contact, [r.contact for r in exact])
     np.testing.assert_array_equal(batch.margin_violation, [r.margin_violation for r in exact])
@@ -111,7 +117,7 @@ def test_screened_audit_is_exact_where_it_matters():
     np.testing.assert_allclose(batch.exact_distance[~batch.bound], distance[~batch.bound], rtol=0, atol=1e-12)
     assert (batch.exact_distance[batch.bound] <= distance[batch.bound]).all()
     assert (batch.exact_distance[batch.bound] >= task.margin).all()
-    full = task.audit.check_batch(poses, exact=True)
+    full = task.audit.check_batch(poses, bodies, exact=True)
     assert not full.bound.any()
     np.testing.assert_allclose(full.exact_distance, distance, rtol=0, atol=1e-12)
 
@@ -149,4 +155,4 @@ def test_bench_vector_writes_its_document(tmp_path):
     assert all(0 < row["atacom_share"] < 1 and row["steps_per_s_with_atacom"] > 0 for row in doc["envs"])
     with pytest.raises(RedsdfError, match="envs"):
         parse_envs("1,0")
-    assert main(["bench", "vector", "--task", "hri", "--envs", "1", "--output-dir", str(tmp_path)]) == 2
+    assert main(["bench", "vector", "--task", "airhockey", "--envs", "1", "--output-dir", str(tmp_path)]) == 2

@@ -10,14 +10,15 @@ from redsdf.envs import atacom_settings
 from redsdf.errors import RedsdfError
 from redsdf.wrappers import ATACOMWrapper, BackupShield, VectorATACOMWrapper
 
-IDS = {"navigation": "redsdf/Navigation-v0", "table": "redsdf/Table-v0", "shelf": "redsdf/Shelf-v0"}
+IDS = {"navigation": "redsdf/Navigation-v0", "table": "redsdf/Table-v0", "shelf": "redsdf/Shelf-v0",
+       "hri": "redsdf/HRI-v0"}
 
 
 def _vector(task: str, n: int, **kwargs) -> VectorATACOMWrapper:
     return ATACOMWrapper(gym.make_vec(IDS[task], num_envs=n, **kwargs), **atacom_settings(task))
 
 
-@pytest.mark.parametrize("task", ["navigation", "table"])
+@pytest.mark.parametrize("task", ["navigation", "table", "hri"])
 def test_same_controls_as_the_single_wrapper(task):
     """Environment i of the vector wrapper gets the single wrapper's control at the same state and
     action (to 1e-10: the batched linear algebra may round in another order than a batch of 1)."""
@@ -47,7 +48,7 @@ def test_same_controls_as_the_single_wrapper(task):
         np.testing.assert_allclose(env.env.state, np.stack([s.unwrapped.state for s in singles]), rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("task", ["navigation", "table", "shelf"])
+@pytest.mark.parametrize("task", ["navigation", "table", "shelf", "hri"])
 def test_constraints_hold_under_random_actions(task):
     env = _vector(task, 4)
     base = env.env
