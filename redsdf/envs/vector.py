@@ -61,6 +61,11 @@ def _masked(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
+#: navigation's closest pairs, ``info["closest_pair"]`` of a wall and of the disc
+_NAVIGATION_PAIRS = np.empty(2, dtype=object)
+_NAVIGATION_PAIRS[:] = [("robot", "wall"), ("robot", "obstacle")]
+
+
 class TaskVectorEnv(gym.vector.VectorEnv):
     """The batched part every vectorized task shares: seeding, per-environment resets, autoreset, truncation.
 
@@ -129,7 +134,8 @@ class TaskVectorEnv(gym.vector.VectorEnv):
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None):
         """Reset every environment; ``seed`` an int (environment ``i`` gets ``seed + i``), one per
-        environment, or ``None``. Returns observations ``(N, O)`` and the info arrays."""
+        environment, or ``None`` (``options``: none of the tasks takes any). Returns observations
+        ``(N, O)`` and the info arrays."""
         for i, s in enumerate(self._seeds(seed)):
             if s is not None:
                 self._rngs[i], _ = seeding.np_random(s)
@@ -350,8 +356,7 @@ class NavigationVectorEnv(TaskVectorEnv):
         disc = self.external_state
         d, what = disc_room_distances(self.state[:, :2], ROBOT_RADIUS, ROOM, disc, OBSTACLE_RADIUS)
         contact = d < 0.0
-        closest = np.empty(self.num_envs, dtype=object)
-        closest[:] = [("robot", w) for w in what]
+        closest = _NAVIGATION_PAIRS[(what == "obstacle").astype(np.int64)]
         distance = np.linalg.norm(self.goal - self.state[:, :2], axis=1)
         reward, success = reach_reward(task, self._distance, distance, contact)
         self._distance = distance

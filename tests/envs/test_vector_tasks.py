@@ -45,7 +45,10 @@ def _same_infos(native: dict, reference: dict) -> None:
             np.testing.assert_allclose(native[key][exact], value[exact], rtol=0, atol=1e-12)
             bound = mask & native["exact_distance_is_bound"]
             assert (native[key][bound] <= value[bound] + 1e-12).all()
-        elif value.dtype != object:
+        elif key == "closest_pair":
+            exact = mask & ~native["exact_distance_is_bound"]
+            assert list(native[key][exact]) == list(value[exact])
+        else:
             np.testing.assert_allclose(native[key][mask], value[mask], rtol=0, atol=1e-12, err_msg=key)
 
 
