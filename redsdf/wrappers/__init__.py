@@ -2,6 +2,8 @@
 
 * :class:`ATACOMWrapper`: the agent acts in ATACOM's safe action space ``[-1, 1]^U``.
 * :class:`BackupShield`: an optional look-ahead filter on ATACOM's control for moving obstacles.
+* :class:`VectorATACOMWrapper`: ATACOM over a vector environment (N at once, one batched call);
+  ``ATACOMWrapper(vector_env, ...)`` builds one.
 * :class:`FeasibilityLearner`: learns a task's feasibility value online, for D-ATACOM's
   learned constraint (:class:`~redsdf.critics.CVaRConstraint`).
 * :class:`SCTWrapper`: the agent acts through a shared control template (:mod:`redsdf.sct`) on a
@@ -19,7 +21,9 @@ from redsdf.wrappers.atacom import ATACOMWrapper
 from redsdf.wrappers.feasibility import FeasibilityLearner, FeasibilitySettings
 from redsdf.wrappers.sct import SCTTask, SCTWrapper, sct_task
 from redsdf.wrappers.shield import BackupShield, ConstantVelocity, ShieldDecision
-from redsdf.wrappers.task import SafeTask, safe_task
+from redsdf.wrappers.task import SafeTask, safe_task, safe_vector_task
+from redsdf.wrappers.vector import VectorATACOMWrapper
 
 __all__ = ["ATACOMWrapper", "BackupShield", "ConstantVelocity", "FeasibilityLearner", "FeasibilitySettings", "SafeTask",
-           "SCTTask", "SCTWrapper", "ShieldDecision", "safe_task", "sct_task"]
+           "SCTTask", "SCTWrapper", "ShieldDecision", "VectorATACOMWrapper", "safe_task", "safe_vector_task",
+           "sct_task"]
