@@ -4,9 +4,10 @@ Frames and geometry (m). The hole frame has its origin at the centre of the hole
 plate's top face, z up (out of the plate). The peg is a square prism of side ``peg_side``, its
 axis along z and its orientation fixed (equal to the hole frame's); its tip ``p`` (3,) is the
 centre of its bottom face; its length (30 mm for the task, longer than the hole is deep) plays no
-part, as only its bottom end can meet the plate. The plate fills ``z < 0`` except the hole, a square prism of side
-``peg_side + 2 clearance`` and depth ``hole_depth`` centred at ``h = (h_x, h_y)``, the hole's
-true centre (the env draws it; a nominal hole frame has ``h = 0``).
+part, as only its bottom end can meet the plate. The plate fills ``z < 0`` except the hole, a
+square prism of side ``peg_side + 2 clearance`` and depth ``hole_depth`` centred at
+``h = (h_x, h_y)``, the hole's true centre (the env draws it; a nominal hole frame has
+``h = 0``), and its chamfered rim (below).
 
 Controller. A Cartesian impedance pulls the peg (apparent mass ``mass``, kg) towards the
 commanded position ``c`` (3,): ``F_imp = K (c - p) + D (ċ - ṗ)``, ``K = stiffness`` (N/m),
@@ -18,28 +19,54 @@ no lag once the transient (about 0.2 s) has gone. Before the period starts, the 
 peg cannot wind the virtual spring up beyond ``K leash`` (30 N by default) per axis, as a real
 impedance controller limits its pose error.
 
-Contact (penalty, the peg's box against the plate's solid, all normals along the frame's axes).
-With ``u = p_xy - h`` the peg's offset from the hole's axis, ``e = |u| - clearance`` (2,) how far
-its footprint reaches over the solid on the side ``sign(u)`` (per axis), ``e⁺ = max(e, 0)``:
+Contact (penalty, the peg's box against the plate's solid). The hole's rim has a lead-in chamfer
+of width ``w = chamfer`` at 45° on all four sides: the hole's walls reach up to ``z = -w``, and
+from there a 45° face rises outwards to the top face, which it meets ``w`` outside the wall. Per
+axis ``i`` (0, 1), with ``u = p_xy - h`` the peg's offset from the hole's axis, ``s_i = sign(u_i)``
+and ``e_i = |u_i| - clearance`` how far the peg's bottom edge on the side ``s_i`` reaches over
+the wall's plane, the solid on that side is ``{z < 0, e > max(0, w + z)}`` (convex), so the peg
+overlaps it where ``z < 0`` and ``e_i > max(0, w + z)``. The candidate faces, their outward unit
+normals ``n`` and the peg's penetration ``δ`` across them are:
 
-* entry (top face or hole walls), where ``z < 0`` and ``e⁺ ≠ 0``: the peg overlaps the solid
-  around the hole. It is pushed out across the face it came through: up by ``δ = -z`` (the top
-  face, normal +z) if it was above the top face when the overlap began, sideways by ``e⁺_i``
-  towards the hole's axis on each axis with ``e⁺_i > 0`` (the walls, normal ``-sign(u_i)`` along
-  ``i``) if its footprint was inside the hole's; the face is kept while the overlap lasts (an
-  overlap present from the start takes the shorter way out). So the hole's rim is a sharp edge:
-  a peg whose footprint reaches over the top face by any amount rests on it (its orientation is
-  fixed, it cannot tip in), and a peg in the hole cannot be pushed up onto the top face sideways.
-* bottom, where ``z < -hole_depth``: up by ``δ = -hole_depth - z``.
+* top face: ``n = +z``, ``δ = -z``;
+* chamfer ``i`` (``w > 0``): ``n = (-s_i e_i + e_z) / √2``, ``δ = (e_i - w - z) / √2``, the
+  depth of the peg's bottom edge below the 45° plane;
+* wall ``i``: ``n = -s_i e_i``, ``δ = e_i``;
+* bottom, where ``z < -hole_depth``: ``n = +z``, ``δ = -hole_depth - z``.
+
+Which faces push depends on the way the peg came in. When an overlap begins, the peg came
+through the rim (top face or chamfer) if at the last check it was above the top face or, on an
+overlapping axis, above the chamfer's plane (``e_i ≤ w + z``), through the walls if its edge was
+inside the wall's plane (``e_i ≤ 0``) on every overlapping axis; where both or neither hold (a
+diagonal crossing near an edge, an overlap present from the start) the shallower way out. That
+choice is kept while the overlap lasts, so a peg in the hole cannot be pushed up onto the rim
+sideways, nor one on the rim through the walls. Through the rim, the rim's face is the one of
+least penetration (the separating-axis rule for the convex rim): the top face alone if its ``δ``
+is at most the largest chamfer ``δ`` among the overlapping axes, else each overlapping axis's
+chamfer. Through the walls, each overlapping axis's wall.
+
+On the chamfer, the normal force ``f_n n`` has the lateral component ``f_n / √2`` towards the
+hole's axis and as much upwards: pressing down over it pushes the peg into the hole. Sliding down
+the chamfer (friction ``μ f_n`` up the slope) the contact force is ``f_n / √2 (-(1 - μ) s_i, 1 + μ)``
+in the (i, z) plane, so it centres the peg while ``μ < 1 = tan 45°`` (the self-centering limit),
+and a peg pressed down with ``F`` against the impedance's lateral stiffness ``K`` jams only past a
+lateral deflection ``F (1 - μ) / ((1 + μ) K)`` (16 mm at the defaults), far beyond the chamfer. So a
+peg pushed straight down goes in where ``max_i e_i < w`` (offset within ``clearance + chamfer`` per
+axis), plus ``(√2 - 1) δ`` where the top face's penetration ``δ`` makes the chamfer the shallower
+way out just past the chamfer's outer edge (0.12 mm at the leash's 30 N), and rests on the top
+face beyond. With ``chamfer = 0`` the rim is a sharp edge (no chamfer face): a peg whose
+footprint reaches over the top face by any amount rests on it (its orientation is fixed, it
+cannot tip in).
 
 Each contact's normal force is the spring-damper ``f_n = max(0, k_c δ + d_c δ̇)`` (no adhesion),
-``k_c = contact_stiffness`` (N/m), ``d_c = contact_damping`` (N s/m), ``δ̇`` the penetration's
-rate. Coulomb friction (coefficient ``friction``) acts in each contact's tangent plane at the
-velocity level: with ``v*`` the velocity the substep would reach without friction, the contact
-sticks (tangential velocity 0, friction ``-m v*_t / h``) where that force is at most ``μ f_n``,
-else slides with friction ``-μ f_n v*_t / |v*_t|``; contacts are treated one after another in the
-order above. So friction never exceeds ``μ f_n`` and holds a peg at rest against any smaller
-tangential push (stiction), which is what jams a peg pressed against a wall.
+``k_c = contact_stiffness`` (N/m), ``d_c = contact_damping`` (N s/m), ``δ̇ = -n · ṗ`` the
+penetration's rate. Coulomb friction (coefficient ``friction``) acts in each contact's tangent
+plane at the velocity level: with ``v*`` the velocity the substep would reach without friction
+and ``v*_t = v* - (v* · n) n`` its tangential part, the contact sticks (tangential velocity 0,
+friction ``-m v*_t / h``) where that force is at most ``μ f_n``, else slides with friction
+``-μ f_n v*_t / |v*_t|``; contacts are treated one after another in the order above. So friction
+never exceeds ``μ f_n`` and holds a peg at rest against any smaller tangential push (stiction),
+which is what jams a peg pressed against a wall.
 
 Integration: semi-implicit (symplectic) Euler at ``substep`` (2 ms, 50 substeps per 0.1 s
 period): ``ṗ ← ṗ + h (F_imp + F_n + F_t) / m``, ``p ← p + h ṗ``. At the default constants the
@@ -57,22 +84,26 @@ import numpy as np
 
 from redsdf.errors import RedsdfError
 
-#: the tangent axes of a contact whose normal is along axis 0, 1, 2
-_TANGENTS = ((1, 2), (0, 2), (0, 1))
+_HALF = math.sqrt(0.5)  # 1 / √2, the chamfer normal's components
+#: the outward unit normals of the top face (and the hole's bottom)
+_UP = (0.0, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
 class PegHoleModel:
     """The geometry and the constants of the compliant peg-in-hole simulation (module docstring).
 
-    Defaults: a 10 mm square peg in a 12 mm square hole (1 mm clearance per side), 15 mm deep;
-    a 2 kg apparent mass under a 1000 N/m impedance, critically damped; steel-like contact made
-    compliant by the grasp, 10⁵ N/m with damping ratio about 0.5; dry friction 0.3.
+    Defaults: a 10 mm square peg in a 12 mm square hole (1 mm clearance per side), 15 mm deep,
+    with a 1.5 mm lead-in chamfer at 45° on its rim (``chamfer`` ≥ 0, 0 for a sharp rim, less than
+    the hole's depth); a 2 kg apparent mass under a 1000 N/m impedance, critically damped;
+    steel-like contact made compliant by the grasp, 10⁵ N/m with damping ratio about 0.5; dry
+    friction 0.3, below the chamfer's self-centering limit 1.
     """
 
     peg_side: float = 0.010
     clearance: float = 0.001
     hole_depth: float = 0.015
+    chamfer: float = 0.0015
     mass: float = 2.0
     stiffness: float = 1000.0
     damping: float = 2.0 * math.sqrt(1000.0 * 2.0)
@@ -85,8 +116,13 @@ class PegHoleModel:
     def __post_init__(self):
         for item in fields(self):
             value = getattr(self, item.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise RedsdfError(f"PegHoleModel.{item.name} must be a positive number, got {value!r}")
+            zero_ok = item.name == "chamfer"
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and (value > 0 or zero_ok and value == 0)):
+                kind = "a non-negative" if zero_ok else "a positive"
+                raise RedsdfError(f"PegHoleModel.{item.name} must be {kind} number, got {value!r}")
+        if self.chamfer >= self.hole_depth:
+            raise RedsdfError(f"PegHoleModel.chamfer ({self.chamfer} m) must be less than hole_depth "
+                              f"({self.hole_depth} m): the chamfer would cut the hole's walls away")
 
     @property
     def hole_side(self) -> float:
@@ -113,42 +149,65 @@ class CompliantPeg:
         self.command = self.position.copy()
         self.hole = np.array(hole, dtype=np.float64).reshape(2)
         self.force = np.zeros(3)
-        self._face: str | None = None  # the entry contact's face, "top" or "walls", while it lasts
-        self._above, self._inside = False, False  # at the last contact check: above the top face, footprint in the hole
+        self._face: str | None = None  # the way the overlap came in, "rim" or "walls", while it lasts
+        self._last: tuple[float, float, float] | None = None  # (e_0, e_1, z) at the last contact check
         self._contacts(self.position, self.velocity)
 
-    def _contacts(self, position, velocity) -> list[tuple[int, float, float]]:
-        """The active contacts at a state: ``(axis, normal sign, normal force ≥ 0)`` per contact.
+    def _entry(self, axes: list[int], reach: tuple[float, float], z: float) -> str:
+        """The way an overlap on ``axes`` that begins now came in, ``"rim"`` or ``"walls"`` (module docstring)."""
+        w = self.model.chamfer
+        if self._last is None:
+            rim, walls = False, False
+        else:
+            last_z = self._last[2]
+            rim = last_z >= 0.0 or w > 0.0 and any(self._last[i] <= w + last_z for i in axes)
+            walls = all(self._last[i] <= 0.0 for i in axes)
+        if rim != walls:
+            return "rim" if rim else "walls"
+        return "rim" if self._rim_depth(axes, reach, z) <= max(reach[i] for i in axes) else "walls"
+
+    def _rim_depth(self, axes: list[int], reach: tuple[float, float], z: float) -> float:
+        """The peg's penetration (m) of the rim: the top face's, or the largest chamfer's where that is less."""
+        if self.model.chamfer == 0.0:
+            return -z
+        return min(-z, max(reach[i] - self.model.chamfer - z for i in axes) * _HALF)
+
+    def _contacts(self, position, velocity) -> list[tuple[tuple[float, float, float], float]]:
+        """The active contacts at a state: ``(outward unit normal (3,), normal force ≥ 0)`` per contact.
 
         ``position`` and ``velocity`` are 3-sequences (m, m/s, hole frame of ``hole`` = 0), the
-        substeps' in order: the entry contact's face depends on the previous call (module
-        docstring), so this advances that memory. ``axis`` 0-2 is the normal's axis, the sign its
-        direction (the force on the peg is ``sign f_n`` along that axis); at most three contacts
-        (two walls, or the top face, and the bottom), in the order friction treats them.
+        substeps' in order: the way an overlap came in depends on the previous call (module
+        docstring), so this advances that memory. The force on the peg is ``f_n n``; at most three
+        contacts (two chamfers or two walls, or the top face, and the bottom), in the order
+        friction treats them.
         """
         m = self.model
-        k_c, d_c, z = m.contact_stiffness, m.contact_damping, position[2]
+        k_c, d_c, w, z = m.contact_stiffness, m.contact_damping, m.chamfer, position[2]
         u = (position[0] - self.hole[0], position[1] - self.hole[1])
-        over = (max(abs(u[0]) - m.clearance, 0.0), max(abs(u[1]) - m.clearance, 0.0))
-        outside = over[0] > 0.0 or over[1] > 0.0
-        found = []
-        if z < 0.0 and outside:
+        reach = (abs(u[0]) - m.clearance, abs(u[1]) - m.clearance)
+        axes = [i for i in (0, 1) if reach[i] > max(0.0, w + z)] if z < 0.0 else []
+        found = []  # (normal, penetration)
+        if axes:
             if self._face is None:
-                self._face = "top" if self._above else "walls" if self._inside else (
-                    "top" if -z <= math.hypot(*over) else "walls")
-            if self._face == "top":
-                found.append((2, 1.0, -k_c * z - d_c * velocity[2]))
+                self._face = self._entry(axes, reach, z)
+            if self._face == "rim" and self._rim_depth(axes, reach, z) == -z:
+                found.append((_UP, -z))
             else:
-                for i in (0, 1):
-                    if over[i] > 0.0:
-                        side = 1.0 if u[i] > 0.0 else -1.0
-                        found.append((i, -side, k_c * over[i] + d_c * side * velocity[i]))
+                for i in axes:
+                    side = 1.0 if u[i] > 0.0 else -1.0
+                    if self._face == "rim":
+                        normal = (-side * _HALF, 0.0, _HALF) if i == 0 else (0.0, -side * _HALF, _HALF)
+                        found.append((normal, (reach[i] - w - z) * _HALF))
+                    else:
+                        found.append(((-side, 0.0, 0.0) if i == 0 else (0.0, -side, 0.0), reach[i]))
         else:
             self._face = None
-        self._above, self._inside = z >= 0.0, not outside
+        self._last = (reach[0], reach[1], z)
         if z < -m.hole_depth:
-            found.append((2, 1.0, k_c * (-m.hole_depth - z) - d_c * velocity[2]))
-        return [(axis, sign, f_n) for axis, sign, f_n in found if f_n > 0.0]
+            found.append((_UP, -m.hole_depth - z))
+        forces = [(n, k_c * depth - d_c * (n[0] * velocity[0] + n[1] * velocity[1] + n[2] * velocity[2]))
+                  for n, depth in found]
+        return [(n, f_n) for n, f_n in forces if f_n > 0.0]
 
     def step(self, velocity: np.ndarray, dt: float) -> np.ndarray:
         """Command the tip velocity ``velocity`` (3,) m/s for ``dt`` s; returns the period's mean contact force (3,) N.
@@ -168,18 +227,20 @@ class CompliantPeg:
         for n in range(substeps):  # forces at the substep's start, the command's included
             found = self._contacts(p, v)
             contact = [0.0, 0.0, 0.0]
-            for axis, sign, f_n in found:
-                contact[axis] += sign * f_n
+            for normal, f_n in found:
+                for i in range(3):
+                    contact[i] += f_n * normal[i]
             trial = [v[i] + gain * (k * (start[i] + n * h * rate[i] - p[i]) + d * (rate[i] - v[i]) + contact[i])
                      for i in range(3)]
-            for axis, _, f_n in found:
-                a, b = _TANGENTS[axis]
-                speed = math.hypot(trial[a], trial[b])
+            for normal, f_n in found:
+                along = trial[0] * normal[0] + trial[1] * normal[1] + trial[2] * normal[2]
+                slip = [trial[i] - along * normal[i] for i in range(3)]
+                speed = math.sqrt(slip[0] * slip[0] + slip[1] * slip[1] + slip[2] * slip[2])
                 # friction = -scale * slip: stick (slip stopped) within the cone, else slide at mu f_n
                 scale = 1.0 / gain if speed <= mu * f_n * gain else mu * f_n / speed
-                for i in (a, b):
-                    contact[i] -= scale * trial[i]
-                    trial[i] -= gain * scale * trial[i]
+                for i in range(3):
+                    contact[i] -= scale * slip[i]
+                    trial[i] -= gain * scale * slip[i]
             v = trial
             p = [p[i] + h * v[i] for i in range(3)]
             total = [total[i] + contact[i] for i in range(3)]

@@ -177,12 +177,31 @@ def test_a_blind_force_guided_spiral_search_finds_every_hole():
     env = gym.make("redsdf/Insert-v0")  # with the time limit
     results = [blind_spiral_search(env, seed) for seed in range(20)]
     assert all(success for success, _, _ in results)
-    assert max(steps for _, steps, _ in results) < 100 and max(force for _, _, force in results) < 5.0
+    # its lateral servo holds the spiral against the chamfer's pull towards the hole: a quarter of the leash's force
+    leash_force = MODEL.stiffness * MODEL.leash
+    assert max(steps for _, steps, _ in results) < 100 and max(force for _, _, force in results) < 0.25 * leash_force
 
 
-@pytest.mark.parametrize("offset,inserted", [(0.0008, True), (0.00105, False), (0.002, False), (0.003, False)])
-def test_straight_down_goes_in_only_within_the_clearance(offset, inserted):
-    env = make()
+def straight_down_limit(model: PegHoleModel) -> float:
+    """The largest hole offset (m, per axis) a peg pushed straight down at the leash goes in from.
+
+    ``clearance + chamfer``, plus ``(√2 - 1) δ`` with a chamfer: past the chamfer's outer edge the
+    penalty's shallower way out of the top face's penetration ``δ = K leash / k_c`` is the chamfer.
+    """
+    if model.chamfer == 0.0:
+        return model.clearance
+    depth = model.stiffness * model.leash / model.contact_stiffness
+    return model.clearance + model.chamfer + (np.sqrt(2.0) - 1.0) * depth
+
+
+@pytest.mark.parametrize("chamfer,offset,inserted", [
+    (MODEL.chamfer, 0.0008, True), (MODEL.chamfer, 0.0024, True), (MODEL.chamfer, 0.00262, True),
+    (MODEL.chamfer, 0.00264, False), (MODEL.chamfer, 0.0035, False),
+    (0.0, 0.0008, True), (0.0, 0.00105, False), (0.0, 0.002, False)])
+def test_straight_down_goes_in_only_within_the_clearance_and_the_chamfer(chamfer, offset, inserted):
+    model = PegHoleModel(chamfer=chamfer)
+    assert (offset < straight_down_limit(model)) == inserted
+    env = make(model=model)
     env.reset(seed=0, options={"hole_offset": (offset, -0.5 * offset)})
     for _ in range(60):  # 3 cm down, then 3 s of pushing at the leash (30 N)
         _, _, terminated, _, info = env.step(twist((0.0, 0.0, -0.02)))
@@ -194,7 +213,7 @@ def test_straight_down_goes_in_only_within_the_clearance(offset, inserted):
         np.testing.assert_allclose(env.tool_force[2], MODEL.stiffness * MODEL.leash, rtol=1e-6)
 
 
-@pytest.mark.parametrize("hole,inserted", [((0.0, 0.0), True), ((0.002, 0.0), False)])
+@pytest.mark.parametrize("hole,inserted", [((0.0, 0.0), True), ((0.002, 0.0), True), ((0.003, 0.0), False)])
 def test_the_rewards_follow_eq_14_and_15(hole, inserted):
     sparse, shaped = make(reward="sparse"), make(reward="shaped")
     for env in (sparse, shaped):
@@ -241,6 +260,64 @@ def test_the_force_cost_is_lower_at_a_lower_force():
     np.testing.assert_allclose([rewards[0.0, 0.004], rewards[0.0, 0.02]], 0.0, atol=1e-6)
 
 
+@pytest.mark.parametrize("axis,side", [(0, 1.0), (1, -1.0)])
+def test_a_push_along_the_chamfers_normal_rests_on_it_with_the_normal_force_split_at_45_degrees(axis, side):
+    """The series springs' force along the chamfer's normal n: laterally f/√2 towards the hole's axis, f/√2 up."""
+    normal = np.zeros(3)
+    normal[axis], normal[2] = -side / np.sqrt(2.0), 1.0 / np.sqrt(2.0)
+    reach = 0.5 * MODEL.chamfer  # the contact point: mid-chamfer
+    contact = np.zeros(3)
+    contact[axis], contact[2] = side * (MODEL.clearance + reach), reach - MODEL.chamfer
+    peg = CompliantPeg()
+    peg.reset(contact + 0.002 * normal, np.zeros(2))  # 2 mm off the chamfer, in the hole's footprint
+    windup = 0.004
+    for _ in range(6):  # the command 4 mm past the contact point along -n, at 1 cm/s
+        peg.step(-(0.002 + windup) / 0.6 * normal, 0.1)
+    for _ in range(10):
+        force = peg.step(np.zeros(3), 0.1)
+    f = static_normal_force(windup)
+    np.testing.assert_allclose(force, f * normal, rtol=1e-4, atol=1e-9)
+    assert side * force[axis] < 0.0  # towards the hole's axis
+    np.testing.assert_allclose(force, MODEL.stiffness * (peg.position - peg.command), rtol=1e-6, atol=1e-9)
+    depth = (abs(peg.position[axis]) - MODEL.clearance - MODEL.chamfer - peg.position[2]) / np.sqrt(2.0)
+    np.testing.assert_allclose(f, MODEL.contact_stiffness * depth, rtol=1e-4)
+
+
+def test_pressing_down_on_the_chamfer_slides_the_peg_in_with_kinetic_friction_up_the_slope():
+    """Sliding down the 45° face: force f_n / √2 (-(1 - μ), 1 + μ) in the (x, z) plane, |friction| = μ f_n."""
+    peg = CompliantPeg()
+    peg.reset(np.array([MODEL.clearance + 0.0013, 0.0, 0.001]), np.zeros(2))  # over the chamfer's outer part
+    normal = np.array([-1.0, 0.0, 1.0]) / np.sqrt(2.0)
+    mu = MODEL.friction
+    sliding, last = [], np.zeros(3)
+    for _ in range(60):
+        force = peg.step(np.array([0.0, 0.0, -0.02]), 0.01)
+        if last[2] > 0.0 and force[2] > 0.0 and peg.position[0] - MODEL.clearance > 1e-4:  # a whole period on it
+            sliding.append(force)
+        last = force
+    assert len(sliding) >= 10
+    sliding = np.array(sliding)
+    f_n = sliding @ normal
+    np.testing.assert_allclose(sliding[:, 0] / sliding[:, 2], -(1.0 - mu) / (1.0 + mu), rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(sliding - f_n[:, None] * normal, axis=1), mu * f_n, rtol=1e-9)
+    np.testing.assert_allclose(sliding[:, 1], 0.0, atol=1e-12)
+    assert peg.position[2] < -0.005 and abs(peg.position[0]) < MODEL.clearance + 1e-4  # in the hole
+
+
+def test_friction_above_the_self_centering_limit_jams_the_peg_on_the_chamfer():
+    model = PegHoleModel(friction=1.5)  # above tan 45° = 1
+    peg = CompliantPeg(model)
+    peg.reset(np.array([MODEL.clearance + 0.001, 0.0, 0.001]), np.zeros(2))
+    for _ in range(40):
+        force = peg.step(np.array([0.0, 0.0, -0.02]), 0.1)
+    normal = np.array([-1.0, 0.0, 1.0]) / np.sqrt(2.0)
+    f_n = force @ normal
+    assert -model.chamfer < peg.position[2] < 0.0  # resting on the chamfer, not in the hole
+    np.testing.assert_allclose(force, model.stiffness * (peg.position - peg.command), rtol=1e-6, atol=1e-9)
+    # holding the press needs a tangential force above f_n (tan 45°): only friction above the limit can give it
+    assert f_n > 0.0 and 1.0 < np.linalg.norm(force - f_n * normal) / f_n <= model.friction
+
+
 def test_the_hole_walls_and_bottom_push_back_by_their_penetration():
     peg = CompliantPeg()
     peg.reset(np.array([0.0, 0.0, -0.005]), np.zeros(2))
@@ -272,9 +349,10 @@ def test_random_held_actions_keep_the_peg_out_of_the_solid_and_the_force_at_the_
             action[2] = -abs(action[2]) if rng.random() < 0.7 else action[2]
         obs, _, terminated, truncated, _ = env.step(action)
         assert np.all(np.isfinite(obs))
-        tip, over = task.tool_pose[:3, 3], np.abs(task.tool_pose[:2, 3] - task.hole_offset) - MODEL.clearance
-        if tip[2] < 0.0 and over.max() > 0.0:  # the shorter way out of the solid
-            depth = max(depth, min(-tip[2], over.max()))
+        tip = task.tool_pose[:3, 3]
+        reach = (np.abs(tip[:2] - task.hole_offset) - MODEL.clearance).max()
+        if tip[2] < 0.0 and reach > max(0.0, MODEL.chamfer + tip[2]):  # the shortest way out of the solid
+            depth = max(depth, min(-tip[2], reach, (reach - MODEL.chamfer - tip[2]) / np.sqrt(2.0)))
         largest = max(largest, float(np.abs(obs[3:]).max()))
         contacts += bool(obs[3:].any())
         if terminated or truncated:
@@ -291,5 +369,9 @@ def test_bad_settings_raise_one_line_errors():
         InsertEnv(max_speed=0.0)
     with pytest.raises(RedsdfError, match="PegHoleModel.friction must be a positive number"):
         PegHoleModel(friction=-0.1)
+    with pytest.raises(RedsdfError, match="PegHoleModel.chamfer must be a non-negative number"):
+        PegHoleModel(chamfer=-0.001)
+    with pytest.raises(RedsdfError, match="PegHoleModel.chamfer .* must be less than hole_depth"):
+        PegHoleModel(chamfer=0.02)
     with pytest.raises(RedsdfError, match="hole_offset"):
         InsertEnv().reset(options={"hole_offset": (0.0, 0.0, 0.0)})
