@@ -26,13 +26,13 @@ axis ``i`` (0, 1), with ``u = p_xy - h`` the peg's offset from the hole's axis, 
 and ``e_i = |u_i| - clearance`` how far the peg's bottom edge on the side ``s_i`` reaches over
 the wall's plane, the solid on that side is ``{z < 0, e > max(0, w + z)}`` (convex), so the peg
 overlaps it where ``z < 0`` and ``e_i > max(0, w + z)``. The candidate faces, their outward unit
-normals ``n`` and the peg's penetration ``δ`` across them are:
+normals ``n`` (``x̂_i``, ``ẑ`` the axes' unit vectors) and the peg's penetration ``δ`` across them are:
 
-* top face: ``n = +z``, ``δ = -z``;
-* chamfer ``i`` (``w > 0``): ``n = (-s_i e_i + e_z) / √2``, ``δ = (e_i - w - z) / √2``, the
+* top face: ``n = ẑ``, ``δ = -z``;
+* chamfer ``i`` (``w > 0``): ``n = (-s_i x̂_i + ẑ) / √2``, ``δ = (e_i - w - z) / √2``, the
   depth of the peg's bottom edge below the 45° plane;
-* wall ``i``: ``n = -s_i e_i``, ``δ = e_i``;
-* bottom, where ``z < -hole_depth``: ``n = +z``, ``δ = -hole_depth - z``.
+* wall ``i``: ``n = -s_i x̂_i``, ``δ = e_i``;
+* bottom, where ``z < -hole_depth``: ``n = ẑ``, ``δ = -hole_depth - z``.
 
 Which faces push depends on the way the peg came in. When an overlap begins, the peg came
 through the rim (top face or chamfer) if at the last check it was above the top face or, on an
@@ -70,7 +70,8 @@ which is what jams a peg pressed against a wall.
 
 Integration: semi-implicit (symplectic) Euler at ``substep`` (2 ms, 50 substeps per 0.1 s
 period): ``ṗ ← ṗ + h (F_imp + F_n + F_t) / m``, ``p ← p + h ṗ``. At the default constants the
-stiffest mode is ``sqrt((k_c + K) / m) ≈ 225`` rad/s, ``h ω ≈ 0.45`` (stable below 2). The contact
+stiffest mode is ``sqrt((k_c + K) / m) ≈ 225`` rad/s, ``h ω ≈ 0.45`` (stable below 2; both chamfers
+at a corner of the hole stiffen the diagonal to ``1.5 k_c``, ``h ω ≈ 0.55``). The contact
 force on the peg reported for a period (``force``, N, in the hole frame) is ``F_n + F_t``
 averaged over its substeps, as a force/torque sensor low-passed over the control period reads it.
 """
@@ -85,7 +86,7 @@ import numpy as np
 from redsdf.errors import RedsdfError
 
 _HALF = math.sqrt(0.5)  # 1 / √2, the chamfer normal's components
-#: the outward unit normals of the top face (and the hole's bottom)
+#: the outward unit normal of the top face and of the hole's bottom
 _UP = (0.0, 0.0, 1.0)
 
 

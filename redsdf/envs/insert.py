@@ -5,10 +5,16 @@ the hole it believes in (the nominal hole frame), but the true hole is off by a 
 in x-y (the grasp, the kinematics and the table calibration in the paper), unknown to the policy,
 which has to find it by feeling the contact forces. The paper gives no dimensions of the clamp's
 pegs; ours (:class:`~redsdf.envs.contact.PegHoleModel`): a 10 mm square peg 30 mm long, a 12 mm
-square hole (1 mm clearance per side), 15 mm deep. The hole's centre is drawn per episode uniformly in
-``[-hole_uncertainty, hole_uncertainty]²`` (3 mm by default, so that it stays inside the paper's
-0.8 cm x 0.8 cm SCT cuboid about the nominal axis). Straight down succeeds only within the
-clearance, the hole's rim being a sharp edge: for (2 mm / 6 mm)² = 1/9 of the draws.
+square hole (1 mm clearance per side), 15 mm deep, with a 1.5 mm lead-in chamfer at 45° on its
+rim, as real holes (and the clamp's heads) have: pressed down on the chamfer, the peg is pushed
+towards the hole's axis and slides in (friction 0.3, below the self-centering limit 1). The hole's
+centre is drawn per episode uniformly in ``[-hole_uncertainty, hole_uncertainty]²`` (3 mm by
+default, so that it stays inside the paper's 0.8 cm x 0.8 cm SCT cuboid about the nominal axis).
+Straight down succeeds within the clearance and the chamfer, 2.5 mm per axis (2.62 mm with the
+penalty contact's rounding of the chamfer's outer edge at the leash's 30 N), so for about
+(2.62 mm / 3 mm)² ≈ 76 % of the draws; the rest need a search of the last half millimetre, which
+the contact force guides (``PegHoleModel(chamfer=0)``: a sharp rim, only within the clearance,
+1/9 of the draws).
 
 Frames (the SCT task protocol that :class:`~redsdf.wrappers.SCTWrapper` reads): the task frame
 is the nominal hole frame, origin at the centre of the hole's entry on the plate's top face, z up;
