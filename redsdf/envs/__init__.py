@@ -69,8 +69,8 @@ Pour-v0             thermos tip pose in    both balls in the mug (+200), a conta
                     dt 0.1 s, 200 steps
 Insert-v0           peg tip position and   the tip 1 cm deep in the hole (+50);     a 10 mm square peg on a
 (InsertEnv)         contact force in the   ``reward=`` sparse (eq. 14) or shaped    compliant impedance over a
-                    nominal hole frame     (eq. 15); the hole's x-y ±3 mm off,      plate with a 12 mm hole
-                    (6) / tool twist (6),  unknown to the policy
+                    nominal hole frame     (eq. 15); the hole's x-y ±3 mm off,      plate with a 12 mm hole,
+                    (6) / tool twist (6),  unknown to the policy                    1.5 mm chamfer
                     |v_i| ≤ 0.02 m/s;
                     dt 0.1 s, 200 steps
 ==================  =====================  =======================================  =============================

@@ -22,9 +22,9 @@ The keep-outs hold three thermos points (tool frame: the tip and 0.1 m, 0.2 m do
 
 **insert** (task frame: the hole frame; tool: the peg tip): one phase, the three translations at
 0.02 m/s, the orientation fixed to the hole's, the tip kept in a 0.8 cm x 0.8 cm x 10 cm cuboid
-centred on the hole's entry (z in [-0.05, 0.05] m); ``d_t = |z + 0.05|``, the height above the
-cuboid's floor, final below 2 mm. Shaped reward as eq. 15: ``k = 300``, ``R_a = I``,
-``R_f = I / 12``.
+centred on the hole's entry (z in [-0.05, 0.05] m); ``d_t = |z + 0.01|``, the height above the
+depth at which ``redsdf/Insert-v0`` counts the peg as inserted (1 cm), final within 2 mm of it.
+Shaped reward as eq. 15: ``k = 300``, ``R_a = I``, ``R_f = I / 12``.
 """
 
 from __future__ import annotations
@@ -33,6 +33,9 @@ from redsdf.errors import RedsdfError
 from redsdf.sct.constraints import Cuboid, FixedOrientation, KeepOut, TiltBound, TiltFromDistance
 from redsdf.sct.mappings import TiltProjection, Translation
 from redsdf.sct.template import Phase, SharedControlTemplate, Transition
+
+#: depth (m) below the hole's entry at which the insert template's final phase is complete (Insert-v0's success)
+INSERTED_DEPTH = 0.01
 
 #: thermos points (tool frame, m) kept out of the mug and the table: the tip and two points down its axis
 THERMOS_POINTS = ((0.0, 0.0, 0.0), (0.0, 0.0, -0.1), (0.0, 0.0, -0.2))
@@ -55,7 +58,7 @@ def _insert() -> SharedControlTemplate:
     return SharedControlTemplate((
         Phase("insert", Translation(speed=0.02),
               (FixedOrientation(), Cuboid(size=(0.008, 0.008, 0.1), center=(0.0, 0.0, 0.0))),
-              Transition("z", threshold=0.002, target=-0.05)),
+              Transition("z", threshold=0.002, target=-INSERTED_DEPTH)),
     ), k=300.0, action_cost=1.0, force_cost=1.0 / 12.0)
 
 

@@ -42,6 +42,9 @@ from redsdf.sct.se3 import as_pose, displacement
 from redsdf.wrappers.atacom import ATACOMWrapper
 
 REWARDS = ("sparse", "shaped")
+#: relative shortening of a twist not reported as clipping: float32 action bounds (e.g. 0.02 m/s)
+#: lie a few 1e-9 below the float64 speeds a template commands
+CLIP_TOLERANCE = 1e-6
 
 
 @runtime_checkable
@@ -88,7 +91,7 @@ def fit_twist(twist: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[np.
     with np.errstate(divide="ignore", invalid="ignore"):
         room = np.where(twist > 0, high / twist, np.where(twist < 0, low / twist, np.inf))
     scale = min(1.0, float(room.min()))
-    return twist * scale, scale < 1.0
+    return twist * scale, scale < 1.0 - CLIP_TOLERANCE
 
 
 class SCTWrapper(gym.Wrapper):

@@ -257,7 +257,7 @@ def test_rewards_equal_eq_5_to_7_by_hand():
     insert = builtin_template("insert")
     before, after = make_pose((0.001, 0.0, 0.03)), make_pose((0.001, 0.0, 0.025))
     a, f = np.array([0.5, -0.2, -1.0]), np.array([1.0, -2.0, 6.0])
-    d0, d1 = 0.03 + 0.05, 0.025 + 0.05
+    d0, d1 = 0.03 + 0.01, 0.025 + 0.01
     expected = 50.0 + 300.0 * (d0 - d1) - a @ a - f @ f / 12.0
     assert insert.shaped_reward(50.0, "insert", before, after, a, f) == pytest.approx(expected, rel=1e-12)
     assert insert.sparse_reward(50.0, a) == pytest.approx(50.0 - a @ a)
@@ -291,7 +291,7 @@ force_cost = 0.08333333333333333
 [[phases]]
 name = "insert"
 mapping = { type = "translation", speed = 0.02 }
-transition = { distance = "z", threshold = 0.002, target = -0.05 }
+transition = { distance = "z", threshold = 0.002, target = -0.01 }
 
 [[phases.constraints]]
 type = "fixed_orientation"

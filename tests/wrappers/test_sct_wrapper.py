@@ -57,7 +57,7 @@ def test_a_twist_beyond_the_bounds_is_scaled_keeping_its_direction():
 
 
 def test_rewards_are_the_templates_from_the_measured_poses_and_force():
-    task = FakeToolTask(start=(0.0, 0.0, -0.01), floor=0.0, stiffness=500.0)
+    task = FakeToolTask(start=(0.0, 0.0, -0.004), floor=0.0, stiffness=500.0)
     shaped = SCTWrapper(task, "insert", reward="shaped")
     shaped.reset(seed=0)
     a = np.array([0.2, 0.0, -1.0])
@@ -65,7 +65,7 @@ def test_rewards_are_the_templates_from_the_measured_poses_and_force():
     _, reward, _, _, info = shaped.step(a)
     f = task.tool_force
     assert f[2] > 0
-    d0, d1 = before[2, 3] + 0.05, task.tool_pose[2, 3] + 0.05
+    d0, d1 = abs(before[2, 3] + 0.01), abs(task.tool_pose[2, 3] + 0.01)
     assert reward == pytest.approx(300.0 * (d0 - d1) - a @ a - f @ f / 12.0, rel=1e-9)
     assert info["sct_distance"] == pytest.approx(d1) and info["sct_phase"] == "insert"
     assert info["env_reward"] != reward
