@@ -18,6 +18,9 @@ from scipy.spatial.transform import Rotation
 
 from redsdf.errors import RedsdfError
 
+#: the last row of a homogeneous transform and the identity its rotation block's R Rᵀ must equal
+_BOTTOM_ROW, _EYE3 = np.array([0.0, 0.0, 0.0, 1.0]), np.eye(3)
+
 
 def as_pose(pose: np.ndarray | Sequence, name: str = "pose") -> np.ndarray:
     """``pose`` as a float64 ``(4, 4)`` homogeneous transform (a copy), checked.
@@ -28,7 +31,8 @@ def as_pose(pose: np.ndarray | Sequence, name: str = "pose") -> np.ndarray:
     h = np.array(pose, dtype=np.float64)
     if h.shape != (4, 4) or not np.isfinite(h).all():
         raise RedsdfError(f"{name} must be a finite (4, 4) homogeneous transform, got shape {h.shape}")
-    if not np.allclose(h[3], (0.0, 0.0, 0.0, 1.0)) or not np.allclose(h[:3, :3] @ h[:3, :3].T, np.eye(3), atol=1e-6):
+    bottom_off = np.abs(h[3] - _BOTTOM_ROW).max()
+    if bottom_off > 1e-8 or np.abs(h[:3, :3] @ h[:3, :3].T - _EYE3).max() > 1e-6:
         raise RedsdfError(f"{name} must have the last row [0, 0, 0, 1] and an orthonormal rotation block")
     return h
 
