@@ -3,7 +3,7 @@
 ATACOM reacts to the constraints one step at a time, and in HRI's pinch (an arm link at the
 table's margin under a descending hand; :mod:`benchmarks.hri_pinch`) no control that meets both
 rows' barrier conditions is left once the room is short. This benchmark runs the library's
-:class:`~redsdf.wrappers.BackupShield` (``atacom_settings("hri", shield=True)``'s,
+:class:`~redsdf.wrappers.BackupShield` (``atacom_settings("hri")``'s,
 with this benchmark's options) from the same starts as ``hri_pinch``, so its contacts compare
 with that benchmark's rows:
 
@@ -20,11 +20,14 @@ with that benchmark's rows:
    and standing still are rolled out the same way against the table's and human's rows. With
    ``--choice safest`` the one whose worst row over the horizon is smallest is sent instead;
    with ``--choice nearest`` the one nearest the proposal among those that stay outside every
-   margin (the safest if none does).
+   margin (the safest if none does). With ``--reuse`` (the default), while the proposal keeps
+   calling for a backup, the previous backup is sent again if, checked against the newest
+   prediction, it keeps every margin and has lost none of its room.
 
 Counted as in ``hri_pinch`` (exact contacts and their pairs, steps below the margin, the
 closest exact distance per start), plus the steps where the backup replaced ATACOM's control
-and the time a step's control (ATACOM's step, the check and any plan) took.
+(and those where it was the previous step's, reused) and the time a step's control (ATACOM's
+step, the check and any plan) took.
 
     python -m benchmarks.hri_shield --pinch benchmarks/results/hri_pinch.json   # about 5 minutes, 1 thread
     python -m benchmarks.hri_shield --seed 7 --episode 130 --t0 115 --t1 155 \\
@@ -53,11 +56,11 @@ from redsdf.wrappers import ATACOMWrapper, BackupShield
 
 def run_shield(seed: int, index: int, starts: np.ndarray, t0: int, steps: int, shield: BackupShield) -> dict:
     """Hold still under ATACOM with the backup shield from every start (see the module docstring)."""
-    env = ATACOMWrapper(episode(seed, index), shield=shield, **atacom_settings("hri"))
+    env = ATACOMWrapper(episode(seed, index), shield=shield, **atacom_settings("hri", shield=False))
     base = env.unwrapped
     hold = np.zeros(env.action_space.shape)
     configs = base.scene_snapshot()["configs"]
-    out = {"contacts": 0, "contact_events": [], "margin_violations": 0, "backup_steps": 0,
+    out = {"contacts": 0, "contact_events": [], "margin_violations": 0, "backup_steps": 0, "reused_steps": 0,
            "closest_m": [], "plan_ms": []}
     for number, q in enumerate(tqdm(starts, desc="shielded starts", unit="start")):
         place(base, q, t0)
@@ -68,6 +71,7 @@ def run_shield(seed: int, index: int, starts: np.ndarray, t0: int, steps: int, s
             u = env.action(hold)
             out["plan_ms"].append(1e3 * (time.perf_counter() - started))
             out["backup_steps"] += env.diagnostics["shield_backup"]
+            out["reused_steps"] += env.diagnostics["shield_reused"]
             info = base.step(u)[-1]
             closest = min(closest, info["exact_distance"])
             if tally(out, info, number, step):
@@ -104,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
                              "atacom_settings('hri', shield=True))")
     parser.add_argument("--choice", choices=BackupShield.CHOICES, default="safest",
                         help="which backup is sent (default safest, as atacom_settings('hri', shield=True))")
+    parser.add_argument("--reuse", action=argparse.BooleanOptionalAction, default=True,
+                        help="send the previous backup again while it keeps its room (default on, as "
+                             "atacom_settings('hri')'s shield)")
     parser.add_argument("--cutoff", type=float, default=0.2,
                         help="screening distance (m) of the fields over the horizon (default 0.2)")
     parser.add_argument("--pinch", default=None,
@@ -114,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     trigger = {"human": ("human",), "table-and-human": ("table", "human")}[args.trigger]
     backup = BackupShield(watch=("table", "human"), trigger=trigger, horizon=args.horizon, stride=args.stride,
-                          candidates=args.candidates, cutoff=args.cutoff, choice=args.choice)
+                          candidates=args.candidates, cutoff=args.cutoff, choice=args.choice, reuse=args.reuse)
     pinch = None if args.pinch is None else pinch_defaults(Path(args.pinch), args)
     _, starts = pinch_starts(args)
     steps = args.t1 - args.t0 + 10

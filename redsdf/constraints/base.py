@@ -109,6 +109,15 @@ class Constraint(nn.Module):
         (:meth:`~redsdf.fields.DistanceField.screened_distance`); exact by default."""
         return self.value(s, z)
 
+    def far_value(self, s: torch.Tensor, z: torch.Tensor | None = None,
+                  cutoff: float = 0.2) -> tuple[torch.Tensor, torch.Tensor]:
+        """A cheap screen of :meth:`screened_value`: rows ``(B, N)`` and, per state, whether they
+        equal :meth:`screened_value`'s ``(B,)`` (bool). Field constraints evaluate their fields'
+        far-field bounds only (:meth:`~redsdf.fields.DistanceField.far_bound`), exact where every
+        point is beyond ``cutoff`` (m); by default the rows are :meth:`screened_value`'s."""
+        k = self.screened_value(s, z, cutoff)
+        return k, torch.ones(k.shape[0], dtype=torch.bool, device=k.device)
+
     def check_input(self, s: torch.Tensor, z: torch.Tensor | None) -> None:
         """Raise :class:`RedsdfError` on a wrong shape, NaN, or a missing / unexpected ``z``."""
         check_state(s, self.state_dim)
@@ -265,6 +274,10 @@ class ConstraintSet(Constraint):
 
     def screened_value(self, s, z=None, cutoff=0.2):
         return torch.cat([c.screened_value(s, z if c.external_dim else None, cutoff) for c in self.members], dim=-1)
+
+    def far_value(self, s, z=None, cutoff=0.2):
+        parts = [c.far_value(s, z if c.external_dim else None, cutoff) for c in self.members]
+        return torch.cat([k for k, _ in parts], dim=-1), torch.stack([exact for _, exact in parts]).all(0)
 
     def curvature(self, s, s_dot, z=None, z_dot=None, step=None):
         return torch.cat(

@@ -214,6 +214,20 @@ class FieldConstraint(Constraint):
                          for f in self.fields])
         return self._rows(self._reduce(layout.to_slots(d, 2))[0])
 
+    def far_value(self, s, z=None, cutoff=0.2):
+        """:meth:`screened_value`'s rows from the fields' far-field bounds alone, exact for the states
+        whose every point's bound exceeds ``cutoff`` (m); with look-ahead, the exact rows."""
+        if self.look_ahead > 0:
+            return super().far_value(s, z, cutoff)
+        x = self._points(s, z)
+        layout = self._layout(x)
+        xd = layout.gather(x)
+        check_points(xd)
+        q = None if not self.q_dim else z[:, None, : self.q_dim]
+        d = torch.stack([f.far_bound(xd, q) for f in self.fields])  # (F, B, M)
+        exact = (d > cutoff).all(-1).all(0)
+        return self._rows(self._reduce(layout.to_slots(d, 2))[0]), exact
+
     def _clearances_and_gradients(self, xd: torch.Tensor, config: torch.Tensor | None, need_q: bool,
                                   layout: DistinctPoints | EverySlot):
         """Clearances ``(F, B, G)``, the weighted point gradients ``Σ_slots w ∇x d`` ``(F, B, M, 3)`` at

@@ -98,6 +98,12 @@ class DistanceField(nn.Module):
         beyond ``cutoff`` elsewhere; the base class is exact everywhere."""
         return self.distance(x, q)
 
+    def far_bound(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        """A cheap lower bound ``(...)`` (m) of :meth:`screened_distance` that equals it wherever it
+        exceeds the cutoff: where every point's bound does, a screened check needs nothing more.
+        Fields that override :meth:`screened_distance` override this too; here both are exact."""
+        return self.distance(x, q)
+
     def forward(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Signed distance ``(...)`` in metres at points ``x`` ``(..., 3)`` (configuration ``q`` ``(..., Q)``)."""
         x, q, answer = self.checked_query(x, q)

@@ -224,6 +224,12 @@ class KinematicReDSDF(GatedField):
         d[close] = values
         return d
 
+    def far_bound(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        """The distance ``(...)`` (m) to the nearest link's bounding ball, which
+        :meth:`screened_distance` returns beyond the cutoff of every ball."""
+        poses = self.link_poses(q) if torch.compiler.is_compiling() else self._distinct_link_poses(q)
+        return self.links.ball_distances(x, poses).amin(-1)
+
     def _distinct_link_poses(self, q: torch.Tensor) -> torch.Tensor:
         """:meth:`link_poses` ``(..., L, 3, 4)`` of ``q`` ``(..., Q)``, its forward kinematics run once per
         distinct configuration (a shield's rollouts share one per checked time) unless q needs

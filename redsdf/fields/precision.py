@@ -40,6 +40,11 @@ class NativePrecision(DistanceField):
         dtype = self.compute_dtype or x.dtype
         return self.field.screened_distance(x.to(dtype), None if q is None else q.to(dtype), cutoff).to(x.dtype)
 
+    def far_bound(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        """The wrapped field's :meth:`~redsdf.fields.DistanceField.far_bound`, in ``x``'s dtype."""
+        dtype = self.compute_dtype or x.dtype
+        return self.field.far_bound(x.to(dtype), None if q is None else q.to(dtype)).to(x.dtype)
+
     @property
     def has_link_poses(self) -> bool:
         return self.field.has_link_poses

@@ -128,6 +128,11 @@ class ReDSDF(GatedField):
         d[near] = self.components(x[near], q_near)["d"]
         return d
 
+    def far_bound(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
+        """The far-field prior g ``(...)`` (m), which :meth:`screened_distance` returns beyond the
+        cutoff; the exact distance with a "point" prior."""
+        return self.distance(x, q) if self.far_field == "point" else self.far_prior(x)
+
     def far_prior(self, x: torch.Tensor) -> torch.Tensor:
         """The far-field prior g(x) (...) in metres at points ``x`` (..., 3)."""
         if self.far_field == "box":

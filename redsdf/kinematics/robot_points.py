@@ -94,7 +94,7 @@ class RobotPoints:
     def positions(self, q: torch.Tensor) -> torch.Tensor:
         """The points ``(B, G, P, 3)`` (m, world frame) of :meth:`__call__` at ``q`` ``(B, Q)``, without
         their Jacobian (the last call's, if it was at ``q``)."""
-        cached = self._cached(q)
+        cached = None if torch.compiler.is_compiling() else self._cached(q)
         if cached is not None:
             return cached[0]
         if self.spheres is None:

@@ -47,8 +47,9 @@ class ATACOMWrapper(gym.ActionWrapper):
     ``"atacom_max_violation"`` (largest ``k + μ``, 0 on the manifold), ``"atacom_worst"`` (the
     name of the constraint with that largest row, ``""`` when it is 0), and with a shield ``"shield_backup"`` (bool:
     the shield sent its backup instead of ATACOM's control), ``"shield_trigger"`` (the watched
-    constraint that called for it, ``""`` when none did) and ``"shield_predicted"`` (m: the
-    largest predicted row of ATACOM's control over the horizon).
+    constraint that called for it, ``""`` when none did), ``"shield_predicted"`` (m: the
+    largest predicted row of ATACOM's control over the horizon), ``"shield_screened"``,
+    ``"shield_reused"`` and ``"shield_backup_worst"`` (:class:`~redsdf.wrappers.ShieldDecision`).
 
     Args:
         env: the environment; its ``unwrapped`` implements :class:`~redsdf.wrappers.SafeTask`.

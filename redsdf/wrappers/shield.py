@@ -18,6 +18,21 @@ anticipation, a backup (gatekeeper-style) filter on ATACOM's control:
    among those whose worst row over the horizon stays below 0; ``choice="safest"``, or when
    none does, the one whose worst row is smallest.
 
+What makes it cheap, with the decisions above unchanged: the proposal's check first evaluates
+the trigger constraints' far-field bounds alone (:meth:`~redsdf.constraints.Constraint.far_value`:
+for a learned human field, the distance from each arm sphere to the human links' bounding balls
+at the predicted configurations); where every rolled-out point lies beyond ``cutoff`` of every
+ball, those bounds *are* the screened rows the full check would compute, so the check ends there
+(``ShieldDecision.screened``). Only otherwise are the boxes and networks evaluated. With
+``compile=True`` that screen is one ``torch.compile``-d call (rollout, forward kinematics of the
+arm and the human, balls, rows). With ``reuse=True``, while the proposal keeps triggering, the
+backup sent at the previous step is checked again on the ``watch`` rows against the newest
+prediction and sent again (``ShieldDecision.reused``) if its worst row is still below 0 and no
+larger than when it was chosen (it has lost none of its room); otherwise a new plan is made.
+A reused backup is checked on the same rows, horizon and prediction as a new plan's candidates.
+(Bounds from the arm's speed limits alone, without rolling out the proposal, would be useless
+here: a control held 0.6 s at the Panda's joint speeds sweeps over a metre.)
+
 Trigger on the moving obstacle's constraints alone: a control held for the whole horizon
 towards a static obstacle enters its margin by design (ATACOM slows it down in time), so
 triggering on static rows sends backups where none is needed. Constraints are named as in the
@@ -33,7 +48,9 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
+from redsdf._checks import inputs_checked
 from redsdf.constraints import ConstraintSet
+from redsdf.constraints.atacom import _compiled
 from redsdf.errors import RedsdfError
 from redsdf.wrappers.task import SafeTask
 
@@ -75,15 +92,26 @@ class ShieldDecision:
             (the one that called for the backup); ``""`` otherwise.
         predicted: the largest predicted row of ATACOM's control over the horizon among the
             trigger constraints (> 0: inside a margin), in the constraints' units (m).
+        screened: the proposal's check was decided by the far-field bounds alone (every point
+            beyond ``cutoff``), which equal the full check's rows there.
+        reused: the backup sent is the previous step's, checked again against the newest prediction.
+        backup_worst: the largest predicted ``watch`` row of the backup sent (m; < 0: it keeps
+            every margin over the horizon); NaN when ATACOM's control was sent.
     """
 
     backup: bool
     trigger: str
     predicted: float
+    screened: bool = False
+    reused: bool = False
+    backup_worst: float = float("nan")
 
     def as_info(self) -> dict[str, bool | str | float]:
-        """The decision as ``info`` entries: ``shield_backup``, ``shield_trigger``, ``shield_predicted``."""
-        return {"shield_backup": self.backup, "shield_trigger": self.trigger, "shield_predicted": self.predicted}
+        """The decision as ``info`` entries: ``shield_backup``, ``shield_trigger``, ``shield_predicted``,
+        ``shield_screened``, ``shield_reused`` and ``shield_backup_worst``."""
+        return {"shield_backup": self.backup, "shield_trigger": self.trigger, "shield_predicted": self.predicted,
+                "shield_screened": self.screened, "shield_reused": self.reused,
+                "shield_backup_worst": self.backup_worst}
 
 
 class BackupShield:
@@ -110,6 +138,11 @@ class BackupShield:
         seed: seed of the backup controls' sampling.
         choice: ``"nearest"``: the safe backup nearest to ATACOM's control, which keeps what it
             can of the agent's action; ``"safest"``: the one farthest from every margin.
+        reuse: send the previous backup again while it keeps its room (module docstring).
+        screen: check the proposal on the far-field bounds first (module docstring); ``False``
+            runs every check in full, for audits.
+        compile: run the screen through ``torch.compile`` (the first call compiles, about a
+            minute on 2 CPU cores); the task's fields' weights are folded in as constants.
     """
 
     CHOICES = ("nearest", "safest")
@@ -117,7 +150,7 @@ class BackupShield:
     def __init__(self, watch: Sequence[str] | None = None, trigger: Sequence[str] | None = None,
                  horizon: float = 0.6, stride: int = 2,
                  candidates: int = 32, cutoff: float = 0.2, predictor: Predictor | None = None, seed: int = 0,
-                 choice: str = "safest"):
+                 choice: str = "safest", reuse: bool = True, screen: bool = True, compile: bool = False):
         if not horizon > 0 or not isinstance(stride, int) or stride < 1 or not isinstance(candidates, int) \
                 or candidates < 1 or not cutoff > 0:
             raise RedsdfError(f"BackupShield needs horizon > 0 s, integer stride >= 1, integer candidates >= 1 and "
@@ -133,7 +166,9 @@ class BackupShield:
         self.horizon, self.stride, self.candidates, self.cutoff = float(horizon), stride, candidates, float(cutoff)
         self.predictor = predictor
         self.seed = int(seed)
+        self.reuse, self.screen, self.compile = bool(reuse), bool(screen), bool(compile)
         self._generator = torch.Generator().manual_seed(self.seed)
+        self._screen_fn: tuple[SafeTask, Callable] | None = None
         self.reset()
 
     def reset(self, observed: np.ndarray | None = None) -> None:
@@ -141,12 +176,14 @@ class BackupShield:
         ``observed`` ``(Z,)`` as the state observed one step before the coming one."""
         self._previous_z = None if observed is None else torch.as_tensor(np.asarray(observed, dtype=np.float64))
         self._backup: torch.Tensor | None = None
+        self._backup_worst = float("nan")  # the last plan's worst watched row when it was chosen
+        self._held = False  # whether the previous step sent the backup
 
     def __repr__(self) -> str:
         return (f"BackupShield(watch={self.watch}, trigger={self.trigger}, horizon={self.horizon}, "
                 f"stride={self.stride}, "
                 f"candidates={self.candidates}, cutoff={self.cutoff}, predictor={self.predictor!r}, seed={self.seed}, "
-                f"choice={self.choice!r})")
+                f"choice={self.choice!r}, reuse={self.reuse}, screen={self.screen}, compile={self.compile})")
 
     def check(self, constraints: ConstraintSet) -> None:
         """Raise :class:`RedsdfError` unless ``constraints`` has every name in ``watch`` and ``trigger``."""
@@ -191,20 +228,52 @@ class BackupShield:
     def worst_by_constraint(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
                             frames: torch.Tensor, names: list[str] | None) -> torch.Tensor:
         """:meth:`worst_rows` for each of the ``K`` constraints ``names`` apart: ``(K, C)``."""
+        flat, zs = self._rollout(base, s, u, z, int(frames[-1]))
+        rows = [c.screened_value(flat, zs if c.external_dim else None, self.cutoff).amax(-1)
+                for c in self._members(base.constraints, names).members]
+        return torch.stack(rows).reshape(len(rows), -1, len(u)).amax(1)
+
+    def far_by_constraint(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
+                          steps: int, names: list[str] | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`worst_by_constraint` ``(K, C)`` over ``steps`` steps from the constraints' far-field
+        bounds (:meth:`~redsdf.constraints.Constraint.far_value`), and per control ``(C,)`` whether
+        they equal it (every rolled-out point beyond ``cutoff`` at every checked time)."""
+        flat, zs = self._rollout(base, s, u, z, steps)
+        parts = [c.far_value(flat, zs if c.external_dim else None, self.cutoff)
+                 for c in self._members(base.constraints, names).members]
+        worst = torch.stack([k.amax(-1) for k, _ in parts]).reshape(len(parts), -1, len(u)).amax(1)
+        return worst, torch.stack([exact for _, exact in parts]).all(0).reshape(-1, len(u)).all(0)
+
+    def _rollout(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
+                 steps: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Each control of ``u`` ``(C, U)`` held from ``s`` ``(S,)`` for ``steps`` steps: the states at
+        every ``stride``-th step ``(H * C, S)``, time-major, and the predicted ``z`` ``(H, Z)`` beside them."""
         bounds = base.state_bounds
         lower, upper = (None, None) if bounds is None else (torch.as_tensor(b).to(s) for b in bounds)
         states, current = [], s.expand(len(u), -1)
-        for step in range(1, int(frames[-1]) + 1):
+        for step in range(1, steps + 1):
             current = base.dynamics.step(current, u, base.dt)
             if bounds is not None:
                 current = torch.maximum(torch.minimum(current, upper), lower)
             if step % self.stride == 0:
                 states.append(current)
-        flat = torch.cat(states)  # (H * C, S), time-major
-        zs = None if z is None else z.repeat_interleave(len(u), dim=0)
-        rows = [c.screened_value(flat, zs if c.external_dim else None, self.cutoff).amax(-1)
-                for c in self._members(base.constraints, names).members]
-        return torch.stack(rows).reshape(len(rows), len(states), len(u)).amax(1)
+        return torch.cat(states), None if z is None else z.repeat_interleave(len(u), dim=0)
+
+    def _screened(self, base: SafeTask, s: torch.Tensor, proposal: torch.Tensor, z: torch.Tensor | None,
+                  frames: torch.Tensor) -> tuple[torch.Tensor, bool]:
+        """The trigger rows' far-field screen of the proposal ``(K,)`` and whether it is exact
+        (:meth:`far_by_constraint`), compiled with ``compile``."""
+        steps = int(frames[-1])
+        if not self.compile:
+            worst, exact = self.far_by_constraint(base, s, proposal[None], z, steps, self.trigger)
+            return worst[:, 0], bool(exact[0])
+        if self._screen_fn is None or self._screen_fn[0] is not base:
+            def screen(s, u, z):
+                return self.far_by_constraint(base, s, u, z, steps, self.trigger)
+            self._screen_fn = (base, _compiled(screen))
+        with inputs_checked():  # the state and proposal are ATACOM's, checked there
+            worst, exact = self._screen_fn[1](s, proposal[None], z)
+        return worst[:, 0], bool(exact[0])
 
     def __call__(self, base: SafeTask, proposal: torch.Tensor,
                  limits: torch.Tensor) -> tuple[torch.Tensor, ShieldDecision]:
@@ -213,16 +282,26 @@ class BackupShield:
         s = torch.as_tensor(np.asarray(base.state, dtype=np.float64)).to(proposal)
         z, frames = self.predict(base, *self._observe(base, proposal.dtype))
         with torch.no_grad():
-            by_trigger = self.worst_by_constraint(base, s, proposal[None], z, frames, self.trigger)[:, 0]
+            screened = False
+            if self.screen:
+                by_trigger, screened = self._screened(base, s, proposal, z, frames)
+            if not screened:
+                by_trigger = self.worst_by_constraint(base, s, proposal[None], z, frames, self.trigger)[:, 0]
             predicted = float(by_trigger.max())
             if predicted < 0:
-                return proposal, ShieldDecision(False, "", predicted)
+                self._held = False
+                return proposal, ShieldDecision(False, "", predicted, screened=screened)
+            trigger = self._members(base.constraints, self.trigger).names[int(by_trigger.argmax())]
+            if self.reuse and self._held:
+                kept = float(self.worst_rows(base, s, self._backup[None], z, frames, self.watch)[0])
+                if kept < 0 and kept <= self._backup_worst:
+                    return self._backup, ShieldDecision(True, trigger, predicted, screened, True, kept)
             limits = limits.to(proposal)
             u = self._candidates(proposal, limits)
             worst = self.worst_rows(base, s, u, z, frames, self.watch)
-            self._backup = u[self._chosen(u, worst, proposal, limits)]
-        names = self._members(base.constraints, self.trigger).names
-        return self._backup, ShieldDecision(True, names[int(by_trigger.argmax())], predicted)
+            chosen = self._chosen(u, worst, proposal, limits)
+            self._backup, self._backup_worst, self._held = u[chosen], float(worst[chosen]), True
+        return self._backup, ShieldDecision(True, trigger, predicted, screened, False, self._backup_worst)
 
     def _candidates(self, proposal: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:
         """The backup controls to roll out ``(C, U)`` for ATACOM's ``proposal`` ``(U,)``, within ``limits`` ``(U,)``."""

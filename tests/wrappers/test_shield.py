@@ -124,6 +124,40 @@ def test_the_nearest_backup_is_safe_and_keeps_closer_to_the_proposal_than_the_sa
     assert worst[0] > worst[1]  # nearer to the disc's path, less room
 
 
+def decisions(shield: BackupShield, steps: int = 60) -> list:
+    """The shield's decisions over ``steps`` steps of agent action 0 against the coming disc."""
+    env = ATACOMWrapper(ComingDisc(), contraction=10.0, shield=shield)
+    env.reset(seed=0)
+    out = []
+    for _ in range(steps):
+        env.step(np.zeros(2))
+        out.append(dict(env.diagnostics))
+    return out
+
+
+def test_a_reused_backup_keeps_every_margin_and_the_room_it_was_chosen_with():
+    reused = decisions(BackupShield(seed=1))
+    assert any(d["shield_reused"] for d in reused)
+    planned = None
+    for d in reused:
+        if d["shield_backup"] and not d["shield_reused"]:
+            planned = d["shield_backup_worst"]
+        if d["shield_reused"]:
+            assert d["shield_backup"] and d["shield_backup_worst"] < 0 and d["shield_backup_worst"] <= planned
+        if not d["shield_backup"]:
+            assert np.isnan(d["shield_backup_worst"]) and not d["shield_reused"]
+    assert not any(d["shield_reused"] for d in decisions(BackupShield(seed=1, reuse=False)))
+
+
+def test_the_screen_changes_no_decision_on_the_coming_disc():
+    """Far from the disc the sphere field's own distance decides (screened); every control and
+    decision equals the exhaustive shield's."""
+    fast, full = (decisions(BackupShield(seed=2, reuse=False, screen=screen)) for screen in (True, False))
+    assert any(d["shield_screened"] for d in fast) and not any(d["shield_screened"] for d in full)
+    for a, b in zip(fast, full):
+        np.testing.assert_equal(*({k: v for k, v in d.items() if k != "shield_screened"} for d in (a, b)))
+
+
 def test_bad_settings_and_environments_fail_in_one_line():
     with pytest.raises(RedsdfError, match="horizon > 0"):
         BackupShield(horizon=0.0)
