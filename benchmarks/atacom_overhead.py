@@ -1,7 +1,8 @@
 """What ATACOM costs per step on every task, eager and ``torch.compile``-d, against the step itself.
 
 For each task: one environment (pretrained fields), driven by random agent actions (each held
-for ``--hold`` steps) through the compiled controller (``atacom_settings(task, compile=True)``).
+for ``--hold`` steps) through the compiled controller (``atacom_settings(task, compile=True, shield=False)``: ATACOM
+alone, without HRI's shield).
 At every step the eager controller is evaluated at the same state and action (both through
 ``ATACOM.control``, without the wrapper's NumPy conversions), so both are timed on the same
 states, and the controls they give are compared. Also timed: the environment step
@@ -42,8 +43,8 @@ def _tensor(value) -> torch.Tensor | None:
 
 def run_task(task: str, steps: int, hold: int, seed: int) -> dict:
     """Median timings (ms) of the compiled and eager ATACOM controls and of the env step on ``task``."""
-    compiled = ATACOMWrapper(gym.make(TASKS[task][0]), **atacom_settings(task, compile=True))
-    eager = ATACOMWrapper(compiled.env, **atacom_settings(task)).atacom
+    compiled = ATACOMWrapper(gym.make(TASKS[task][0]), **atacom_settings(task, compile=True, shield=False))
+    eager = ATACOMWrapper(compiled.env, **atacom_settings(task, shield=False)).atacom
     base = compiled.unwrapped
     compiled.action_space.seed(seed)
     compiled.reset(seed=seed)

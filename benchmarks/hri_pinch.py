@@ -113,7 +113,7 @@ def run_variant(seed: int, index: int, starts: np.ndarray, t0: int, steps: int, 
                 overrides: dict) -> dict:
     """Hold still under ATACOM from every start; the contacts, their pairs, margin violations,
     over-limit steps and the closest exact distance per start."""
-    env = ATACOMWrapper(episode(seed, index, **env_kwargs), **atacom_settings("hri", **overrides))
+    env = ATACOMWrapper(episode(seed, index, **env_kwargs), **atacom_settings("hri", shield=False, **overrides))
     base = env.unwrapped
     out = {"contacts": 0, "contact_events": [], "margin_violations": 0, "over_limit_steps": 0, "closest_m": []}
     hold = np.zeros(env.action_space.shape)

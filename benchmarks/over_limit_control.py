@@ -67,7 +67,7 @@ def collect(task: str, steps: int, seed: int, compile: bool,
     """Run the reaching policy under ATACOM with the ``over_limit`` control; keep (snapshot,
     action) of every over-limit step, and count the run's own contacts, margin violations and
     over-limit steps."""
-    env = ATACOMWrapper(gym.make(TASKS[task][0]), over_limit=over_limit, **atacom_settings(task, compile))
+    env = ATACOMWrapper(gym.make(TASKS[task][0]), over_limit=over_limit, **atacom_settings(task, compile, shield=False))
     base = env.unwrapped
     if not isinstance(base, ArmReachEnv):
         raise RedsdfError(f"task {task!r} is not an arm task: choose table, shelf or hri")
@@ -100,7 +100,7 @@ def compare(task: str, kept: list[tuple[dict, np.ndarray]]) -> dict:
     """Step once from every kept state with each ``over_limit`` control; the outcomes per control."""
     env = gym.make(TASKS[task][0]).unwrapped
     env.reset(seed=0)
-    settings = atacom_settings(task)
+    settings = atacom_settings(task, shield=False)
     scale = settings.pop("action_scale")
     settings.pop("compile")
     limits = torch.as_tensor(env.action_space.high, dtype=torch.float64)

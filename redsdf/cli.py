@@ -474,11 +474,12 @@ def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--human-slack-beta", type=float, default=None,
                         help="atacom-sac on hri: β (1/m) of the human rows' slack "
                              "(default: HUMAN_SLACK_BETA, atacom_settings('hri')'s)")
-    parser.add_argument("--shield", action="store_true", default=None,
-                        help="atacom-sac on hri: a backup shield that checks each control against the human's "
-                             "predicted motion (constant velocity, 0.6 s) and steps aside in time")
+    parser.add_argument("--shield", action=argparse.BooleanOptionalAction, default=None,
+                        help="atacom-sac on hri: the backup shield that checks each control against the human's "
+                             "predicted motion (constant velocity, 0.6 s) and steps aside in time; on by default "
+                             "on hri, --no-shield turns it off")
     parser.add_argument("--shield-choice", default=None,
-                        help="atacom-sac on hri with --shield: which safe backup is sent, nearest (to ATACOM's "
+                        help="atacom-sac on hri with the shield: which safe backup is sent, nearest (to ATACOM's "
                              "control) or safest (default: BackupShield's)")
 
 

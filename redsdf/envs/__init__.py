@@ -14,9 +14,9 @@ safe action space::
 of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf and AirHockey, 1 m/s for
 navigation), an exponential slack with β = 30 per unit of k and λ = 10 / s. On HRI the human's
 constraint has its own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an
-approaching hand from 10-30 cm out instead of within a few cm of the margin; ``shield=True`` adds the
-:class:`~redsdf.wrappers.BackupShield`, triggered by the ``"human"`` constraint, its backups
-chosen by ``"table"`` and ``"human"``.
+approaching hand from 10-30 cm out instead of within a few cm of the margin, and HRI's settings
+include the :class:`~redsdf.wrappers.BackupShield` (``shield=False`` leaves it out), triggered by
+the ``"human"`` constraint, its backups chosen by ``"table"`` and ``"human"``.
 
 Kinematic simulation, explicit Euler, velocity control. Every task implements
 :class:`~redsdf.wrappers.SafeTask` on ``env.unwrapped``: ``state`` (NumPy (S,)), ``dt``,
@@ -124,26 +124,34 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
     :class:`~redsdf.constraints.ATACOM`): the same controls up to float rounding, 2.3-2.7x
-    faster per step after a first step that compiles (up to 45 s on 2 CPU cores).
+    faster per step after a first step that compiles (up to 45 s on 2 CPU cores); the shield's
+    screen is compiled too (about a minute more).
     ``action_scale`` (rad/s or m/s of a unit action) and, on HRI only, ``human_slack_beta``
-    (1/m) replace the task's defaults. ``shield=True`` (HRI only) checks each control against
-    the human's coming motion (constant velocity, 0.6 s) on the ``"human"`` constraint, and where
-    it would enter its margin replaces it by a backup that keeps clear of the human and the table
-    (:class:`~redsdf.wrappers.BackupShield`); ``shield_choice`` replaces its ``choice`` of backup
-    ("nearest" or "safest").
+    (1/m) replace the task's defaults. On HRI the settings include a backup shield
+    (:class:`~redsdf.wrappers.BackupShield`) unless ``shield=False``: it checks each control
+    against the human's coming motion (constant velocity, 0.6 s) on the ``"human"`` constraint,
+    and where it would enter its margin replaces it by a backup that keeps clear of the human
+    and the table; ``shield_choice`` replaces its ``choice`` of backup ("nearest" or "safest").
+    It is the default because it is the only HRI configuration without contacts or margin
+    violations in training so far (docs/experiments.md). Tasks without a human have no shield
+    (``shield=False`` is accepted there and changes nothing).
 
     Raises:
-        RedsdfError: ``human_slack_beta`` or ``shield`` for a task without a human, a value
-            that is not positive, or ``shield_choice`` without ``shield``.
+        RedsdfError: ``human_slack_beta``, ``shield=True`` or ``shield_choice`` for a task without a
+            human, a value that is not positive, or ``shield_choice`` with ``shield=False``.
     """
-    if shield_choice is not None and not shield:
-        raise RedsdfError(f"shield_choice {shield_choice!r} needs the shield: add shield=True")
+    if shield is not None and not isinstance(shield, bool):
+        raise RedsdfError(f"shield must be True or False, got {shield!r}")
     for name, value in (("action_scale", action_scale), ("human_slack_beta", human_slack_beta)):
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise RedsdfError(f"{name} must be a positive number, got {value!r}")
-    for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield)):
+    for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield or None),
+                        ("shield_choice", shield_choice)):
         if value is not None and task != "hri":
-            raise RedsdfError(f"{name} applies to the hri task only, not {task!r}; drop it")
+            raise RedsdfError(f"{name} applies to the hri task only (the shield watches the human), "
+                              f"not {task!r}; drop it")
+    if shield_choice is not None and shield is False:
+        raise RedsdfError(f"shield_choice {shield_choice!r} needs the shield: drop shield=False")
     default_scale = {"navigation": 1.0, "shelf": 1.0, "airhockey": 1.0}.get(task, 1.5)
     scale = default_scale if action_scale is None else float(action_scale)
     slack: Slack | dict[str, Slack] = Slack("exp", beta=30.0)
@@ -151,9 +159,9 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
         beta = HUMAN_SLACK_BETA if human_slack_beta is None else float(human_slack_beta)
         slack = {"joints": slack, "table": slack, "human": Slack("exp", beta=beta)}
     settings = {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
-    if shield:
+    if task == "hri" and shield is not False:
         choice = {} if shield_choice is None else {"choice": shield_choice}
-        settings["shield"] = BackupShield(watch=("table", "human"), trigger=("human",), **choice)
+        settings["shield"] = BackupShield(watch=("table", "human"), trigger=("human",), compile=compile, **choice)
     return settings
 
 

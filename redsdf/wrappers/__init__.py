@@ -1,7 +1,7 @@
 """What speaks gymnasium: safety wrappers over any task that implements :class:`SafeTask`.
 
 * :class:`ATACOMWrapper`: the agent acts in ATACOM's safe action space ``[-1, 1]^U``.
-* :class:`BackupShield`: an optional look-ahead filter on ATACOM's control for moving obstacles.
+* :class:`BackupShield`: a look-ahead filter on ATACOM's control for moving obstacles (HRI's default).
 * :class:`FeasibilityLearner`: learns a task's feasibility value online, for D-ATACOM's
   learned constraint (:class:`~redsdf.critics.CVaRConstraint`).
 
@@ -10,7 +10,7 @@ Example (a task of :mod:`redsdf.envs`, whose settings :func:`redsdf.envs.atacom_
     import gymnasium as gym
     from redsdf.envs import atacom_settings
     from redsdf.wrappers import ATACOMWrapper
-    env = ATACOMWrapper(gym.make("redsdf/HRI-v0"), **atacom_settings("hri", shield=True))
+    env = ATACOMWrapper(gym.make("redsdf/HRI-v0"), **atacom_settings("hri"))  # with HRI's backup shield
 """
 
 from redsdf.wrappers.atacom import ATACOMWrapper

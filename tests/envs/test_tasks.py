@@ -97,8 +97,9 @@ def test_atacom_settings_take_the_overrides_and_keep_the_other_defaults():
                                                                  "human": HUMAN_SLACK_BETA}
     assert {n: s.beta for n, s in changed["slack"].items()} == {"joints": 30.0, "table": 30.0, "human": 2.0}
     assert atacom_settings("shelf", action_scale=0.5)["action_scale"] == 0.5
-    assert {k: v for k, v in changed.items() if k not in ("action_scale", "slack")} == \
-        {k: v for k, v in default.items() if k not in ("action_scale", "slack")}
+    assert {k: v for k, v in changed.items() if k not in ("action_scale", "slack", "shield")} == \
+        {k: v for k, v in default.items() if k not in ("action_scale", "slack", "shield")}
+    assert repr(changed["shield"]) == repr(default["shield"])
 
 
 def test_table_task_runs_on_a_trained_field_file(tiny_table_field):
@@ -114,8 +115,8 @@ def test_compiled_atacom_traces_the_whole_hri_step_and_matches_eager():
     from torch._dynamo.utils import counters
 
     counters.clear()
-    compiled = ATACOMWrapper(gym.make("redsdf/HRI-v0"), **atacom_settings("hri", compile=True))
-    eager = ATACOMWrapper(compiled.env, **atacom_settings("hri")).atacom
+    compiled = ATACOMWrapper(gym.make("redsdf/HRI-v0"), **atacom_settings("hri", compile=True, shield=False))
+    eager = ATACOMWrapper(compiled.env, **atacom_settings("hri", shield=False)).atacom
     base = compiled.unwrapped
     compiled.action_space.seed(0)
     compiled.reset(seed=0)
@@ -153,8 +154,11 @@ def test_screened_rows_of_the_pretrained_hri_fields_match_the_exact_ones_where_t
 
 
 def test_the_shielded_hri_step_records_its_backups(analytic_kwargs):
-    settings = atacom_settings("hri", shield=True)
+    settings = atacom_settings("hri")  # the shield is HRI's default
     assert "BackupShield(watch=['table', 'human'], trigger=['human']" in repr(settings["shield"])
+    assert "shield" not in atacom_settings("hri", shield=False) and "shield" not in atacom_settings("table")
+    assert "shield" not in atacom_settings("table", shield=False)
+    assert atacom_settings("hri", compile=True)["shield"].compile
     env = ATACOMWrapper(gym.make("redsdf/HRI-v0", **analytic_kwargs["hri"]), **settings)
     env.action_space.seed(0)
     env.reset(seed=0)
@@ -162,10 +166,15 @@ def test_the_shielded_hri_step_records_its_backups(analytic_kwargs):
         info = env.step(env.action_space.sample())[-1]
         assert isinstance(info["shield_backup"], bool) and not info["contact"]
         assert info["shield_trigger"] in (("human",) if info["shield_backup"] else ("",))
+        assert not (info["shield_screened"] and info["shield_backup"]) and isinstance(info["shield_reused"], bool)
     with pytest.raises(RedsdfError, match="hri task only"):
         atacom_settings("table", shield=True)
-    assert atacom_settings("hri", shield=True, shield_choice="nearest")["shield"].choice == "nearest"
+    with pytest.raises(RedsdfError, match="hri task only"):
+        atacom_settings("navigation", shield_choice="nearest")
+    assert atacom_settings("hri", shield_choice="nearest")["shield"].choice == "nearest"
     with pytest.raises(RedsdfError, match="needs the shield"):
-        atacom_settings("hri", shield_choice="nearest")
+        atacom_settings("hri", shield=False, shield_choice="nearest")
+    with pytest.raises(RedsdfError, match="True or False"):
+        atacom_settings("hri", shield="yes")
     with pytest.raises(RedsdfError, match="choice 'near' is unknown"):
         atacom_settings("hri", shield=True, shield_choice="near")

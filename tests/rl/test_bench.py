@@ -51,7 +51,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert len(run["contact_events"]) == run["total_contacts"]
         over_limit = run["atacom_over_limit_steps"]
         assert 0 <= over_limit <= QUICK_STEPS and (algo in ATACOM_BASED or over_limit == 0)
-        assert run["shield_backup_steps"] == 0  # no shield without --shield
+        assert run["shield_backup_steps"] == 0  # navigation has no shield
         assert all(e["exact_distance"] <= 0 and 0 < e["env_step"] <= QUICK_STEPS for e in run["contact_events"])
         assert 0.0 <= run["final_success_rate"] <= 1.0
         assert run["ms_per_step"]["env"] > 0 and run["ms_per_step"]["safety_layer"] is not None
