@@ -1,12 +1,13 @@
 """What HRI's backup shield costs per step, beside ATACOM's compiled control, under random actions.
 
 One HRI environment (pretrained fields) under ``ATACOMWrapper`` with
-``atacom_settings("hri", compile=True, shield=True)``, driven by random agent actions (each
-held for ``--hold`` steps). Each step the wrapper's control is timed, and within it the
-shield's call (the proposal's check and, when it calls for a backup, the plan). Reported: the
-shield's median and 95th percentile on check-only and on backup steps, its mean per step, the
-share of backup steps, and ATACOM's own part (the control less the shield) for scale. The
-compiled controller's first call (which compiles) is left out.
+``atacom_settings("hri", compile=True)`` (its default shield, its screen compiled too), driven
+by random agent actions (each held for ``--hold`` steps). Each step the wrapper's control is
+timed, and within it the shield's call (the proposal's check and, when it calls for a backup,
+the plan or the reused backup's check). Reported: the shield's median and 95th percentile on
+check-only and on backup steps, its mean per step, the shares of backup steps, of checks the
+far-field screen decided alone and of backups reused, and ATACOM's own part (the control less
+the shield) for scale. The first call (which compiles) is left out and timed apart.
 
     python -m benchmarks.shield_cost                 # 2000 steps, 1 thread, about 2 minutes
 
@@ -24,27 +25,8 @@ from tqdm import tqdm
 from benchmarks import _common
 from redsdf.envs import atacom_settings
 from redsdf.errors import RedsdfError
+from redsdf.rl.safety_cost import TimedShield
 from redsdf.wrappers import ATACOMWrapper
-
-
-class TimedShield:
-    """A shield that records how long each call of the wrapped one took (s) and whether it sent its backup."""
-
-    def __init__(self, shield):
-        self.shield = shield
-        self.calls: list[tuple[float, bool]] = []
-
-    def check(self, constraints) -> None:
-        self.shield.check(constraints)
-
-    def __call__(self, task, proposal, limits):
-        started = time.perf_counter()
-        control, decision = self.shield(task, proposal, limits)
-        self.calls.append((time.perf_counter() - started, decision.backup))
-        return control, decision
-
-    def reset(self, observed=None) -> None:
-        self.shield.reset(observed)
 
 
 def _ms(values: list[float]) -> dict:
@@ -55,12 +37,14 @@ def _ms(values: list[float]) -> dict:
 
 def run(steps: int, hold: int, seed: int) -> dict:
     """Time ``steps`` shielded HRI controls under random actions held ``hold`` steps; the timings in ms."""
-    settings = atacom_settings("hri", compile=True, shield=True)
+    settings = atacom_settings("hri", compile=True)
     shield = TimedShield(settings.pop("shield"))
     env = ATACOMWrapper(gym.make("redsdf/HRI-v0"), shield=shield, **settings)
     env.action_space.seed(seed)
     env.reset(seed=seed)
+    started = time.perf_counter()
     env.action(env.action_space.sample())  # compiles
+    first_call_s = time.perf_counter() - started
     shield.calls.clear()
     controls = []
     for t in tqdm(range(steps), desc="hri: shield cost", unit="step", mininterval=2.0):
@@ -72,10 +56,11 @@ def run(steps: int, hold: int, seed: int) -> dict:
         _, _, terminated, truncated, _ = env.env.step(u)
         if terminated or truncated:
             env.reset()
-    spans = np.asarray([s for s, _ in shield.calls])
-    backup = np.asarray([b for _, b in shield.calls])
+    spans, backup, screened, reused = (np.asarray(column) for column in zip(*shield.calls))
     return {"steps": steps, "hold": hold, "seed": seed, "shield_settings": repr(shield.shield),
-            "backup_share": float(backup.mean()),
+            "first_call_s": first_call_s, "backup_share": float(backup.mean()),
+            "screened_share": float(screened.mean()),
+            "reused_share_of_backups": float(reused[backup].mean()) if backup.any() else None,
             "shield_ms": {"check_only_steps": _ms(list(spans[~backup])), "backup_steps": _ms(list(spans[backup])),
                           "mean_per_step": 1e3 * float(spans.mean())},
             "atacom_ms": {"median": 1e3 * float(np.median(np.asarray(controls) - spans))}}

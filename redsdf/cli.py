@@ -439,6 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     benchmarks = b.add_subparsers(dest="benchmark", required=True, metavar="BENCHMARK")
     _add_bench_extrapolation(benchmarks)  # one _add_bench_NAME(benchmarks) per benchmark
     _add_bench_safe_rl(benchmarks)
+    _add_bench_safety_cost(benchmarks)
 
     s = sub.add_parser("show", help="print the metadata of a dataset (.h5) or field file")
     s.add_argument("path")
@@ -464,6 +465,36 @@ def _add_bench_extrapolation(benchmarks) -> None:
     x.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for extrapolation.json, .md and .png (created if missing; default %(default)s)")
     x.set_defaults(func=cmd_bench_extrapolation)
+
+
+def cmd_bench_safety_cost(args) -> int:
+    from redsdf.rl.safety_cost import run_safety_cost, summary_table
+    from redsdf.rl.tasks import check_task
+
+    tasks = _names(args.tasks, check_task)
+    os.makedirs(args.output_dir, exist_ok=True)
+    doc = run_safety_cost(tasks, args.steps, args.hold, args.seed, args.sac_steps, args.threads,
+                          os.path.join(args.output_dir, "safety_cost.json"))
+    print(json.dumps(doc) if args.json else summary_table(doc), end="\n" if args.json else "")
+    return 0
+
+
+def _add_bench_safety_cost(benchmarks) -> None:
+    """`redsdf bench safety-cost`: ATACOM and HRI's shield against a SAC training step, every task in one run."""
+    from redsdf.envs import TASKS
+
+    c = benchmarks.add_parser("safety-cost", help="ATACOM and the HRI shield as a share of a SAC training step "
+                                                  "(env step + ATACOM + shield + one gradient step)")
+    c.add_argument("--tasks", default=",".join(TASKS), help=f"comma-separated (default {','.join(TASKS)})")
+    c.add_argument("--steps", type=int, default=300, help="timed steps per task (default %(default)s)")
+    c.add_argument("--hold", type=int, default=10, help="steps each random action is held (default %(default)s)")
+    c.add_argument("--sac-steps", type=int, default=50, help="timed SAC gradient steps per task (default %(default)s)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    c.add_argument("--json", action="store_true", help="print the JSON document instead of the Markdown table")
+    c.add_argument("--output-dir", default="benchmarks/results",
+                   help="folder for safety_cost.json and .png (created if missing; default %(default)s)")
+    c.set_defaults(func=cmd_bench_safety_cost)
 
 
 def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
