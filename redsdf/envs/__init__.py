@@ -114,12 +114,12 @@ for _id, _cls, _steps in TASKS.values():
 HUMAN_SLACK_BETA = 5.0
 
 #: the settings :func:`atacom_settings` lets a caller replace
-ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield", "shield_choice")
+ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield", "shield_choice", "shield_observation")
 
 
 def atacom_settings(task: str, compile: bool = False, action_scale: float | None = None,
                     human_slack_beta: float | None = None, shield: bool | None = None,
-                    shield_choice: str | None = None) -> dict[str, Any]:
+                    shield_choice: str | None = None, shield_observation: bool | None = None) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.wrappers.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
@@ -131,14 +131,17 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     (:class:`~redsdf.wrappers.BackupShield`) unless ``shield=False``: it checks each control
     against the human's coming motion (constant velocity, 0.6 s) on the ``"human"`` constraint,
     and where it would enter its margin replaces it by a backup that keeps clear of the human
-    and the table; ``shield_choice`` replaces its ``choice`` of backup ("nearest" or "safest").
+    and the table; ``shield_choice`` replaces its ``choice`` of backup ("nearest" or "safest"), and
+    ``shield_observation=True`` appends its last intervention (1.0: the backup was sent) to the
+    agent's observation (:class:`~redsdf.wrappers.ATACOMWrapper`).
     It is the default because it is the only HRI configuration without contacts or margin
     violations in training so far (docs/experiments.md). Tasks without a human have no shield
     (``shield=False`` is accepted there and changes nothing).
 
     Raises:
         RedsdfError: ``human_slack_beta``, ``shield=True`` or ``shield_choice`` for a task without a
-            human, a value that is not positive, or ``shield_choice`` with ``shield=False``.
+            human, a value that is not positive, or ``shield_choice`` or ``shield_observation``
+            with ``shield=False``.
     """
     if shield is not None and not isinstance(shield, bool):
         raise RedsdfError(f"shield must be True or False, got {shield!r}")
@@ -146,12 +149,13 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise RedsdfError(f"{name} must be a positive number, got {value!r}")
     for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield or None),
-                        ("shield_choice", shield_choice)):
+                        ("shield_choice", shield_choice), ("shield_observation", shield_observation or None)):
         if value is not None and task != "hri":
             raise RedsdfError(f"{name} applies to the hri task only (the shield watches the human), "
                               f"not {task!r}; drop it")
-    if shield_choice is not None and shield is False:
-        raise RedsdfError(f"shield_choice {shield_choice!r} needs the shield: drop shield=False")
+    for name, value in (("shield_choice", shield_choice), ("shield_observation", shield_observation or None)):
+        if value is not None and shield is False:
+            raise RedsdfError(f"{name} {value!r} needs the shield: drop shield=False")
     default_scale = {"navigation": 1.0, "shelf": 1.0, "airhockey": 1.0}.get(task, 1.5)
     scale = default_scale if action_scale is None else float(action_scale)
     slack: Slack | dict[str, Slack] = Slack("exp", beta=30.0)
@@ -162,6 +166,8 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     if task == "hri" and shield is not False:
         choice = {} if shield_choice is None else {"choice": shield_choice}
         settings["shield"] = BackupShield(watch=("table", "human"), trigger=("human",), compile=compile, **choice)
+        if shield_observation:
+            settings["shield_observation"] = True
     return settings
 
 

@@ -32,6 +32,16 @@ def _with_extra(constraints: ConstraintSet, extra: Mapping[str, Constraint] | No
     return ConstraintSet({**dict(constraints.items()), **extra})
 
 
+def _with_flag(space: gym.Space, shield: BackupShield | None) -> gym.spaces.Box:
+    """``space`` (a flat Box) with one more entry in [0, 1]: the shield's intervention flag."""
+    if shield is None:
+        raise RedsdfError("shield_observation adds the shield's intervention to the observation: give a shield too")
+    if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+        raise RedsdfError(f"shield_observation appends to a flat Box observation, got {space}: flatten it first")
+    return gym.spaces.Box(np.append(space.low, 0.0).astype(space.dtype), np.append(space.high, 1.0).astype(space.dtype),
+                          dtype=space.dtype)
+
+
 def _row_members(atacom: ATACOM) -> list[str]:
     """The constraint name of each row of ATACOM's violation: the inequality members', then ``"equality"``."""
     c = atacom.constraints
@@ -62,11 +72,16 @@ class ATACOMWrapper(gym.ActionWrapper):
             control limits and names constraints of the task), or ``None``.
         extra_constraints: ``{name: Constraint}`` kept beside the task's own (e.g. a learned
             :class:`~redsdf.critics.CVaRConstraint`), when ATACOM is built here.
+        shield_observation: append the shield's last intervention to the observation (one more
+            entry: 1.0 where the step's control was the backup, 0.0 otherwise and after
+            ``reset``), so the agent can tell its action was replaced. Needs a shield and a
+            flat ``Box`` observation space.
     """
 
     def __init__(self, env: gym.Env, atacom: ATACOM | None = None, action_scale: float = 1.0,
                  dtype: torch.dtype = torch.float64, shield: BackupShield | None = None,
-                 extra_constraints: Mapping[str, Constraint] | None = None, **atacom_kwargs: Any):
+                 extra_constraints: Mapping[str, Constraint] | None = None, shield_observation: bool = False,
+                 **atacom_kwargs: Any):
         super().__init__(env)
         base = safe_task(env)
         space = env.action_space
@@ -88,6 +103,9 @@ class ATACOMWrapper(gym.ActionWrapper):
                               "environment a finite action space")
         if shield is not None:
             shield.check(base.constraints)
+        self.shield_observation = bool(shield_observation)
+        if self.shield_observation:
+            self.observation_space = _with_flag(env.observation_space, shield)
         self.task = base
         self.atacom = atacom
         self.shield = shield
@@ -131,7 +149,8 @@ class ATACOMWrapper(gym.ActionWrapper):
         """Reset the environment (and the shield's memory of the last external state)."""
         if self.shield is not None:
             self.shield.reset()
-        return self.env.reset(**kwargs)
+        obs, info = self.env.reset(**kwargs)
+        return self._observed(obs, False), info
 
     @property
     def diagnostics(self) -> dict[str, Any]:
@@ -141,4 +160,11 @@ class ATACOMWrapper(gym.ActionWrapper):
     def step(self, action: np.ndarray):
         """Step the environment with the safe control; ATACOM's diagnostics go into ``info``."""
         obs, reward, terminated, truncated, info = self.env.step(self.action(action))
-        return obs, reward, terminated, truncated, {**info, **self._last}
+        return self._observed(obs, self._last.get("shield_backup", False)), reward, terminated, truncated, \
+            {**info, **self._last}
+
+    def _observed(self, obs: np.ndarray, backup: bool) -> np.ndarray:
+        """``obs``, with ``shield_observation`` followed by the intervention flag ``backup``."""
+        if not self.shield_observation:
+            return obs
+        return np.append(obs, np.float32(backup)).astype(self.observation_space.dtype)

@@ -176,5 +176,10 @@ def test_the_shielded_hri_step_records_its_backups(analytic_kwargs):
         atacom_settings("hri", shield=False, shield_choice="nearest")
     with pytest.raises(RedsdfError, match="True or False"):
         atacom_settings("hri", shield="yes")
+    assert atacom_settings("hri", shield_observation=True)["shield_observation"] is True
+    with pytest.raises(RedsdfError, match="shield_observation True needs the shield"):
+        atacom_settings("hri", shield=False, shield_observation=True)
+    with pytest.raises(RedsdfError, match="hri task only"):
+        atacom_settings("table", shield_observation=True)
     with pytest.raises(RedsdfError, match="choice 'near' is unknown"):
         atacom_settings("hri", shield=True, shield_choice="near")

@@ -183,3 +183,18 @@ def test_reset_forgets_the_last_observed_state():
     assert shield._previous_z is not None
     env.reset(seed=0)
     assert shield._previous_z is None
+
+
+def test_the_observation_can_carry_the_shields_last_intervention():
+    env = ATACOMWrapper(ComingDisc(), contraction=10.0, shield=BackupShield(), shield_observation=True)
+    assert env.observation_space.shape == (3,) and env.observation_space.high[-1] == 1.0
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (3,) and obs[-1] == 0.0
+    flags = []
+    for _ in range(60):
+        obs, *_, info = env.step(np.zeros(2))
+        assert obs[-1] == float(info["shield_backup"]) and env.observation_space.contains(obs.astype(np.float64))
+        flags.append(obs[-1])
+    assert 0 < sum(flags) < len(flags)
+    with pytest.raises(RedsdfError, match="give a shield too"):
+        ATACOMWrapper(ComingDisc(), shield_observation=True)
