@@ -23,9 +23,11 @@ the trigger constraints' far-field bounds alone (:meth:`~redsdf.constraints.Cons
 for a learned human field, the distance from each arm sphere to the human links' bounding balls
 at the predicted configurations); where every rolled-out point lies beyond ``cutoff`` of every
 ball, those bounds *are* the screened rows the full check would compute, so the check ends there
-(``ShieldDecision.screened``). Only otherwise are the boxes and networks evaluated. With
-``compile=True`` that screen is one ``torch.compile``-d call (rollout, forward kinematics of the
-arm and the human, balls, rows). With ``reuse=True``, while the proposal keeps triggering, the
+(``ShieldDecision.screened``); otherwise only the rolled-out states it leaves open (a point
+within ``cutoff``) are evaluated in full, the others keep their bounds. With ``compile=True``
+that screen is one ``torch.compile``-d call (rollout, forward kinematics of the arm and the
+human, balls, rows). Plans are evaluated in full: near the human, where backups are planned,
+the screen leaves most of a plan's states open and costs more than it saves. With ``reuse=True``, while the proposal keeps triggering, the
 backup sent at the previous step is checked again on the ``watch`` rows against the newest
 prediction and sent again (``ShieldDecision.reused``) if its worst row is still below 0 and no
 larger than when it was chosen (it has lost none of its room); otherwise a new plan is made.
@@ -228,21 +230,38 @@ class BackupShield:
     def worst_by_constraint(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
                             frames: torch.Tensor, names: list[str] | None) -> torch.Tensor:
         """:meth:`worst_rows` for each of the ``K`` constraints ``names`` apart: ``(K, C)``."""
-        flat, zs = self._rollout(base, s, u, z, int(frames[-1]))
-        rows = [c.screened_value(flat, zs if c.external_dim else None, self.cutoff).amax(-1)
-                for c in self._members(base.constraints, names).members]
-        return torch.stack(rows).reshape(len(rows), -1, len(u)).amax(1)
+        return self._worst(base, s, u, z, int(frames[-1]), names, None)[0]
 
-    def far_by_constraint(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
-                          steps: int, names: list[str] | None) -> tuple[torch.Tensor, torch.Tensor]:
-        """:meth:`worst_by_constraint` ``(K, C)`` over ``steps`` steps from the constraints' far-field
-        bounds (:meth:`~redsdf.constraints.Constraint.far_value`), and per control ``(C,)`` whether
-        they equal it (every rolled-out point beyond ``cutoff`` at every checked time)."""
+    def far_rows(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
+                 steps: int, names: list[str] | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The constraints' largest far-field rows (:meth:`~redsdf.constraints.Constraint.far_value`)
+        at each rolled-out state ``(K, H * C)`` (time-major, as :meth:`_rollout`), and whether each
+        equals the full screened row there ``(K, H * C)`` (bool: every point beyond ``cutoff``)."""
         flat, zs = self._rollout(base, s, u, z, steps)
         parts = [c.far_value(flat, zs if c.external_dim else None, self.cutoff)
                  for c in self._members(base.constraints, names).members]
-        worst = torch.stack([k.amax(-1) for k, _ in parts]).reshape(len(parts), -1, len(u)).amax(1)
-        return worst, torch.stack([exact for _, exact in parts]).all(0).reshape(-1, len(u)).all(0)
+        return torch.stack([k.amax(-1) for k, _ in parts]), torch.stack([exact for _, exact in parts])
+
+    def _worst(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None, steps: int,
+               names: list[str] | None, far: tuple[torch.Tensor, torch.Tensor] | None) -> tuple[torch.Tensor, bool]:
+        """:meth:`worst_by_constraint` ``(K, C)`` over ``steps`` steps, taken from the far-field screen
+        ``far`` (:meth:`far_rows`, or ``None``) at the states where it is exact and evaluated in full
+        at the others, and whether it was exact everywhere (nothing more evaluated)."""
+        members = self._members(base.constraints, names).members
+        if far is not None and bool(far[1].all()):
+            return far[0].reshape(len(members), -1, len(u)).amax(1), True
+        flat, zs = self._rollout(base, s, u, z, steps)
+        rows = []
+        for i, c in enumerate(members):
+            zc = zs if c.external_dim else None
+            if far is None:
+                rows.append(c.screened_value(flat, zc, self.cutoff).amax(-1))
+                continue
+            k, open_ = far[0][i].clone(), ~far[1][i]
+            if bool(open_.any()):
+                k[open_] = c.screened_value(flat[open_], None if zc is None else zc[open_], self.cutoff).amax(-1)
+            rows.append(k)
+        return torch.stack(rows).reshape(len(members), -1, len(u)).amax(1), False
 
     def _rollout(self, base: SafeTask, s: torch.Tensor, u: torch.Tensor, z: torch.Tensor | None,
                  steps: int) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -259,21 +278,22 @@ class BackupShield:
                 states.append(current)
         return torch.cat(states), None if z is None else z.repeat_interleave(len(u), dim=0)
 
-    def _screened(self, base: SafeTask, s: torch.Tensor, proposal: torch.Tensor, z: torch.Tensor | None,
-                  frames: torch.Tensor) -> tuple[torch.Tensor, bool]:
-        """The trigger rows' far-field screen of the proposal ``(K,)`` and whether it is exact
-        (:meth:`far_by_constraint`), compiled with ``compile``."""
-        steps = int(frames[-1])
-        if not self.compile:
-            worst, exact = self.far_by_constraint(base, s, proposal[None], z, steps, self.trigger)
-            return worst[:, 0], bool(exact[0])
-        if self._screen_fn is None or self._screen_fn[0] is not base:
-            def screen(s, u, z):
-                return self.far_by_constraint(base, s, u, z, steps, self.trigger)
-            self._screen_fn = (base, _compiled(screen))
-        with inputs_checked():  # the state and proposal are ATACOM's, checked there
-            worst, exact = self._screen_fn[1](s, proposal[None], z)
-        return worst[:, 0], bool(exact[0])
+    def _check_proposal(self, base: SafeTask, s: torch.Tensor, proposal: torch.Tensor, z: torch.Tensor | None,
+                        frames: torch.Tensor) -> tuple[torch.Tensor, bool]:
+        """The trigger constraints' worst rows of the proposal ``(K,)`` and whether the far-field
+        screen decided them alone; with ``compile`` the screen is one compiled call."""
+        steps, far = int(frames[-1]), None
+        if self.screen and not self.compile:
+            far = self.far_rows(base, s, proposal[None], z, steps, self.trigger)
+        elif self.screen:
+            if self._screen_fn is None or self._screen_fn[0] is not base:
+                def screen(s, u, z):
+                    return self.far_rows(base, s, u, z, steps, self.trigger)
+                self._screen_fn = (base, _compiled(screen))
+            with inputs_checked():  # the state and proposal are ATACOM's, checked there
+                far = self._screen_fn[1](s, proposal[None], z)
+        worst, screened = self._worst(base, s, proposal[None], z, steps, self.trigger, far)
+        return worst[:, 0], screened
 
     def __call__(self, base: SafeTask, proposal: torch.Tensor,
                  limits: torch.Tensor) -> tuple[torch.Tensor, ShieldDecision]:
@@ -282,11 +302,7 @@ class BackupShield:
         s = torch.as_tensor(np.asarray(base.state, dtype=np.float64)).to(proposal)
         z, frames = self.predict(base, *self._observe(base, proposal.dtype))
         with torch.no_grad():
-            screened = False
-            if self.screen:
-                by_trigger, screened = self._screened(base, s, proposal, z, frames)
-            if not screened:
-                by_trigger = self.worst_by_constraint(base, s, proposal[None], z, frames, self.trigger)[:, 0]
+            by_trigger, screened = self._check_proposal(base, s, proposal, z, frames)
             predicted = float(by_trigger.max())
             if predicted < 0:
                 self._held = False

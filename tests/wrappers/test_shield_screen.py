@@ -33,27 +33,27 @@ def place(env, shield: BackupShield, q: np.ndarray, frame: int) -> None:
     shield.reset(observed=env.scene_snapshot()["configs"][frame - 1])
 
 
-def test_the_far_field_screen_equals_the_full_check_where_it_decides_and_never_hides_a_trigger(hri):
+def test_the_far_field_screen_equals_the_full_rows_where_it_decides_and_never_hides_a_trigger(hri):
     env, q, frames, proposals = hri
     shield = BackupShield(watch=["table", "human"], trigger=["human"])
-    exact_states = triggered = 0
+    members = [env.constraints["table"], env.constraints["human"]]
+    exact_states = open_states = triggered = 0
     for qi, t, u in zip(q, frames, proposals):
         place(env, shield, qi, t)
         s, u = torch.as_tensor(qi), torch.as_tensor(u)[None]
-        z, steps = shield.predict(env, *shield._observe(env, torch.float64))
+        z, checked = shield.predict(env, *shield._observe(env, torch.float64))
         with torch.no_grad():
-            far, exact = shield.far_by_constraint(env, s, u, z, int(steps[-1]), ["table", "human"])
-            full = shield.worst_by_constraint(env, s, u, z, steps, ["table", "human"])
-        # where the screen is exact, its rows are the full check's, bit for bit
-        for k in range(2):
-            if bool(exact[0]):
-                assert torch.equal(far[k], full[k])
-        human_far, human_exact = shield.far_by_constraint(env, s, u, z, int(steps[-1]), ["human"])
-        exact_states += bool(human_exact[0])
-        triggered += bool(full[1, 0] >= 0)
-        if bool(full[1, 0] >= 0):  # a state the full check triggers on is never screened out
-            assert not (bool(human_exact[0]) and bool(human_far[0, 0] < 0))
-    assert 0 < exact_states < STATES and triggered > 0  # both kinds of state were met
+            far, exact = shield.far_rows(env, s, u, z, int(checked[-1]), ["table", "human"])  # (2, H) each
+            flat, zs = shield._rollout(env, s, u, z, int(checked[-1]))
+            full = torch.stack([c.screened_value(flat, zs if c.external_dim else None, shield.cutoff).amax(-1)
+                                for c in members])
+        # where the screen is exact, its rows are the full check's, bit for bit; so a state the
+        # full check finds inside a margin is never screened out
+        assert torch.equal(far[exact], full[exact])
+        assert not (exact & (far < 0) & (full >= 0)).any()
+        exact_states, open_states = exact_states + int(exact.sum()), open_states + int((~exact).sum())
+        triggered += bool((full[1] >= 0).any())
+    assert exact_states > 0 and open_states > 0 and triggered > 0  # every kind of state was met
 
 
 @pytest.mark.parametrize("choice", BackupShield.CHOICES)
