@@ -498,8 +498,9 @@ def _add_bench_safety_cost(benchmarks) -> None:
 
 
 def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
-    """``--action-scale``, ``--human-slack-beta``, ``--shield``, ``--shield-choice`` and ``--shield-observation``:
-    replacements of ``atacom_settings`` for the ATACOM-based algorithms (atacom-sac, d-atacom)."""
+    """``--action-scale``, ``--human-slack-beta``, ``--shield``, ``--shield-choice``, ``--shield-reuse`` and
+    ``--shield-observation``: replacements of ``atacom_settings`` for the ATACOM-based algorithms
+    (atacom-sac, d-atacom)."""
     parser.add_argument("--action-scale", type=float, default=None,
                         help="atacom-sac: tangent speed of a unit action, rad/s or m/s (default: the task's)")
     parser.add_argument("--human-slack-beta", type=float, default=None,
@@ -512,6 +513,9 @@ def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shield-choice", default=None,
                         help="atacom-sac on hri with the shield: which safe backup is sent, nearest (to ATACOM's "
                              "control) or safest (default: BackupShield's)")
+    parser.add_argument("--shield-reuse", action=argparse.BooleanOptionalAction, default=None,
+                        help="atacom-sac on hri with the shield: send the previous backup again while it keeps its "
+                             "room (default on); --no-shield-reuse plans anew at every backup step")
     parser.add_argument("--shield-observation", action="store_true", default=None,
                         help="atacom-sac on hri with the shield: append the shield's last intervention "
                              "(1: the backup replaced the action) to the agent's observation")

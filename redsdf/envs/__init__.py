@@ -114,12 +114,14 @@ for _id, _cls, _steps in TASKS.values():
 HUMAN_SLACK_BETA = 5.0
 
 #: the settings :func:`atacom_settings` lets a caller replace
-ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield", "shield_choice", "shield_observation")
+ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield", "shield_choice", "shield_reuse",
+                    "shield_observation")
 
 
 def atacom_settings(task: str, compile: bool = False, action_scale: float | None = None,
                     human_slack_beta: float | None = None, shield: bool | None = None,
-                    shield_choice: str | None = None, shield_observation: bool | None = None) -> dict[str, Any]:
+                    shield_choice: str | None = None, shield_reuse: bool | None = None,
+                    shield_observation: bool | None = None) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.wrappers.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
@@ -131,7 +133,8 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     (:class:`~redsdf.wrappers.BackupShield`) unless ``shield=False``: it checks each control
     against the human's coming motion (constant velocity, 0.6 s) on the ``"human"`` constraint,
     and where it would enter its margin replaces it by a backup that keeps clear of the human
-    and the table; ``shield_choice`` replaces its ``choice`` of backup ("nearest" or "safest"), and
+    and the table; ``shield_choice`` replaces its ``choice`` of backup ("nearest" or "safest"),
+    ``shield_reuse=False`` makes it plan anew at every backup step (``reuse``), and
     ``shield_observation=True`` appends its last intervention (1.0: the backup was sent) to the
     agent's observation (:class:`~redsdf.wrappers.ATACOMWrapper`).
     It is the default because it is the only HRI configuration without contacts or margin
@@ -140,8 +143,8 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
 
     Raises:
         RedsdfError: ``human_slack_beta``, ``shield=True`` or ``shield_choice`` for a task without a
-            human, a value that is not positive, or ``shield_choice`` or ``shield_observation``
-            with ``shield=False``.
+            human, a value that is not positive, or ``shield_choice``, ``shield_reuse`` or
+            ``shield_observation`` with ``shield=False``.
     """
     if shield is not None and not isinstance(shield, bool):
         raise RedsdfError(f"shield must be True or False, got {shield!r}")
@@ -149,11 +152,13 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise RedsdfError(f"{name} must be a positive number, got {value!r}")
     for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield or None),
-                        ("shield_choice", shield_choice), ("shield_observation", shield_observation or None)):
+                        ("shield_choice", shield_choice), ("shield_reuse", shield_reuse),
+                        ("shield_observation", shield_observation or None)):
         if value is not None and task != "hri":
             raise RedsdfError(f"{name} applies to the hri task only (the shield watches the human), "
                               f"not {task!r}; drop it")
-    for name, value in (("shield_choice", shield_choice), ("shield_observation", shield_observation or None)):
+    for name, value in (("shield_choice", shield_choice), ("shield_reuse", shield_reuse),
+                        ("shield_observation", shield_observation or None)):
         if value is not None and shield is False:
             raise RedsdfError(f"{name} {value!r} needs the shield: drop shield=False")
     default_scale = {"navigation": 1.0, "shelf": 1.0, "airhockey": 1.0}.get(task, 1.5)
@@ -164,8 +169,8 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
         slack = {"joints": slack, "table": slack, "human": Slack("exp", beta=beta)}
     settings = {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
     if task == "hri" and shield is not False:
-        choice = {} if shield_choice is None else {"choice": shield_choice}
-        settings["shield"] = BackupShield(watch=("table", "human"), trigger=("human",), compile=compile, **choice)
+        options = {k: v for k, v in (("choice", shield_choice), ("reuse", shield_reuse)) if v is not None}
+        settings["shield"] = BackupShield(watch=("table", "human"), trigger=("human",), compile=compile, **options)
         if shield_observation:
             settings["shield_observation"] = True
     return settings

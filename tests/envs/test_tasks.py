@@ -177,6 +177,7 @@ def test_the_shielded_hri_step_records_its_backups(analytic_kwargs):
     with pytest.raises(RedsdfError, match="True or False"):
         atacom_settings("hri", shield="yes")
     assert atacom_settings("hri", shield_observation=True)["shield_observation"] is True
+    assert atacom_settings("hri")["shield"].reuse and not atacom_settings("hri", shield_reuse=False)["shield"].reuse
     with pytest.raises(RedsdfError, match="shield_observation True needs the shield"):
         atacom_settings("hri", shield=False, shield_observation=True)
     with pytest.raises(RedsdfError, match="hri task only"):
