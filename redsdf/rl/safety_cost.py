@@ -173,7 +173,7 @@ def run_safety_cost(tasks: Sequence[str], steps: int = 300, hold: int = 10, seed
     from redsdf.rl.tasks import check_task
 
     if not tasks:
-        raise RedsdfError("safety-cost needs at least one task, e.g. --tasks hri")
+        raise RedsdfError("safety-cost needs at least one task, e.g. [\"hri\"]")
     tasks = [check_task(t) for t in tasks]
     for name, value in (("steps", steps), ("hold", hold), ("sac_steps", sac_steps), ("threads", threads)):
         if not isinstance(value, int) or value < 1:
