@@ -2,7 +2,8 @@
 
 * ``"sac"``: SB3 SAC on the raw task; the collision penalty (−10, episode end) is in its reward.
 * ``"atacom-sac"``: SB3 SAC on :class:`~redsdf.wrappers.ATACOMWrapper` with
-  :func:`redsdf.envs.atacom_settings` (``torch.compile``-d when the run asks for it).
+  :func:`redsdf.envs.atacom_settings` (``torch.compile``-d when the run asks for it; on HRI with
+  its default backup shield, which ``shield=False`` / ``--no-shield`` leaves out).
 * ``"safelayer"``: SB3 SAC on :class:`~redsdf.rl.safelayer.SafeLayer`, after its pretraining
   (:mod:`redsdf.rl.pretrain`: random-action steps on the same task, counted separately).
 * ``"d-atacom"``: ATACOM-SAC with one more constraint, learned while the agent trains: the

@@ -27,7 +27,9 @@ ball, those bounds *are* the screened rows the full check would compute, so the 
 within ``cutoff``) are evaluated in full, the others keep their bounds. With ``compile=True``
 that screen is one ``torch.compile``-d call (rollout, forward kinematics of the arm and the
 human, balls, rows). Plans are evaluated in full: near the human, where backups are planned,
-the screen leaves most of a plan's states open and costs more than it saves.
+the screen leaves most of a plan's states open and costs more than it saves. (Bounds from the
+arm's speed limits alone, without rolling out the proposal, would screen nothing: a control
+held 0.6 s at the Panda's joint speeds sweeps over a metre.)
 
 With ``reuse=True``, while the proposal keeps triggering, the backup sent at the previous step
 is checked again on the ``watch`` rows against the newest prediction and sent again
@@ -35,8 +37,6 @@ is checked again on the ``watch`` rows against the newest prediction and sent ag
 chosen (it has lost none of its room); otherwise a new plan is made. A reused backup passes the
 same check as a new plan's candidates (same rows, horizon and prediction), but it is not the
 control a new plan would have picked.
-(Bounds from the arm's speed limits alone, without rolling out the proposal, would be useless
-here: a control held 0.6 s at the Panda's joint speeds sweeps over a metre.)
 
 Trigger on the moving obstacle's constraints alone: a control held for the whole horizon
 towards a static obstacle enters its margin by design (ATACOM slows it down in time), so
