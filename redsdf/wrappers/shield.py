@@ -174,6 +174,7 @@ class BackupShield:
         self.reuse, self.screen, self.compile = bool(reuse), bool(screen), bool(compile)
         self._generator = torch.Generator().manual_seed(self.seed)
         self._screen_fn: tuple[SafeTask, Callable] | None = None
+        self._selected: dict[tuple[int, tuple[str, ...]], tuple[ConstraintSet, ConstraintSet]] = {}
         self.reset()
 
     def reset(self, observed: np.ndarray | None = None) -> None:
@@ -197,9 +198,15 @@ class BackupShield:
             raise RedsdfError(f"BackupShield names constraints {unknown} the task does not have: "
                               f"choose among {', '.join(constraints.names)}")
 
-    @staticmethod
-    def _members(constraints: ConstraintSet, names: list[str] | None) -> ConstraintSet:
-        return constraints if names is None else constraints.select(names)
+    def _members(self, constraints: ConstraintSet, names: list[str] | None) -> ConstraintSet:
+        """The members ``names`` (``None``: all) of ``constraints``, selected once per set (a
+        selection builds a module, which costs more than a screened check's arithmetic)."""
+        if names is None:
+            return constraints
+        key = (id(constraints), tuple(names))
+        if key not in self._selected or self._selected[key][0] is not constraints:
+            self._selected[key] = (constraints, constraints.select(names))
+        return self._selected[key][1]
 
     def predict(self, base: SafeTask, z: torch.Tensor | None,
                 previous: torch.Tensor | None) -> tuple[torch.Tensor | None, torch.Tensor]:
