@@ -142,12 +142,13 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
     (``shield=False`` is accepted there and changes nothing).
 
     Raises:
-        RedsdfError: ``human_slack_beta``, ``shield=True`` or ``shield_choice`` for a task without a
-            human, a value that is not positive, or ``shield_choice``, ``shield_reuse`` or
-            ``shield_observation`` with ``shield=False``.
+        RedsdfError: ``human_slack_beta``, ``shield=True`` or another ``shield_*`` setting for a
+            task without a human, a value that is not positive or not a bool, or a ``shield_*``
+            setting with ``shield=False``.
     """
-    if shield is not None and not isinstance(shield, bool):
-        raise RedsdfError(f"shield must be True or False, got {shield!r}")
+    for name, value in (("shield", shield), ("shield_reuse", shield_reuse), ("shield_observation", shield_observation)):
+        if value is not None and not isinstance(value, bool):
+            raise RedsdfError(f"{name} must be True or False, got {value!r}")
     for name, value in (("action_scale", action_scale), ("human_slack_beta", human_slack_beta)):
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise RedsdfError(f"{name} must be a positive number, got {value!r}")
