@@ -156,7 +156,7 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
                         ("shield_choice", shield_choice), ("shield_reuse", shield_reuse),
                         ("shield_observation", shield_observation or None)):
         if value is not None and task != "hri":
-            raise RedsdfError(f"{name} applies to the hri task only (the shield watches the human), "
+            raise RedsdfError(f"{name} applies to the hri task only (it concerns the human), "
                               f"not {task!r}; drop it")
     for name, value in (("shield_choice", shield_choice), ("shield_reuse", shield_reuse),
                         ("shield_observation", shield_observation or None)):
