@@ -187,3 +187,16 @@ def test_task_names_and_analytic_fields():
     assert isinstance(kwargs["table_field"], FieldUnion) and "box union" in described["table_field"]
     assert field_kwargs("hri", "builtin") == ({}, {"table_field": "builtin:table (pretrained)",
                                                    "human_field": "builtin:human (pretrained)"})
+
+
+@pytest.mark.parametrize("flags, overrides", [
+    ([], {}),
+    (["--no-shield"], {"shield": False}),
+    (["--shield", "--shield-choice", "nearest", "--no-shield-reuse", "--shield-observation"],
+     {"shield": True, "shield_choice": "nearest", "shield_reuse": False, "shield_observation": True}),
+])
+def test_cli_shield_switches_become_atacom_settings(flags, overrides):
+    from redsdf.cli import atacom_overrides, build_parser
+
+    args = build_parser().parse_args(["bench", "safe-rl", "--task", "hri", "--algo", "atacom-sac", *flags])
+    assert atacom_overrides(args) == overrides
