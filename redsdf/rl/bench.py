@@ -27,7 +27,7 @@ included; SafeLayer's pretraining steps are counted apart, under ``pretraining``
 the touching pair and, under ATACOM, the steps since its safety terms last exceeded the control
 limits (:class:`~redsdf.rl.callbacks.EpisodeLogger`); ``atacom_over_limit_steps`` counts the
 training steps where they did (0 without ATACOM); ``shield_backup_steps`` those where ATACOM's
-backup shield sent its backup (``--shield``; 0 without).
+backup shield sent its backup (HRI's default; 0 with ``--no-shield`` and on the other tasks).
 ``ms_per_step``: ``env`` is the raw task's step (simulation + exact audit), ``safety_layer``
 the wrapper's own cost per step (its action computation: ATACOM or SafeLayer; for plain SAC
 only the timing wrappers), both timed with ``perf_counter`` around ``step`` inside the agent's
