@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from redsdf.constraints import FieldConstraint
+from redsdf.constraints import ConstraintSet, FieldConstraint
 from redsdf.errors import RedsdfError
 from redsdf.fields import Sphere
 from tests.helpers import MovingSphere, fd_jacobian
@@ -80,3 +80,17 @@ def test_an_articulated_field_is_refused_where_it_cannot_get_its_configuration()
         FieldConstraint(Sphere((0, 0, 0), 0.1), points, 0.05, 1, 3, look_ahead=0.1)
     with pytest.raises(RedsdfError, match="margin must be a number >= 0"):
         FieldConstraint(Sphere((0, 0, 0), 0.1), points, float("nan"), 1, 3)
+
+
+def test_far_value_is_exact_for_the_states_beyond_the_cutoff_and_flags_them():
+    """A sphere's field is exact everywhere, so its far-field rows are its rows; the flag says which
+    states have every point beyond the cutoff (those a screen may decide alone)."""
+    points = lambda s: torch.stack([s, s + torch.tensor([0.3, 0.0, 0.0], dtype=s.dtype)], 1)  # noqa: E731
+    c = FieldConstraint(Sphere((0.0, 0.0, 0.0), 0.1), points, 0.05, 2, 3)
+    s = torch.tensor([[1.0, 0.0, 0.0], [0.05, 0.0, 0.2], [-0.5, 0.0, 0.0]], dtype=torch.float64)
+    rows, exact = c.far_value(s, None, 0.2)
+    torch.testing.assert_close(rows, c.screened_value(s, None, 0.2))
+    assert exact.tolist() == [True, False, False]  # the third state's second point is 0.1 m from the sphere
+    both = ConstraintSet({"a": c, "b": c})
+    rows2, exact2 = both.far_value(s, None, 0.2)
+    assert rows2.shape == (3, 4) and torch.equal(exact2, exact)

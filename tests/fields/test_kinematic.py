@@ -151,6 +151,19 @@ def test_screened_distance_is_exact_where_a_link_box_is_near(panda, field):
     torch.testing.assert_close(screened_grad, exact_grad, atol=1e-3, rtol=1e-3)  # float32 sums of many points
 
 
+def test_the_far_bound_is_the_distance_to_the_link_balls_and_the_screened_distance_beyond_them(panda, field):
+    q = panda.sample_configurations(4, generator=torch.Generator().manual_seed(4))
+    x = torch.rand(4, 500, 3) * 1.6 - torch.tensor([0.8, 0.8, 0.3])
+    config = q[:, None, :]
+    with torch.no_grad():
+        bound, screened = field.far_bound(x, config), field.screened_distance(x, config, cutoff=0.2)
+        balls = field.links.ball_distances(x, field.link_poses(q)[:, None]).amin(-1)
+    torch.testing.assert_close(bound, balls, atol=1e-6, rtol=0)
+    beyond = bound > 0.2
+    assert 0.05 < beyond.float().mean() < 0.95
+    assert torch.equal(bound[beyond], screened[beyond])
+
+
 def test_the_link_balls_bound_the_link_boxes_from_below(panda, field):
     frames = field.links
     poses = field.link_poses(panda.sample_configurations(3, generator=torch.Generator().manual_seed(3)))

@@ -120,6 +120,21 @@ def test_screened_distance_is_exact_near_and_the_prior_beyond_the_cutoff(far_fie
     torch.testing.assert_close(screened[~near], parts["g"][~near])
 
 
+@pytest.mark.parametrize("far_field", ["box", "sphere", "point"])
+def test_the_far_bound_is_the_screened_distance_beyond_the_cutoff(far_field):
+    """``far_bound`` is the prior (exact with a point prior), which is what the screened distance
+    returns wherever the prior exceeds the cutoff: there a screen needs nothing more."""
+    field = make_field(far_field)
+    x = torch.randn(2000, 3) * 0.4 + torch.tensor([0.5, -1.0, 0.2])
+    with torch.no_grad():
+        bound, screened = field.far_bound(x), field.screened_distance(x, cutoff=0.15)
+    beyond = bound > 0.15
+    assert beyond.any()
+    assert torch.equal(bound[beyond], screened[beyond])
+    if far_field == "point":
+        torch.testing.assert_close(bound, field.distance(x))
+
+
 def test_screened_distance_passes_the_configuration_of_a_conditioned_rigid_field():
     field = make_field("box", q_dim=2)
     x = torch.randn(400, 3) * 0.4 + torch.tensor([0.5, -1.0, 0.2])
