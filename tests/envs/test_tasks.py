@@ -25,7 +25,8 @@ def test_task_is_registered_and_passes_the_checker(task, analytic_kwargs):
 @pytest.mark.parametrize("task,steps", [("navigation", 600), ("table", 300), ("shelf", 300), ("hri", 200),
                                         ("airhockey", 300)])
 def test_atacom_random_actions_make_no_exact_contact(task, steps, analytic_kwargs):
-    env = ATACOMWrapper(gym.make(TASKS[task][0], **analytic_kwargs[task]), **atacom_settings(task))
+    # ATACOM alone (HRI's default shield has its own tests, and 200 shielded steps take 20 s)
+    env = ATACOMWrapper(gym.make(TASKS[task][0], **analytic_kwargs[task]), **atacom_settings(task, shield=False))
     env.action_space.seed(0)
     env.reset(seed=0)
     contacts, closest = 0, np.inf
