@@ -459,6 +459,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_safe_rl(benchmarks)
     _add_bench_sct(benchmarks)
     _add_bench_vector(benchmarks)
+    _add_bench_safety_cost(benchmarks)
 
     s = sub.add_parser("show", help="print the metadata of a dataset (.h5) or field file")
     s.add_argument("path")
@@ -486,20 +487,58 @@ def _add_bench_extrapolation(benchmarks) -> None:
     x.set_defaults(func=cmd_bench_extrapolation)
 
 
+def cmd_bench_safety_cost(args) -> int:
+    from redsdf.rl.safety_cost import run_safety_cost, summary_table
+    from redsdf.rl.tasks import check_task
+
+    tasks = _names(args.tasks, check_task)
+    os.makedirs(args.output_dir, exist_ok=True)
+    doc = run_safety_cost(tasks, args.steps, args.hold, args.seed, args.sac_steps, args.threads,
+                          os.path.join(args.output_dir, "safety_cost.json"))
+    print(json.dumps(doc) if args.json else summary_table(doc), end="\n" if args.json else "")
+    return 0
+
+
+def _add_bench_safety_cost(benchmarks) -> None:
+    """`redsdf bench safety-cost`: ATACOM and HRI's shield against a SAC training step, every task in one run."""
+    from redsdf.envs import TASKS
+
+    c = benchmarks.add_parser("safety-cost", help="ATACOM and the HRI shield as a share of a SAC training step "
+                                                  "(env step + ATACOM + shield + one gradient step)")
+    c.add_argument("--tasks", default=",".join(TASKS), help=f"comma-separated (default {','.join(TASKS)})")
+    c.add_argument("--steps", type=int, default=300, help="timed steps per task (default %(default)s)")
+    c.add_argument("--hold", type=int, default=10, help="steps each random action is held (default %(default)s)")
+    c.add_argument("--sac-steps", type=int, default=50, help="timed SAC gradient steps per task (default %(default)s)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    c.add_argument("--json", action="store_true", help="print the JSON document instead of the Markdown table")
+    c.add_argument("--output-dir", default="benchmarks/results",
+                   help="folder for safety_cost.json and .png (created if missing; default %(default)s)")
+    c.set_defaults(func=cmd_bench_safety_cost)
+
+
 def add_atacom_override_options(parser: argparse.ArgumentParser) -> None:
-    """``--action-scale``, ``--human-slack-beta``, ``--shield`` and ``--shield-choice``: replacements of
-    ``atacom_settings`` for the ATACOM-based algorithms (atacom-sac, d-atacom)."""
+    """``--action-scale``, ``--human-slack-beta``, ``--shield``, ``--shield-choice``, ``--shield-reuse`` and
+    ``--shield-observation``: replacements of ``atacom_settings`` for the ATACOM-based algorithms
+    (atacom-sac, d-atacom)."""
     parser.add_argument("--action-scale", type=float, default=None,
                         help="atacom-sac: tangent speed of a unit action, rad/s or m/s (default: the task's)")
     parser.add_argument("--human-slack-beta", type=float, default=None,
                         help="atacom-sac on hri: β (1/m) of the human rows' slack "
                              "(default: HUMAN_SLACK_BETA, atacom_settings('hri')'s)")
-    parser.add_argument("--shield", action="store_true", default=None,
-                        help="atacom-sac on hri: a backup shield that checks each control against the human's "
-                             "predicted motion (constant velocity, 0.6 s) and steps aside in time")
+    parser.add_argument("--shield", action=argparse.BooleanOptionalAction, default=None,
+                        help="atacom-sac on hri: the backup shield that checks each control against the human's "
+                             "predicted motion (constant velocity, 0.6 s) and steps aside in time; on by default "
+                             "on hri, --no-shield turns it off")
     parser.add_argument("--shield-choice", default=None,
-                        help="atacom-sac on hri with --shield: which safe backup is sent, nearest (to ATACOM's "
+                        help="atacom-sac on hri with the shield: which safe backup is sent, nearest (to ATACOM's "
                              "control) or safest (default: BackupShield's)")
+    parser.add_argument("--shield-reuse", action=argparse.BooleanOptionalAction, default=None,
+                        help="atacom-sac on hri with the shield: send the previous backup again while it keeps its "
+                             "room (default on); --no-shield-reuse plans anew at every backup step")
+    parser.add_argument("--shield-observation", action="store_true", default=None,
+                        help="atacom-sac on hri with the shield: append the shield's last intervention "
+                             "(1: the backup replaced the action) to the agent's observation")
 
 
 def atacom_overrides(args: argparse.Namespace) -> dict[str, float | bool]:

@@ -20,9 +20,9 @@ autoreset); ``ATACOMWrapper`` accepts them too and runs one batched ATACOM call 
 of a unit action (1.5 rad/s for Table and HRI, 1.0 for Shelf and AirHockey, 1 m/s for
 navigation), an exponential slack with β = 30 per unit of k and λ = 10 / s. On HRI the human's
 constraint has its own slack, β = 5 (:data:`HUMAN_SLACK_BETA`), so the arm gives way to an
-approaching hand from 10-30 cm out instead of within a few cm of the margin; ``shield=True`` adds the
-:class:`~redsdf.wrappers.BackupShield`, triggered by the ``"human"`` constraint, its backups
-chosen by ``"table"`` and ``"human"``.
+approaching hand from 10-30 cm out instead of within a few cm of the margin, and HRI's settings
+include the :class:`~redsdf.wrappers.BackupShield` (``shield=False`` leaves it out), triggered by
+the ``"human"`` constraint, its backups chosen by ``"table"`` and ``"human"``.
 
 The safe-RL tasks: kinematic simulation, explicit Euler, velocity control. Each implements
 :class:`~redsdf.wrappers.SafeTask` on ``env.unwrapped``: ``state`` (NumPy (S,)), ``dt``,
@@ -154,36 +154,54 @@ for _id, _cls, _steps in (*TASKS.values(), *SCT_TASKS.values()):
 HUMAN_SLACK_BETA = 5.0
 
 #: the settings :func:`atacom_settings` lets a caller replace
-ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield", "shield_choice")
+ATACOM_OVERRIDES = ("action_scale", "human_slack_beta", "shield", "shield_choice", "shield_reuse",
+                    "shield_observation")
 
 
 def atacom_settings(task: str, compile: bool = False, action_scale: float | None = None,
                     human_slack_beta: float | None = None, shield: bool | None = None,
-                    shield_choice: str | None = None) -> dict[str, Any]:
+                    shield_choice: str | None = None, shield_reuse: bool | None = None,
+                    shield_observation: bool | None = None) -> dict[str, Any]:
     """Keyword arguments of :class:`~redsdf.wrappers.ATACOMWrapper` for ``task`` (a key of :data:`TASKS`).
 
     ``compile=True`` runs each ATACOM step through ``torch.compile`` (see
     :class:`~redsdf.constraints.ATACOM`): the same controls up to float rounding, 2.3-2.7x
-    faster per step after a first step that compiles (up to 45 s on 2 CPU cores).
+    faster per step after a first step that compiles (up to 45 s on 2 CPU cores); the shield's
+    screen is compiled too (about a minute more).
     ``action_scale`` (rad/s or m/s of a unit action) and, on HRI only, ``human_slack_beta``
-    (1/m) replace the task's defaults. ``shield=True`` (HRI only) checks each control against
-    the human's coming motion (constant velocity, 0.6 s) on the ``"human"`` constraint, and where
-    it would enter its margin replaces it by a backup that keeps clear of the human and the table
-    (:class:`~redsdf.wrappers.BackupShield`); ``shield_choice`` replaces its ``choice`` of backup
-    ("nearest" or "safest").
+    (1/m) replace the task's defaults. On HRI the settings include a backup shield
+    (:class:`~redsdf.wrappers.BackupShield`) unless ``shield=False``: it checks each control
+    against the human's coming motion (constant velocity, 0.6 s) on the ``"human"`` constraint,
+    and where it would enter its margin replaces it by a backup that keeps clear of the human
+    and the table; ``shield_choice`` replaces its ``choice`` of backup ("nearest" or "safest"),
+    ``shield_reuse=False`` makes it plan anew at every backup step (``reuse``), and
+    ``shield_observation=True`` appends its last intervention (1.0: the backup was sent) to the
+    agent's observation (:class:`~redsdf.wrappers.ATACOMWrapper`).
+    It is the default because it is the only HRI configuration without contacts or margin
+    violations in training so far (docs/experiments.md). Tasks without a human have no shield
+    (``shield=False`` is accepted there and changes nothing).
 
     Raises:
-        RedsdfError: ``human_slack_beta`` or ``shield`` for a task without a human, a value
-            that is not positive, or ``shield_choice`` without ``shield``.
+        RedsdfError: ``human_slack_beta``, ``shield=True`` or another ``shield_*`` setting for a
+            task without a human, a value that is not positive or not a bool, or a ``shield_*``
+            setting with ``shield=False``.
     """
-    if shield_choice is not None and not shield:
-        raise RedsdfError(f"shield_choice {shield_choice!r} needs the shield: add shield=True")
+    for name, value in (("shield", shield), ("shield_reuse", shield_reuse), ("shield_observation", shield_observation)):
+        if value is not None and not isinstance(value, bool):
+            raise RedsdfError(f"{name} must be True or False, got {value!r}")
     for name, value in (("action_scale", action_scale), ("human_slack_beta", human_slack_beta)):
         if value is not None and not (isinstance(value, (int, float)) and value > 0):
             raise RedsdfError(f"{name} must be a positive number, got {value!r}")
-    for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield)):
+    for name, value in (("human_slack_beta", human_slack_beta), ("shield", shield or None),
+                        ("shield_choice", shield_choice), ("shield_reuse", shield_reuse),
+                        ("shield_observation", shield_observation or None)):
         if value is not None and task != "hri":
-            raise RedsdfError(f"{name} applies to the hri task only, not {task!r}; drop it")
+            raise RedsdfError(f"{name} applies to the hri task only (it concerns the human), "
+                              f"not {task!r}; drop it")
+    for name, value in (("shield_choice", shield_choice), ("shield_reuse", shield_reuse),
+                        ("shield_observation", shield_observation or None)):
+        if value is not None and shield is False:
+            raise RedsdfError(f"{name} {value!r} needs the shield: drop shield=False")
     default_scale = {"navigation": 1.0, "shelf": 1.0, "airhockey": 1.0}.get(task, 1.5)
     scale = default_scale if action_scale is None else float(action_scale)
     slack: Slack | dict[str, Slack] = Slack("exp", beta=30.0)
@@ -191,9 +209,11 @@ def atacom_settings(task: str, compile: bool = False, action_scale: float | None
         beta = HUMAN_SLACK_BETA if human_slack_beta is None else float(human_slack_beta)
         slack = {"joints": slack, "table": slack, "human": Slack("exp", beta=beta)}
     settings = {"action_scale": scale, "slack": slack, "contraction": 10.0, "compile": compile}
-    if shield:
-        choice = {} if shield_choice is None else {"choice": shield_choice}
-        settings["shield"] = BackupShield(watch=("table", "human"), trigger=("human",), **choice)
+    if task == "hri" and shield is not False:
+        options = {k: v for k, v in (("choice", shield_choice), ("reuse", shield_reuse)) if v is not None}
+        settings["shield"] = BackupShield(watch=("table", "human"), trigger=("human",), compile=compile, **options)
+        if shield_observation:
+            settings["shield_observation"] = True
     return settings
 
 

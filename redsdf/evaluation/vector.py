@@ -1,7 +1,8 @@
 """``redsdf bench vector``: environment steps per second of the batched tasks, with and without ATACOM.
 
 For one task and each N of ``envs``: the native vector task (``gym.make_vec(ID, num_envs=N)``,
-pretrained fields) under :class:`~redsdf.wrappers.ATACOMWrapper` (``atacom_settings(task)``, eager),
+pretrained fields) under :class:`~redsdf.wrappers.ATACOMWrapper`
+(``atacom_settings(task, shield=False)``, eager),
 driven by random agent actions (each held for ``hold`` steps), ``steps`` timed steps after a few
 untimed ones. Each step's ATACOM call (:meth:`~redsdf.wrappers.VectorATACOMWrapper.actions`, one
 batched call for all N) and environment step (batched dynamics, kinematics, audit, reward, and the
@@ -155,7 +156,7 @@ def run_vector_bench(task: str, envs: list[int], steps: int = 200, threads: int 
         if progress:
             print(f"[bench vector] {task}: {message}", file=sys.stderr, flush=True)
 
-    single_safe = ATACOMWrapper(gym.make(gym_id), **atacom_settings(task))
+    single_safe = ATACOMWrapper(gym.make(gym_id), **atacom_settings(task, shield=False))
     one = _drive(single_safe, steps, hold, seed, safe=True)
     alone = _drive(single_safe.env, steps, hold, seed, safe=False)
     single = {"steps_per_s_with_atacom": steps / one["total_s"], "steps_per_s_without_atacom": steps / alone["total_s"],
@@ -165,7 +166,7 @@ def run_vector_bench(task: str, envs: list[int], steps: int = 200, threads: int 
         f"{single['steps_per_s_without_atacom']:.0f} without")
     rows, profiled = [], None
     for n in envs:
-        safe = ATACOMWrapper(gym.make_vec(gym_id, num_envs=n), **atacom_settings(task))
+        safe = ATACOMWrapper(gym.make_vec(gym_id, num_envs=n), **atacom_settings(task, shield=False))
         with_atacom = _drive(safe, steps, hold, seed, safe=True)
         without = _drive(safe.env, steps, hold, seed, safe=False)
         row = {"num_envs": n,
@@ -186,7 +187,7 @@ def run_vector_bench(task: str, envs: list[int], steps: int = 200, threads: int 
             profiled = (n, safe)
     doc = {"task": task,
            "settings": {"envs": envs, "steps": steps, "hold": hold, "seed": seed, "threads": threads,
-                        "fields": "builtin (pretrained)", "atacom": "atacom_settings(task), eager"},
+                        "fields": "builtin (pretrained)", "atacom": "atacom_settings(task, shield=False), eager"},
            "single": single, "envs": rows,
            "target": {"num_envs": 64, "ratio_to_one_env_with_atacom_at_least": 20.0, "atacom_share_at_most": 0.25}}
     if profiled is not None:

@@ -52,7 +52,7 @@ class VectorATACOMWrapper(gym.vector.VectorActionWrapper):
                  extra_constraints: Mapping[str, Constraint] | None = None, **atacom_kwargs: Any):
         if shield is not None:
             raise RedsdfError("the BackupShield does not run on vector environments: wrap single environments "
-                              "(gym.make) to use a shield, or drop shield")
+                              "(gym.make) to use a shield, or drop it (HRI: atacom_settings('hri', shield=False))")
         super().__init__(env)
         self.task = safe_vector_task(env)
         self.atacom = build_atacom(self.task, env.single_action_space, atacom, extra_constraints, atacom_kwargs)

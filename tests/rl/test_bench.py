@@ -51,7 +51,7 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert len(run["contact_events"]) == run["total_contacts"]
         over_limit = run["atacom_over_limit_steps"]
         assert 0 <= over_limit <= QUICK_STEPS and (algo in ATACOM_BASED or over_limit == 0)
-        assert run["shield_backup_steps"] == 0  # no shield without --shield
+        assert run["shield_backup_steps"] == 0  # navigation has no shield
         assert all(e["exact_distance"] <= 0 and 0 < e["env_step"] <= QUICK_STEPS for e in run["contact_events"])
         assert 0.0 <= run["final_success_rate"] <= 1.0
         assert run["ms_per_step"]["env"] > 0 and run["ms_per_step"]["safety_layer"] is not None
@@ -187,3 +187,16 @@ def test_task_names_and_analytic_fields():
     assert isinstance(kwargs["table_field"], FieldUnion) and "box union" in described["table_field"]
     assert field_kwargs("hri", "builtin") == ({}, {"table_field": "builtin:table (pretrained)",
                                                    "human_field": "builtin:human (pretrained)"})
+
+
+@pytest.mark.parametrize("flags, overrides", [
+    ([], {}),
+    (["--no-shield"], {"shield": False}),
+    (["--shield", "--shield-choice", "nearest", "--no-shield-reuse", "--shield-observation"],
+     {"shield": True, "shield_choice": "nearest", "shield_reuse": False, "shield_observation": True}),
+])
+def test_cli_shield_switches_become_atacom_settings(flags, overrides):
+    from redsdf.cli import atacom_overrides, build_parser
+
+    args = build_parser().parse_args(["bench", "safe-rl", "--task", "hri", "--algo", "atacom-sac", *flags])
+    assert atacom_overrides(args) == overrides

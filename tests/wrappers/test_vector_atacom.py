@@ -15,7 +15,7 @@ IDS = {"navigation": "redsdf/Navigation-v0", "table": "redsdf/Table-v0", "shelf"
 
 
 def _vector(task: str, n: int, **kwargs) -> VectorATACOMWrapper:
-    return ATACOMWrapper(gym.make_vec(IDS[task], num_envs=n, **kwargs), **atacom_settings(task))
+    return ATACOMWrapper(gym.make_vec(IDS[task], num_envs=n, **kwargs), **atacom_settings(task, shield=False))
 
 
 @pytest.mark.parametrize("task", ["navigation", "table", "hri"])
@@ -24,7 +24,7 @@ def test_same_controls_as_the_single_wrapper(task):
     action (to 1e-10: the batched linear algebra may round in another order than a batch of 1)."""
     n = 3
     env = _vector(task, n)
-    singles = [ATACOMWrapper(gym.make(IDS[task]), **atacom_settings(task)) for _ in range(n)]
+    singles = [ATACOMWrapper(gym.make(IDS[task]), **atacom_settings(task, shield=False)) for _ in range(n)]
     assert isinstance(env, VectorATACOMWrapper) and env.action_space.shape == (n, env.atacom.action_dim)
     assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
     env.reset(seed=4)
