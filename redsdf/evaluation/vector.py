@@ -46,9 +46,10 @@ def parse_envs(text: str) -> list[int]:
     try:
         counts = [int(item) for item in text.split(",") if item.strip()]
     except ValueError:
-        raise RedsdfError(f"--envs must be comma-separated whole numbers, e.g. 1,8,64, got {text!r}") from None
+        raise RedsdfError(f"envs must be comma-separated whole numbers, e.g. 1,8,64, got {text!r}",
+                          params=("envs",)) from None
     if not counts or min(counts) < 1:
-        raise RedsdfError(f"--envs needs one or more counts of at least 1, got {text!r}")
+        raise RedsdfError(f"envs needs one or more counts of at least 1, got {text!r}", params=("envs",))
     return counts
 
 
