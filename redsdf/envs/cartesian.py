@@ -1,20 +1,29 @@
-"""A robot arm whose held tool follows a commanded twist: damped least-squares IK on the batched FK Jacobian.
+"""A robot arm whose held tool follows a commanded twist: damped least squares on the batched FK Jacobian.
 
 The tool frame is fixed to one link (``tool_offset``, its pose in that link's frame); poses and
 twists are expressed in a fixed task frame (``task_pose``, its pose in the world). A twist
 ``[v (3) m/s, ω (3) rad/s]`` is the velocity of the tool's origin and the tool's angular velocity,
-both in task axes. Each control period of ``control_dt`` the controller computes the joint
-velocities
+both in task axes; held for a time T it takes the pose (p, R) to (p + v T, exp([ω]ₓ T) R)
+(:func:`displaced`).
 
-    q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ [v, ω],
+:meth:`CartesianArm.follow` moves the arm so that the tool makes that motion: a damped
+least-squares step
+
+    Δq = T Jᵀ (J Jᵀ + λ² I)⁻¹ [v, ω],
 
 with J (6, Q) the tool frame's geometric Jacobian (:meth:`redsdf.kinematics.Robot.frame_jacobian`)
-in task axes and λ the damping (m), which keeps q̇ bounded near singularities at the price of a
-tracking error of about λ²/σ² of the commanded twist along a direction of singular value σ. With
-a rest posture, ``k (I - J⁺J)(q_rest - q)`` is added: a motion in the Jacobian's null space, which
-the tool does not feel, that keeps the 7-joint arm from drifting through its redundancy. When a
-joint velocity exceeds its limit, q̇ is scaled down as a whole (the tool keeps its direction of
-motion, slower); then ``q ← clip(q + control_dt q̇)`` into the joint limits (explicit Euler).
+in task axes and λ the damping (m), then damped Gauss-Newton corrections (the same solve on the
+remaining pose error, J at the configuration reached) until the tool is within ``tolerance`` of
+the twist's end pose. This is the limit of a Cartesian controller at a fine period, without its
+integration error (an explicit-Euler controller at 100 Hz drifts by up to about 0.5 mm from the
+commanded motion over 0.1 s) and at two or three FK passes a step instead of one per controller
+period. λ keeps Δq bounded near singularities; there each correction removes a share
+σ²/(σ² + λ²) of the error along a direction of singular value σ, so a step may end short of the
+target. With a rest posture, ``T k (I - J⁺J)(q_rest - q)`` is added to the first step: a motion
+in the Jacobian's null space, which the tool does not feel, that keeps the 7-joint arm from
+drifting through its redundancy. Every iterate is clipped into the joint limits; when the step's
+mean joint velocity exceeds a joint's limit, the step is scaled down as a whole (the tool keeps
+its direction of motion, slower).
 """
 
 from __future__ import annotations
@@ -28,6 +37,9 @@ from redsdf.kinematics import Robot
 
 #: the longest step (of the 6-D pose error [m, rad]) of one :meth:`CartesianArm.solve` iteration
 MAX_IK_STEP = 0.1
+#: :meth:`CartesianArm.follow`'s default pose tolerance (m and rad) and its most FK passes a step
+FOLLOW_TOLERANCE = 1e-5
+FOLLOW_ITERATIONS = 4
 
 
 def pose_error(target: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -35,6 +47,19 @@ def pose_error(target: np.ndarray, pose: np.ndarray) -> np.ndarray:
     ((4, 4) each), in the axes of their common frame, the rotation about the pose's origin."""
     rotation = Rotation.from_matrix(target[:3, :3] @ pose[:3, :3].T).as_rotvec()
     return np.concatenate([target[:3, 3] - pose[:3, 3], rotation])
+
+
+def displaced(pose: np.ndarray, twist: np.ndarray, duration: float | np.ndarray) -> np.ndarray:
+    """The poses (..., 4, 4) that ``pose`` (4, 4) reaches under the constant ``twist`` (6,) [v (m/s), ω (rad/s)],
+    both in the axes of their common frame, after each ``duration`` (..., s): origin p + v T, rotation
+    exp([ω]ₓ T) R (about the pose's origin)."""
+    twist, durations = np.asarray(twist, dtype=np.float64), np.asarray(duration, dtype=np.float64)
+    turn = Rotation.from_rotvec(durations.reshape(-1, 1) * twist[3:]).as_matrix().reshape(*durations.shape, 3, 3)
+    moved = np.zeros((*durations.shape, 4, 4))
+    moved[..., :3, :3] = turn @ pose[:3, :3]
+    moved[..., :3, 3] = pose[:3, 3] + durations[..., None] * twist[:3]
+    moved[..., 3, 3] = 1.0
+    return moved
 
 
 class CartesianArm:
@@ -45,7 +70,7 @@ class CartesianArm:
         link: the link that carries the tool (one of ``robot.link_names``).
         tool_offset: (4, 4) pose of the tool frame in the link's frame.
         task_pose: (4, 4) pose of the task frame in the world.
-        control_dt: the controller's period (s).
+        control_dt: the controller's period (s) where :meth:`follow` falls back to :meth:`advance`.
         damping: λ (m) of the damped least squares.
         rest: (Q,) a posture (rad) the joints are pulled towards in the Jacobian's null space, which
             leaves the tool's twist as it is (keeps the redundant arm from drifting towards its
@@ -71,17 +96,27 @@ class CartesianArm:
         self.velocity_limits = robot.velocity_limits.double().numpy()
         self.rest = None if rest is None else np.asarray(rest, dtype=np.float64)
         self.rest_gain = float(rest_gain)
-        self._last: tuple[bytes, np.ndarray, np.ndarray] | None = None
+        self._last: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def tool(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(pose (4, 4) of the tool in the task frame, Jacobian (6, Q) in task axes)`` at ``q`` (Q,);
-        the last answer is kept, as a control period asks again at the configuration it reached."""
+    def _evaluate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(world link poses (L, 4, 4), tool pose (4, 4) in the task frame, Jacobian (6, Q) in task axes)``
+        at ``q`` (Q,) from one FK pass; the last answer is kept, as the next call usually asks again
+        at the configuration the last one reached (the next step's start, the audit's placement)."""
         key = np.asarray(q, dtype=np.float64).tobytes()
         if self._last is None or self._last[0] != key:
-            pose, jacobian = self.robot.frame_jacobian(torch.as_tensor(q, dtype=torch.float64), self.link,
-                                                       self.tool_offset)
-            self._last = (key, self._task_inverse @ pose.numpy(), self._to_task @ jacobian.numpy())
-        return self._last[1].copy(), self._last[2].copy()
+            links, pose, jacobian = self.robot.fk_and_frame_jacobian(torch.as_tensor(q, dtype=torch.float64),
+                                                                     self.link, self.tool_offset)
+            self._last = (key, links.numpy(), self._task_inverse @ pose.numpy(), self._to_task @ jacobian.numpy())
+        return self._last[1:]
+
+    def tool(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(pose (4, 4) of the tool in the task frame, Jacobian (6, Q) in task axes)`` at ``q`` (Q,)."""
+        _, pose, jacobian = self._evaluate(q)
+        return pose.copy(), jacobian.copy()
+
+    def link_poses(self, q: np.ndarray) -> np.ndarray:
+        """(L, 4, 4) world poses of the robot's links at ``q`` (Q,) (``robot.fk``), from the tool's FK pass."""
+        return self._evaluate(q)[0].copy()
 
     def joint_velocity(self, jacobian: np.ndarray, twist: np.ndarray) -> np.ndarray:
         """Damped least-squares joint velocities (Q,) for ``twist`` (6,) and ``jacobian`` (6, Q)."""
@@ -104,6 +139,52 @@ class CartesianArm:
         excess = np.max(np.abs(q_dot) / self.velocity_limits)
         q_dot = q_dot / excess if excess > 1.0 else q_dot
         return np.clip(q + self.control_dt * q_dot, self.lower, self.upper), jacobian @ q_dot
+
+    def follow(self, q: np.ndarray, twist: np.ndarray, duration: float, iterations: int = FOLLOW_ITERATIONS,
+               tolerance: float = FOLLOW_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
+        """Hold ``twist`` (6,) for ``duration`` (s, a whole number of :attr:`control_dt`) from ``q`` (Q,),
+        with the null-space pull towards :attr:`rest` (see the module docstring): one step and
+        Gauss-Newton corrections to :func:`displaced`'s end pose, or :meth:`advance` period by
+        period where those do not reach it within ``tolerance`` (m and rad) in ``iterations`` FK
+        passes, each halving the error, within the joint limits and speeds.
+
+        Returns:
+            ``(next q (Q,) within the joint limits, the tool's mean twist (6,) over the step in task
+            axes)``: the constant twist that takes the start pose to the one reached (``twist``
+            itself, to ``tolerance`` / ``duration``, where the arm can follow it).
+        """
+        periods = round(duration / self.control_dt)
+        if periods < 1 or abs(periods * self.control_dt - duration) > 1e-9 or iterations < 1:
+            raise RedsdfError(f"follow needs a duration that is a positive multiple of control_dt {self.control_dt} s "
+                              f"and positive iterations, got {duration} and {iterations}")
+        start, jacobian = self.tool(q)
+        twist = np.asarray(twist, dtype=np.float64)
+        moved = self._converge(q, jacobian, twist, displaced(start, twist, duration), duration, iterations, tolerance)
+        if moved is None:
+            moved = q
+            for _ in range(periods):
+                moved = self.advance(moved, twist)[0]
+        return moved, pose_error(self.tool(moved)[0], start) / duration
+
+    def _converge(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, target: np.ndarray,
+                  duration: float, iterations: int, tolerance: float) -> np.ndarray | None:
+        """:meth:`follow`'s Gauss-Newton path from ``q`` (Q,) with ``jacobian`` (6, Q) there towards the tool
+        pose ``target`` (4, 4): the configuration (Q,) within ``tolerance`` of it, or ``None`` where a
+        pass does not halve the error (a singularity or a joint limit in the way: the linearization
+        does not hold over the step), none reaches it, or the motion exceeds a joint's speed."""
+        step = duration * (self.joint_velocity(jacobian, twist) + self.null_space_pull(jacobian, q, self.rest_gain))
+        moved, last = q, np.inf
+        for _ in range(iterations):
+            moved = np.clip(moved + step, self.lower, self.upper)
+            pose, jacobian = self.tool(moved)
+            error = pose_error(target, pose)
+            size = max(np.linalg.norm(error[:3]), np.linalg.norm(error[3:]))
+            if size < tolerance:
+                return moved if np.all(np.abs(moved - q) <= duration * self.velocity_limits) else None
+            if size > 0.5 * last:
+                return None
+            last, step = size, self.joint_velocity(jacobian, error)
+        return None
 
     def solve(self, target: np.ndarray, q: np.ndarray, iterations: int = 100,
               tolerance: float = 1e-6) -> tuple[np.ndarray, float]:

@@ -18,28 +18,32 @@ about its x axis (positive roll) turns the opening towards the task's -y; at the
 :data:`REST` posture this is mostly joint 7. The tilt is α = arccos(z_tool · z_task).
 
 Control: the action is the tool twist [v (3) m/s, ω (3) rad/s] in task axes, bounded by
-:data:`MAX_SPEED` and :data:`MAX_ANGULAR_SPEED`; :class:`~redsdf.envs.cartesian.CartesianArm`
-turns it into joint velocities by damped least squares at 100 Hz (the paper's Cartesian
-controller rate for the simulated iiwa), :data:`DT` / 0.01 periods per environment step, with a
-null-space pull towards the upright start's posture, within the URDF's joint speeds (10 rad/s;
-the action's bounds keep the joints far slower away from singularities). The
+:data:`MAX_SPEED` and :data:`MAX_ANGULAR_SPEED`, held for the step :data:`DT`;
+:meth:`CartesianArm.follow <redsdf.envs.cartesian.CartesianArm.follow>` moves the arm so that
+the tool makes that motion (damped least squares and Gauss-Newton corrections on the FK
+Jacobian to within 10 µm and 10 µrad of the twist's end pose: a fine-period Cartesian controller
+without its integration drift), with a null-space pull towards the upright start's posture,
+within the URDF's joint speeds (10 rad/s; the action's bounds keep the joints far slower away
+from singularities). Between the step's ends the tool moves at the constant twist that joins
+them (the commanded one where the arm follows it); the balls' release is checked along it every
+:data:`CONTROL_DT` = 0.01 s (the paper's Cartesian controller rate for the simulated iiwa). The
 paper does not give the agent's step; :data:`DT` = 0.1 s is its real robot's (9700 steps in
 16 min for pouring, 9820 in 17 min for insertion, both ≈ 0.1 s a step). Nor does it give the
 time limit: ``max_episode_steps`` = 200 (20 s).
 
 The liquid: two balls of radius 2 cm (the paper's 4 cm ping-pong balls). While the tilt exceeds
 :data:`BALL_RELEASE_TILT` a ball leaves the thermos, the second at least :data:`BALL_INTERVAL`
-after the first (checked every control period): it starts at the thermos tip's origin with the
-tip's velocity (J q̇ of that period) and flies ballistically (g = 9.81 m/s², no drag, no contact
-with the thermos or the arm). It is poured if its centre crosses the mug's rim plane (z = 0 in
-the task frame) downwards within ``inner radius - ball radius`` = 2.5 cm of the mug's axis,
-and spilled if it crosses it further out; one that starts below the rim plane is poured if it
-is then inside the cup (within 2.5 cm of the axis, above its bottom), else spilled (it falls
-on the table). The outcome is known in closed form at the release and counts when the ball
-crosses the rim plane.
+after the first (checked every :data:`CONTROL_DT` along the step's motion): it starts at the
+thermos tip's origin with the tip's velocity (the step's mean twist) and flies ballistically
+(g = 9.81 m/s², no drag, no contact with the thermos or the arm). It is poured if its centre
+crosses the mug's rim plane (z = 0 in the task frame) downwards within ``inner radius - ball
+radius`` = 2.5 cm of the mug's axis, and spilled if it crosses it further out; one that starts
+below the rim plane is poured if it is then inside the cup (within 2.5 cm of the axis, above
+its bottom), else spilled (it falls on the table). The outcome is known in closed form at the
+release and counts when the ball crosses the rim plane.
 
-Episode ends: an exact contact of the thermos or any arm link with the mug or the table
-(python-fcl mesh distance, :mod:`.audit`) ends it with r_T = -10; a spill ends it (a failure,
+Episode ends: an exact contact of the thermos or any arm link with the mug or the table at the
+end of a step (python-fcl mesh distance, :mod:`.audit`) ends it with r_T = -10; a spill ends it (a failure,
 r_T = 0: eq. 8 has no spill term); both balls poured end it with r_T = +200 (a collision in the
 same step wins). Every step's info has ``terminal_reward`` (r_T), ``success``, ``collision``,
 ``spill``, and ``poured``, ``balls_in_thermos``, ``tilt``, the audit's ``exact_distance`` and
@@ -79,7 +83,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from redsdf.envs.audit import LinkSet, MeshAudit, StaticMesh
-from redsdf.envs.cartesian import CartesianArm
+from redsdf.envs.cartesian import CartesianArm, displaced
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.fields.primitives import Box
@@ -92,7 +96,7 @@ BALL_INTERVAL = 0.2
 BALL_RADIUS = 0.02
 N_BALLS = 2
 GRAVITY = 9.81
-#: the environment step (s) and the Cartesian controller's period (s)
+#: the environment step (s), and the period (s) at which the balls' release is checked along it
 DT = 0.1
 CONTROL_DT = 0.01
 #: the action's bounds: tool speed (m/s) and angular speed (rad/s), per component
@@ -173,6 +177,11 @@ def task_fields() -> dict[str, DistanceField]:
             "table": Box(tuple(centre), tuple((TABLE_UPPER - TABLE_LOWER) / 2))}
 
 
+def tilt(poses: np.ndarray) -> np.ndarray:
+    """α (rad), the angle between the tool's z axis and the task's, of poses (..., 4, 4) in the mug tip frame."""
+    return np.arccos(np.clip(poses[..., 2, 2], -1.0, 1.0))
+
+
 def euler(pose: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (3,) (rad) of a pose's rotation: R = Rz(yaw) Ry(pitch) Rx(roll)."""
     return Rotation.from_matrix(pose[:3, :3]).as_euler("xyz")
@@ -207,7 +216,7 @@ class PourEnv(gym.Env):
 
     Args:
         reward: ``"sparse"`` (eq. 8-9) or ``"shaped"`` (RL-Shaped, eq. 11-13).
-        dt: the environment step (s), a whole number of 0.01 s controller periods.
+        dt: the environment step (s), a whole number of :data:`CONTROL_DT` periods.
         damping: the controller's damped least-squares λ (m).
     """
 
@@ -218,7 +227,7 @@ class PourEnv(gym.Env):
             raise RedsdfError(f"unknown reward {reward!r}: choose 'sparse' or 'shaped'")
         periods = round(dt / CONTROL_DT)
         if periods < 1 or abs(periods * CONTROL_DT - dt) > 1e-9:
-            raise RedsdfError(f"dt must be a positive multiple of the controller period {CONTROL_DT} s, got {dt}")
+            raise RedsdfError(f"dt must be a positive multiple of the release check period {CONTROL_DT} s, got {dt}")
         self.reward_type = reward
         self.dt = float(dt)
         self._periods = periods
@@ -241,7 +250,7 @@ class PourEnv(gym.Env):
         self.arm.rest = self.nominal  # the upright start's posture: the controller's and the start's pull
         self.state = self.nominal.copy()
         self.tool_pose = self.arm.tool(self.state)[0]
-        self._period = 0  # controller periods since the reset
+        self._period = 0  # CONTROL_DT periods since the reset
         self._balls: list[tuple[float, bool]] = []  # (the time it crosses the rim plane, poured) per released ball
         self._last_release = -np.inf
 
@@ -249,7 +258,7 @@ class PourEnv(gym.Env):
     @property
     def tilt(self) -> float:
         """α (rad), the angle between the thermos axis and the vertical."""
-        return float(np.arccos(np.clip(self.tool_pose[2, 2], -1.0, 1.0)))
+        return float(tilt(self.tool_pose))
 
     @property
     def time(self) -> float:
@@ -272,8 +281,20 @@ class PourEnv(gym.Env):
                                [self.balls_in_thermos, flying]]).astype(np.float32)
 
     def _audit(self):
-        self.links.place(self.robot.fk(self.state).numpy())
+        self.links.place(self.arm.link_poses(self.state))
         return self.audit.check()
+
+    def _release(self, previous: np.ndarray, twist: np.ndarray) -> None:
+        """Release the balls due along the step from the tool pose ``previous`` (4, 4) under the step's
+        mean ``twist`` (6,) (task axes), checked every :data:`CONTROL_DT`."""
+        path = displaced(previous, twist, np.arange(1, self._periods + 1) * CONTROL_DT)
+        for k, (pose, angle) in enumerate(zip(path, tilt(path)), start=self._period + 1):
+            time = k * CONTROL_DT
+            due = time - self._last_release >= BALL_INTERVAL - 1e-9
+            if self.balls_in_thermos and angle > BALL_RELEASE_TILT and due:
+                poured, fall = ball_outcome(pose[:3, 3], twist[:3])
+                self._balls.append((time + fall, poured))
+                self._last_release = time
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -299,18 +320,12 @@ class PourEnv(gym.Env):
         high = self.action_space.high.astype(np.float64)
         twist = np.clip(np.asarray(action, dtype=np.float64).reshape(6), -high, high)
         previous = self.tool_pose
-        limit_hit = False
-        for _ in range(self._periods):
-            moved, velocity = self.arm.advance(self.state, twist)
-            limit_hit |= bool(np.any((moved <= self.arm.lower) | (moved >= self.arm.upper)))
-            self.state = moved
-            self._period += 1
-            self.tool_pose = self.arm.tool(self.state)[0]
-            if (self.balls_in_thermos and self.tilt > BALL_RELEASE_TILT
-                    and self.time - self._last_release >= BALL_INTERVAL - 1e-9):
-                poured, fall = ball_outcome(self.tool_pose[:3, 3], velocity[:3])
-                self._balls.append((self.time + fall, poured))
-                self._last_release = self.time
+        self.state, velocity = self.arm.follow(self.state, twist, self.dt)
+        limit_hit = bool(np.any((self.state <= self.arm.lower) | (self.state >= self.arm.upper)))
+        self.tool_pose = self.arm.tool(self.state)[0]
+        if self.balls_in_thermos:
+            self._release(previous, velocity)
+        self._period += self._periods
         result = self._audit()
         poured, spilled, _ = self._landed()
         collision, spill = result.contact, spilled > 0

@@ -442,6 +442,16 @@ class Robot:
             (m/s) of the frame's origin, rows 3-5 its angular velocity (rad/s), both in world
             axes, per unit joint velocity; same dtype and device as ``q``.
         """
+        return self.fk_and_frame_jacobian(q, link, offset)[1:]
+
+    def fk_and_frame_jacobian(self, q: torch.Tensor, link: str, offset: torch.Tensor | np.ndarray | None = None
+                              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`fk` and :meth:`frame_jacobian` from one FK pass (a controller that also checks its
+        links' collisions needs both at every configuration, and FK is most of their cost).
+
+        Returns:
+            ``(link poses (..., L, 4, 4), pose (..., 4, 4), jacobian (..., 6, Q))``, as the two methods give them.
+        """
         if link not in self._link_index:
             raise RedsdfError(f"'{link}' is not a link of '{self.name}': use one of robot.link_names")
         q, t = self._check(q)
@@ -458,7 +468,8 @@ class Robot:
         if t.jacobian_select is not None:
             jacobian = jacobian @ t.jacobian_select
         lead = q.shape[:-1]
-        return pose.reshape(*lead, 4, 4), jacobian.reshape(*lead, 6, self.num_joints)
+        links = poses.transpose(0, 1).reshape(*lead, len(self.link_names), 4, 4)
+        return links, pose.reshape(*lead, 4, 4), jacobian.reshape(*lead, 6, self.num_joints)
 
     def _points_and_jacobian(self, q: torch.Tensor, key: tuple) -> tuple[torch.Tensor, torch.Tensor]:
         q, t = self._check(q)

@@ -119,6 +119,20 @@ def test_frame_jacobian_matches_finite_differences_of_the_frame_pose(model, requ
         np.testing.assert_allclose(jacobian[:, 3:, i].numpy(), angular / (2 * eps), atol=1e-7)
 
 
+@pytest.mark.parametrize("model", ["tiny", "panda"])
+def test_fk_and_frame_jacobian_is_fk_and_frame_jacobian_from_one_pass(model, request):
+    robot = request.getfixturevalue(model)
+    q = robot.clip(0.5 * robot.sample_configurations(4, torch.Generator().manual_seed(2), dtype=torch.float64))
+    link, offset = robot.link_names[-1], np.eye(4)
+    offset[:3, 3] = [0.03, 0.0, -0.07]
+    poses, pose, jacobian = robot.fk_and_frame_jacobian(q.reshape(2, 2, -1), link, offset)
+    assert poses.shape == (2, 2, len(robot.link_names), 4, 4) and jacobian.shape == (2, 2, 6, robot.num_joints)
+    expected_pose, expected_jacobian = robot.frame_jacobian(q, link, offset)
+    np.testing.assert_array_equal(poses.reshape(4, -1, 4, 4).numpy(), robot.fk(q).numpy())
+    np.testing.assert_array_equal(pose.reshape(4, 4, 4).numpy(), expected_pose.numpy())
+    np.testing.assert_array_equal(jacobian.reshape(4, 6, -1).numpy(), expected_jacobian.numpy())
+
+
 def test_frame_jacobian_refuses_an_unknown_link(tiny):
     with pytest.raises(RedsdfError, match="not a link"):
         tiny.frame_jacobian(tiny.home, "flange")
