@@ -11,10 +11,14 @@ result, :class:`AuditResult`, goes into the step's info. The vectorized tasks
 
 The minimum distance is exact: link pairs are visited in the order of a cheap lower bound
 (bounding spheres of moving links, axis-aligned boxes whose union holds a static mesh) and the search
-stops once the bound exceeds the best exact distance found. fcl reports 0 for intersecting
-triangle meshes (it does not measure penetration depth), so a contact has ``exact_distance``
-0 and ``contact`` True. A link wholly inside an obstacle without crossing its surface is not
-seen; with the tasks' speeds and step lengths a link cannot get there without crossing first.
+stops once the bound exceeds the best exact distance found. For a link and a static mesh the
+bound is also the pair's last exact distance less how far the link can have moved since then
+(:meth:`LinkSet.motion_bounds`, :data:`MOTION_SLACK` aside): from one step to the next that bound
+is tight, so fcl runs only on the pairs that may be the closest, and not at all for a link that
+has not moved (its last distance is reused). fcl reports 0 for intersecting triangle meshes (it
+does not measure penetration depth), so a contact has ``exact_distance`` 0 and ``contact`` True.
+A link wholly inside an obstacle without crossing its surface is not seen; with the tasks' speeds
+and step lengths a link cannot get there without crossing first.
 """
 
 from __future__ import annotations
@@ -27,6 +31,9 @@ import numpy as np
 import trimesh
 
 from redsdf.errors import RedsdfError
+
+#: what (m) the motion bound gives away for the rounding of its rotation term (√ of a difference near 0)
+MOTION_SLACK = 1e-7
 
 
 @dataclass
@@ -115,6 +122,7 @@ class LinkSet:
         self.local_centres = np.array([c for c, _ in spheres])
         self.radii = np.array([r for _, r in spheres])
         self.centres = self.local_centres.copy()
+        self.rotations = np.broadcast_to(np.eye(3), (len(self.names), 3, 3)).copy()
 
     def place(self, poses: np.ndarray, world_from_body: np.ndarray | None = None) -> None:
         """Pose the links: ``poses`` (L, 4, 4) link-to-body transforms, then ``world_from_body`` (4, 4)."""
@@ -124,6 +132,14 @@ class LinkSet:
         for obj, pose in zip(self.objects, poses):
             obj.setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
         self.centres = self.sphere_centres(poses)
+        self.rotations = poses[:, :3, :3].copy()
+
+    def motion_bounds(self, centres: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+        """How far (m, (..., K)) any point of each link can be from where it was when its enclosing sphere
+        had ``centres`` (..., K, 3) and the link ``rotations`` (..., K, 3, 3), at the current placement:
+        |Δc| + ‖R - R₀‖₂ r, with ‖R - R₀‖₂ = √(3 - tr(R R₀ᵀ)) = 2 sin(θ/2) for the turn θ between them."""
+        turn = np.sqrt(np.maximum(3.0 - np.einsum("...kij,...kij->...k", self.rotations, rotations), 0.0))
+        return np.linalg.norm(self.centres - centres, axis=-1) + turn * self.radii
 
     def sphere_centres(self, poses: np.ndarray) -> np.ndarray:
         """World centres ``(..., K, 3)`` of the links' enclosing spheres for their world poses ``(..., K, 4, 4)``."""
@@ -171,17 +187,28 @@ class MeshAudit:
         self.static = list(static)
         self.bodies = list(bodies)
         self.margin = float(margin)
+        links, obstacles = len(robot_links.names), len(self.static)
+        # per (robot link, static mesh): its last exact distance (NaN: none yet) and the link's placement then
+        self._known = np.full((obstacles, links), np.nan)
+        self._known_centres = np.zeros((obstacles, links, 3))
+        self._known_rotations = np.zeros((obstacles, links, 3, 3))
 
-    def _candidates(self) -> list[tuple[float, int, object, str]]:
-        """(lower bound, robot link, other fcl object, other name) for every pair."""
+    def _candidates(self) -> list[tuple[float, int, object, str, int | None, float | None]]:
+        """(lower bound, robot link, other fcl object, other name, static mesh index or ``None`` for a body,
+        the pair's known exact distance where the link has not moved since, else ``None``) for every pair."""
         rows = []
         c, r = self.robot.centres, self.robot.radii
-        for obstacle in self.static:
-            gap = sphere_box_gaps(c, r, obstacle.lower, obstacle.upper)
-            rows += [(g, k, obstacle.object, obstacle.name) for k, g in enumerate(gap)]
+        moved = self.robot.motion_bounds(self._known_centres, self._known_rotations)  # (S, K)
+        still = (np.isfinite(self._known) & (self._known_centres == c).all(axis=-1)
+                 & (self._known_rotations == self.robot.rotations).all(axis=(-2, -1)))  # (S, K): placed as then
+        for j, obstacle in enumerate(self.static):
+            since = self._known[j] - moved[j] - MOTION_SLACK  # NaN where none is known: fmax takes the screen
+            gap = np.fmax(sphere_box_gaps(c, r, obstacle.lower, obstacle.upper), since)
+            rows += [(g, k, obstacle.object, obstacle.name, j, self._known[j, k] if still[j, k] else None)
+                     for k, g in enumerate(gap)]
         for body in self.bodies:
             gap = np.linalg.norm(c[:, None] - body.centres[None], axis=-1) - r[:, None] - body.radii[None]
-            rows += [(gap[k, j], k, body.objects[j], body.names[j])
+            rows += [(gap[k, j], k, body.objects[j], body.names[j], None, None)
                      for k in range(len(c)) for j in range(len(body.names))]
         rows.sort(key=lambda row: row[0])
         return rows
@@ -189,17 +216,20 @@ class MeshAudit:
     def check(self) -> AuditResult:
         """The exact check of the current placement (call :meth:`LinkSet.place` first)."""
         best, pair = np.inf, ("", "")
-        for bound, k, other, name in self._candidates():
+        for bound, k, other, name, obstacle, known in self._candidates():
             if bound >= best:
                 break
-            d = _exact(self.robot.objects[k], other)
+            d = known if known is not None else _exact(self.robot.objects[k], other)
+            if obstacle is not None and known is None:
+                self._known[obstacle, k] = d
+                self._known_centres[obstacle, k] = self.robot.centres[k]
+                self._known_rotations[obstacle, k] = self.robot.rotations[k]
             if d < best:
                 best, pair = d, (self.robot.names[k], name)
             if best <= 0.0:
                 break
         contact = best <= 0.0
         return AuditResult(max(best, 0.0), bool(contact), bool(best < self.margin), pair)
-
 
     def check_batch(self, poses: np.ndarray, body_poses: Sequence[np.ndarray] = (), exact: bool = False) -> BatchAudit:
         """Check ``N`` placements of the robot (and of the moving bodies) at once.

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 import redsdf
@@ -57,6 +58,62 @@ def test_audit_distance_matches_boxes_and_a_robot_link_at_known_distance():
     assert MeshAudit(robot, [StaticMesh(wall, "wall")]).check().exact_distance == pytest.approx(0.1, abs=1e-9)
     hit = MeshAudit(robot, [StaticMesh(_place(wall, (-0.15, 0.0, 0.0)), "wall")]).check()
     assert hit.contact and hit.exact_distance == 0.0
+
+
+def test_the_motion_bound_holds_every_vertex_and_is_tight_for_a_turn_about_the_centre():
+    mesh = trimesh.creation.box((0.3, 0.1, 0.05))
+    links = LinkSet({"a": mesh}, ["a"])
+    links.place(np.eye(4)[None])
+    centres, rotations, radius = links.centres.copy(), links.rotations.copy(), links.radii[0]
+    turn = trimesh.transformations.rotation_matrix(0.4, [0.0, 0.0, 1.0], point=centres[0])
+    links.place(turn[None])
+    assert links.motion_bounds(centres, rotations)[0] == pytest.approx(2 * np.sin(0.2) * radius, abs=1e-12)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        pose = trimesh.transformations.random_rotation_matrix(rng.uniform(size=3))
+        pose[:3, 3] = rng.normal(0.0, 0.1, 3)
+        links.place(pose[None])
+        moved = np.linalg.norm(trimesh.transform_points(mesh.vertices, pose) - mesh.vertices, axis=1).max()
+        assert moved <= links.motion_bounds(centres, rotations)[0] + 1e-12
+
+
+def test_the_audit_reuses_what_it_knows_without_changing_the_answer(monkeypatch):
+    from redsdf.envs import audit as audit_module
+
+    panda = load_robot("panda_arm")
+    obstacles = [StaticMesh(_place(trimesh.creation.box((0.6, 1.0, 0.4)), (0.65, 0.0, 0.2)), "table"),
+                 StaticMesh(_place(trimesh.creation.box((0.1, 0.1, 0.3)), (0.4, 0.0, 0.55)), "post")]
+    links = LinkSet(panda.collision_meshes, panda.link_names)
+    remembering = MeshAudit(links, obstacles)
+    calls = {"fcl": 0}
+    exact = audit_module._exact
+
+    def counted(a, b):
+        calls["fcl"] += 1
+        return exact(a, b)
+
+    monkeypatch.setattr(audit_module, "_exact", counted)
+    rng = np.random.default_rng(3)
+    q = panda.home.double().numpy()
+    path = [q]
+    for _ in range(30):  # a walk of small steps, a far jump, a repeat
+        path.append(np.clip(path[-1] + rng.normal(0.0, 0.08, q.shape), *(v.numpy() for v in panda.joint_limits)))
+    far = panda.sample_configurations(1, torch.Generator().manual_seed(0), dtype=torch.float64)[0].numpy()
+    path += [far, path[-1], path[-1]]
+    contacts, used, fresh_calls = 0, [], 0
+    for configuration in path:
+        links.place(panda.fk(configuration).numpy())
+        before = calls["fcl"]
+        result = remembering.check()
+        used.append(calls["fcl"] - before)
+        before = calls["fcl"]
+        fresh = MeshAudit(links, obstacles).check()
+        fresh_calls += calls["fcl"] - before
+        assert result.exact_distance == pytest.approx(fresh.exact_distance, abs=1e-12)
+        assert result.contact == fresh.contact and result.closest == fresh.closest
+        contacts += result.contact
+    assert used[-1] == 0 and sum(used) < fresh_calls
+    assert 0 < contacts < len(path)
 
 
 def test_disc_room_distance():
