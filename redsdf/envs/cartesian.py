@@ -38,14 +38,15 @@ from redsdf.kinematics import Robot
 #: the longest step (of the 6-D pose error [m, rad]) of one :meth:`CartesianArm.solve` iteration
 MAX_IK_STEP = 0.1
 #: :meth:`CartesianArm.follow`'s default pose tolerance (m and rad) and its most FK passes a step
-FOLLOW_TOLERANCE = 1e-5
+FOLLOW_TOLERANCE = 1e-4
 FOLLOW_ITERATIONS = 4
 
 
 def pose_error(target: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """The twist (6,) [translation (m), rotation vector (rad)] that takes ``pose`` to ``target``
-    ((4, 4) each), in the axes of their common frame, the rotation about the pose's origin."""
-    rotation = Rotation.from_matrix(target[:3, :3] @ pose[:3, :3].T).as_rotvec()
+    ((4, 4) each, rigid: their rotations orthonormal), in the axes of their common frame, the rotation
+    about the pose's origin."""
+    rotation = Rotation.from_matrix(target[:3, :3] @ pose[:3, :3].T, assume_valid=True).as_rotvec()
     return np.concatenate([target[:3, 3] - pose[:3, 3], rotation])
 
 
@@ -96,18 +97,22 @@ class CartesianArm:
         self.velocity_limits = robot.velocity_limits.double().numpy()
         self.rest = None if rest is None else np.asarray(rest, dtype=np.float64)
         self.rest_gain = float(rest_gain)
-        self._last: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._recent: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def _evaluate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(world link poses (L, 4, 4), tool pose (4, 4) in the task frame, Jacobian (6, Q) in task axes)``
-        at ``q`` (Q,) from one FK pass; the last answer is kept, as the next call usually asks again
-        at the configuration the last one reached (the next step's start, the audit's placement)."""
+        at ``q`` (Q,) from one FK pass; the last few answers are kept, as the next calls usually ask
+        again at the configuration the last one reached (the audit's placement, the next step's start)
+        or at the step's start after :meth:`follow`'s Gauss-Newton passes (its fallback)."""
         key = np.asarray(q, dtype=np.float64).tobytes()
-        if self._last is None or self._last[0] != key:
-            links, pose, jacobian = self.robot.fk_and_frame_jacobian(torch.as_tensor(q, dtype=torch.float64),
-                                                                     self.link, self.tool_offset)
-            self._last = (key, links.numpy(), self._task_inverse @ pose.numpy(), self._to_task @ jacobian.numpy())
-        return self._last[1:]
+        if key not in self._recent:
+            with torch.inference_mode():  # NumPy out: no autograd bookkeeping (a fifth of a pass' cost)
+                links, pose, jacobian = self.robot.fk_and_frame_jacobian(torch.as_tensor(q, dtype=torch.float64),
+                                                                         self.link, self.tool_offset)
+            self._recent[key] = (links.numpy(), self._task_inverse @ pose.numpy(), self._to_task @ jacobian.numpy())
+            if len(self._recent) > FOLLOW_ITERATIONS + 2:
+                del self._recent[next(iter(self._recent))]
+        return self._recent[key]
 
     def tool(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(pose (4, 4) of the tool in the task frame, Jacobian (6, Q) in task axes)`` at ``q`` (Q,)."""

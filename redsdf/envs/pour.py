@@ -20,16 +20,18 @@ about its x axis (positive roll) turns the opening towards the task's -y; at the
 Control: the action is the tool twist [v (3) m/s, ω (3) rad/s] in task axes, bounded by
 :data:`MAX_SPEED` and :data:`MAX_ANGULAR_SPEED`, held for the step :data:`DT`;
 :meth:`CartesianArm.follow <redsdf.envs.cartesian.CartesianArm.follow>` moves the arm so that
-the tool makes that motion (damped least squares and Gauss-Newton corrections on the FK
-Jacobian to within 10 µm and 10 µrad of the twist's end pose: a fine-period Cartesian controller
-without its integration drift), with a null-space pull towards the upright start's posture,
-within the URDF's joint speeds (10 rad/s; the action's bounds keep the joints far slower away
-from singularities). Between the step's ends the tool moves at the constant twist that joins
-them (the commanded one where the arm follows it); the balls' release is checked along it every
-:data:`CONTROL_DT` = 0.01 s (the paper's Cartesian controller rate for the simulated iiwa). The
-paper does not give the agent's step; :data:`DT` = 0.1 s is its real robot's (9700 steps in
-16 min for pouring, 9820 in 17 min for insertion, both ≈ 0.1 s a step). Nor does it give the
-time limit: ``max_episode_steps`` = 200 (20 s).
+the tool makes that motion: damped least squares (λ = 0.01 m) and Gauss-Newton corrections on
+the FK Jacobian to within 0.1 mm and 0.1 mrad of the twist's end pose (a fine-period Cartesian
+controller without its integration drift), or, where the linearization does not hold over the
+step (near a singularity or a joint limit), the damped least-squares controller at 100 Hz (the
+paper's Cartesian controller rate for the simulated iiwa), :data:`DT` / :data:`CONTROL_DT`
+explicit-Euler periods; both with a null-space pull towards the upright start's posture, within
+the URDF's joint speeds (10 rad/s; the action's bounds keep the joints far slower away from
+singularities). Between the step's ends the tool moves at the constant twist that joins them
+(the commanded one where the arm follows it); the balls' release is checked along it every
+:data:`CONTROL_DT` = 0.01 s. The paper does not give the agent's step; :data:`DT` = 0.1 s is its
+real robot's (9700 steps in 16 min for pouring, 9820 in 17 min for insertion, both ≈ 0.1 s a
+step). Nor does it give the time limit: ``max_episode_steps`` = 200 (20 s).
 
 The liquid: two balls of radius 2 cm (the paper's 4 cm ping-pong balls). While the tilt exceeds
 :data:`BALL_RELEASE_TILT` a ball leaves the thermos, the second at least :data:`BALL_INTERVAL`
@@ -96,7 +98,7 @@ BALL_INTERVAL = 0.2
 BALL_RADIUS = 0.02
 N_BALLS = 2
 GRAVITY = 9.81
-#: the environment step (s), and the period (s) at which the balls' release is checked along it
+#: the environment step (s), and the controller's period (s) at which the balls' release is checked along it
 DT = 0.1
 CONTROL_DT = 0.01
 #: the action's bounds: tool speed (m/s) and angular speed (rad/s), per component
@@ -183,8 +185,8 @@ def tilt(poses: np.ndarray) -> np.ndarray:
 
 
 def euler(pose: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (3,) (rad) of a pose's rotation: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    return Rotation.from_matrix(pose[:3, :3]).as_euler("xyz")
+    """Roll, pitch, yaw (3,) (rad) of a rigid pose's rotation (orthonormal): R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return Rotation.from_matrix(pose[:3, :3], assume_valid=True).as_euler("xyz")
 
 
 def ball_outcome(position: np.ndarray, velocity: np.ndarray) -> tuple[bool, float]:

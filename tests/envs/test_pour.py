@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 from scipy.spatial.transform import Rotation
 
 from redsdf.envs import SCT_TASKS, pour
-from redsdf.envs.cartesian import CartesianArm
+from redsdf.envs.cartesian import CartesianArm, displaced, pose_error
 from redsdf.envs.pour import PourEnv, ball_outcome, euler, shaped_reward
 from redsdf.errors import RedsdfError
 
@@ -97,7 +97,7 @@ def test_the_controller_tracks_a_twist(env):
 
 def test_the_null_space_pull_leaves_the_tool_where_it_is(env):
     rest = env.nominal + np.array([0.3, 0.0, -0.3, 0.0, 0.3, 0.0, 0.0])
-    arm = CartesianArm(env.robot, pour.TOOL_LINK, pour.tool_offset(), pour.task_pose(), rest=rest)
+    arm = _arm(env, rest)
     q = env.nominal.copy()
     start = arm.tool(q)[0]
     for _ in range(100):
@@ -105,6 +105,61 @@ def test_the_null_space_pull_leaves_the_tool_where_it_is(env):
         assert np.abs(velocity).max() < 1e-9
     np.testing.assert_allclose(arm.tool(q)[0], start, atol=1e-4)
     assert np.linalg.norm(q - rest) < 0.8 * np.linalg.norm(env.nominal - rest)  # only its null-space part can go
+    followed = env.nominal.copy()
+    for _ in range(10):  # the same second in steps of 0.1 s
+        followed, velocity = arm.follow(followed, np.zeros(6), 0.1)
+        assert np.abs(velocity).max() < 1e-3
+    np.testing.assert_allclose(arm.tool(followed)[0], start, atol=1e-4)
+    np.testing.assert_allclose(followed, q, atol=0.02)
+
+
+def test_displaced_moves_the_origin_along_v_and_turns_about_it():
+    pose = _pose((0.1, -0.2, 0.3), (0.3, -0.2, 0.5))
+    twist = np.array([0.1, 0.0, -0.2, 0.0, 0.0, 0.5])
+    moved = displaced(pose, twist, np.array([0.0, 0.2, 0.4]))
+    assert moved.shape == (3, 4, 4)
+    np.testing.assert_allclose(moved[0], pose, atol=1e-15)
+    np.testing.assert_allclose(moved[2, :3, 3], pose[:3, 3] + 0.4 * twist[:3], atol=1e-15)
+    np.testing.assert_allclose(moved[2, :3, :3], Rotation.from_euler("z", 0.2).as_matrix() @ pose[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(displaced(pose, twist, 0.4), moved[2], atol=1e-15)
+    np.testing.assert_allclose(pose_error(moved[1], pose), 0.2 * twist, atol=1e-12)
+
+
+def _arm(env, rest=None):
+    return CartesianArm(env.robot, pour.TOOL_LINK, pour.tool_offset(), pour.task_pose(), pour.CONTROL_DT,
+                        rest=env.nominal if rest is None else rest)
+
+
+def _periods(arm, q, twist, n=10):
+    for _ in range(n):
+        q = arm.advance(q, twist)[0]
+    return q
+
+
+def test_follow_reaches_the_end_pose_the_100_hz_controller_drifts_around(env):
+    env.reset(seed=2)
+    arm, q = _arm(env), env.state.copy()
+    twist = np.array([0.2, -0.1, 0.15, 0.6, -0.4, 0.8])
+    start = arm.tool(q)[0]
+    target = displaced(start, twist, 0.1)
+    moved, mean = arm.follow(q, twist, 0.1)
+    error = pose_error(target, arm.tool(moved)[0])
+    assert max(np.linalg.norm(error[:3]), np.linalg.norm(error[3:])) < 1e-4
+    np.testing.assert_allclose(mean, twist, atol=1e-3)
+    controlled = pose_error(target, arm.tool(_periods(arm, q, twist))[0])  # explicit Euler: the drift
+    assert np.linalg.norm(controlled[:3]) < 2e-3 and np.linalg.norm(controlled[3:]) < 5e-3
+    with pytest.raises(RedsdfError, match="multiple of control_dt"):
+        arm.follow(q, twist, 0.015)
+
+
+def test_follow_is_the_100_hz_controller_where_a_joint_limit_is_in_the_way(env):
+    arm = _arm(env)
+    q = env.nominal.copy()
+    q[6] = arm.upper[6]  # joint 7 at its limit; a negative roll turns it further
+    twist = np.array([0.0, 0.0, 0.0, -1.0, 0.0, 0.0])
+    moved, _ = arm.follow(q, twist, 0.1)
+    np.testing.assert_array_equal(moved, _periods(arm, q, twist))
+    assert moved[6] == arm.upper[6]
 
 
 def test_a_scripted_pour_puts_both_balls_in_the_mug(env):
