@@ -6,24 +6,29 @@ twists are expressed in a fixed task frame (``task_pose``, its pose in the world
 both in task axes; held for a time T it takes the pose (p, R) to (p + v T, exp([ω]ₓ T) R)
 (:func:`displaced`).
 
-:meth:`CartesianArm.follow` moves the arm so that the tool makes that motion: a damped
-least-squares step
+The controller (:meth:`CartesianArm.advance`, one period of ``control_dt``) computes the joint
+velocities
 
-    Δq = T Jᵀ (J Jᵀ + λ² I)⁻¹ [v, ω],
+    q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ [v, ω],
 
 with J (6, Q) the tool frame's geometric Jacobian (:meth:`redsdf.kinematics.Robot.frame_jacobian`)
-in task axes and λ the damping (m), then damped Gauss-Newton corrections (the same solve on the
-remaining pose error, J at the configuration reached) until the tool is within ``tolerance`` of
-the twist's end pose. This is the limit of a Cartesian controller at a fine period, without its
-integration error (an explicit-Euler controller at 100 Hz drifts by up to about 0.5 mm from the
-commanded motion over 0.1 s) and at two or three FK passes a step instead of one per controller
-period. λ keeps Δq bounded near singularities; there each correction removes a share
-σ²/(σ² + λ²) of the error along a direction of singular value σ, so a step may end short of the
-target. With a rest posture, ``T k (I - J⁺J)(q_rest - q)`` is added to the first step: a motion
-in the Jacobian's null space, which the tool does not feel, that keeps the 7-joint arm from
-drifting through its redundancy. Every iterate is clipped into the joint limits; when the step's
-mean joint velocity exceeds a joint's limit, the step is scaled down as a whole (the tool keeps
-its direction of motion, slower).
+in task axes and λ the damping (m), which keeps q̇ bounded near singularities at the price of a
+tracking error of about λ²/σ² of the commanded twist along a direction of singular value σ. With
+a rest posture, ``k (I - J⁺J)(q_rest - q)`` is added: a motion in the Jacobian's null space, which
+the tool does not feel, that keeps the 7-joint arm from drifting through its redundancy. When a
+joint velocity exceeds its limit, q̇ is scaled down as a whole (the tool keeps its direction of
+motion, slower); then ``q ← clip(q + control_dt q̇)`` into the joint limits (explicit Euler).
+
+:meth:`CartesianArm.follow` holds a twist for a whole step of several periods at the cost of two
+or three FK passes instead of one a period: the same damped least-squares step for the whole
+step (T q̇, the pull included), then Gauss-Newton corrections (the same solve on the remaining
+pose error, J at the configuration reached) until the tool is within ``tolerance`` of the
+twist's end pose. This is where the controller goes as its period shrinks, without its explicit-
+Euler drift (at 100 Hz a median 0.4 mm or mrad from the end pose over a 0.1 s step of random
+actions on the pouring task). Where a pass does not halve the error (a singularity or a joint limit in the way:
+the linearization does not hold over the step) or the step would exceed a joint's speed, the
+step is run period by period by :meth:`advance` instead, so there the arm moves as the
+controller moves it.
 """
 
 from __future__ import annotations
