@@ -24,7 +24,7 @@ or three FK passes instead of one a period: the same damped least-squares step f
 step (T q̇, the pull included), then Gauss-Newton corrections (the same solve on the remaining
 pose error, J at the configuration reached) until the tool is within ``tolerance`` of the
 twist's end pose. This is where the controller goes as its period shrinks, without its explicit-
-Euler drift (at 100 Hz a median 0.4 mm or mrad from the end pose over a 0.1 s step of random
+Euler drift (at 100 Hz a median 0.45 mm or mrad from the end pose over a 0.1 s step of random
 actions on the pouring task). Where a pass does not halve the error (a singularity or a joint limit in the way:
 the linearization does not hold over the step) or the step would exceed a joint's speed, the
 step is run period by period by :meth:`advance` instead, so there the arm moves as the
