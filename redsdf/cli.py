@@ -244,14 +244,21 @@ def cmd_bench_safe_rl(args) -> int:
             doc = run_safe_rl(task, algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
                               fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile,
                               first_seed=args.first_seed, atacom_overrides=atacom_overrides(args))
-            if args.json:
-                print(json.dumps(doc), flush=True)
-            else:
-                print(summary_table(doc), end="", flush=True)
-            if doc["interrupted"]:
-                print(f"redsdf: interrupted: wrote what was logged to {doc['files']['json']}", file=sys.stderr)
+            if _reported(doc, summary_table, args.json):
                 return 130
     return 0
+
+
+def _reported(doc: dict, table, as_json: bool) -> bool:
+    """Print a training benchmark's document (``as_json``) or its ``table(doc)``; whether it was interrupted
+    (then one line on stderr says what was written)."""
+    if as_json:
+        print(json.dumps(doc), flush=True)
+    else:
+        print(table(doc), end="", flush=True)
+    if doc["interrupted"]:
+        print(f"redsdf: interrupted: wrote what was logged to {doc['files']['json']}", file=sys.stderr)
+    return doc["interrupted"]
 
 
 def cmd_bench_sct(args) -> int:
@@ -262,14 +269,7 @@ def cmd_bench_sct(args) -> int:
 
     doc = run_sct(args.task, None if args.settings is None else listed(args.settings), listed(args.algo), args.seeds,
                   args.episodes, args.quick, args.threads, args.output_dir, first_seed=args.first_seed)
-    if args.json:
-        print(json.dumps(doc), flush=True)
-    else:
-        print(sct_summary_table(doc), end="", flush=True)
-    if doc["interrupted"]:
-        print(f"redsdf: interrupted: wrote what was logged to {doc['files']['json']}", file=sys.stderr)
-        return 130
-    return 0
+    return 130 if _reported(doc, sct_summary_table, args.json) else 0
 
 
 def cmd_show(args) -> int:

@@ -32,3 +32,13 @@ def test_a_quick_insertion_run_records_every_episode(tmp_path):
 def test_bad_benchmark_arguments_fail_before_training(tmp_path, kwargs, message):
     with pytest.raises(RedsdfError, match=message):
         run_sct(**{"output_dir": tmp_path, "quick": True, **kwargs})
+
+
+def test_the_cli_runs_a_quick_benchmark_and_refuses_an_unknown_setting(tmp_path, capsys):
+    from redsdf.cli import main
+
+    assert main(["bench", "sct", "--task", "insert", "--settings", "rl-sct-shaped", "--seeds", "1", "--quick",
+                 "--output-dir", str(tmp_path)]) == 0
+    assert "rl-sct-shaped/sac" in capsys.readouterr().out
+    assert main(["bench", "sct", "--task", "insert", "--settings", "rl-magic", "--output-dir", str(tmp_path)]) == 2
+    assert "unknown setting 'rl-magic'" in capsys.readouterr().err
