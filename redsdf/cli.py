@@ -243,7 +243,8 @@ def cmd_bench_safe_rl(args) -> int:
         for algo in algos:
             doc = run_safe_rl(task, algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
                               fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile,
-                              first_seed=args.first_seed, atacom_overrides=atacom_overrides(args))
+                              first_seed=args.first_seed, atacom_overrides=atacom_overrides(args),
+                              envs=args.envs, gradient_steps=args.gradient_steps)
             if _reported(doc, summary_table, args.json):
                 return 130
     return 0
@@ -568,6 +569,11 @@ def _add_bench_safe_rl(benchmarks) -> None:
     r.add_argument("--quick", action="store_true",
                    help="smoke run: 100-step episodes, tiny networks, early learning start")
     r.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    r.add_argument("--envs", type=int, default=1,
+                   help="N environments at once (SAC's n_envs; N > 1: sac and atacom-sac on navigation, table, "
+                        "shelf, hri with --no-shield; default %(default)s)")
+    r.add_argument("--gradient-steps", type=int, default=None, metavar="G",
+                   help="SAC gradient steps per (batched) step (default 1)")
     r.add_argument("--compile", action="store_true",
                    help="atacom-sac: torch.compile each ATACOM step (2.4-2.7x faster on the arm tasks; "
                         "the first step compiles, up to 45 s; needs a C++ compiler)")

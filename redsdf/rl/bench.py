@@ -4,7 +4,7 @@
 to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png`` beside it::
 
     {"provenance" (redsdf.provenance), "task", "algo", "description", "quick", "interrupted",
-     "settings": {"steps_per_seed", "seeds", "threads", "max_episode_steps", "fields", "field_args",
+     "settings": {"steps_per_seed", "seeds", "threads", "envs", "max_episode_steps", "fields", "field_args",
                   "hyperparameters": {"sac": ..., ["safelayer": ... | "atacom": {"compile"}]}, "final_success", "torch",
                   "stable_baselines3"},
      "runs": [{"seed", "interrupted", "env_steps", "episodes",
@@ -36,7 +36,21 @@ leave out the first step, timed apart as ``first_step_s`` (it compiles a ``torch
 ``safety_overhead_frac = safety_layer / env``, and
 ``safety_overhead_frac_of_training_step = safety_layer / (training - safety_layer)``, the layer's
 cost against a training step without it (env step plus SAC update). ``summary`` aggregates the runs over seeds (std
-with ddof 0). Ctrl-C or SIGTERM (``kill PID``) stops training, writes what was logged and marks
+with ddof 0).
+
+``envs = N > 1`` (``sac`` and ``atacom-sac`` on the tasks with a native vector version; HRI with
+its shield off) trains SB3 SAC with ``n_envs = N`` on :class:`~redsdf.rl.vector.SB3VectorEnv` over
+``gym.make_vec`` (under :class:`~redsdf.wrappers.VectorATACOMWrapper` for atacom-sac, one batched
+ATACOM call per step). A training step is then one environment step: ``steps``, ``env_steps``
+and the curves' ``env_steps`` count the steps of all N environments (SB3's ``num_timesteps``), and
+SAC makes ``gradient_steps`` updates per batched step of N environment steps (``train_freq`` 1),
+as recorded in ``hyperparameters["sac"]``. The curves hold every environment's finished episodes in
+the order they ended. ``ms_per_step`` stays per environment step: ``env`` and ``safety_layer`` are
+the batched step's time (:class:`~redsdf.rl.timing.VectorStepTimer` around the vector task, whose
+step includes the same-step resets of the environments whose episode ended, and around the
+vector ATACOM wrapper) divided by N, and ``training`` is the training wall time over the
+environment steps; ``first_step_s`` is the first batched step, and the means leave out its N
+environment steps. Ctrl-C or SIGTERM (``kill PID``) stops training, writes what was logged and marks
 ``"interrupted": true``.
 """
 
@@ -59,6 +73,8 @@ from redsdf.rl.tasks import FIELD_ARGS, check_task, field_kwargs, make_task
 
 #: the algorithms whose ATACOM takes atacom_settings' overrides
 ATACOM_ALGORITHMS = ("atacom-sac", "d-atacom")
+#: the algorithms that train on N > 1 environments at once (``envs``)
+VECTOR_ALGORITHMS = ("sac", "atacom-sac")
 
 DEFAULT_STEPS = 50_000
 #: ``--quick``: steps per seed and episode length of every task
@@ -91,10 +107,14 @@ def sigterm_interrupts():
 
 
 def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwargs: dict, max_episode_steps,
-                progress: bool, callbacks: Sequence) -> dict:
-    """One seed: build the env stack, train, and return the run's record (``interrupted`` on Ctrl-C)."""
+                progress: bool, callbacks: Sequence, envs: int = 1) -> dict:
+    """One seed: build the env stack (``envs > 1``: the vector task's, in :class:`SB3VectorEnv`), train,
+    and return the run's record (``interrupted`` on Ctrl-C)."""
     from redsdf.rl.callbacks import EpisodeLogger
-    from redsdf.rl.timing import StepTimer
+    from redsdf.rl.timing import StepTimer, VectorStepTimer
+    from redsdf.rl.vector import SB3VectorEnv
+
+    timer = StepTimer if envs == 1 else VectorStepTimer
 
     logger = EpisodeLogger(steps, f"{task}/{algo} seed {seed}", progress)
     inner = outer = None
@@ -102,11 +122,11 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
     interrupted, learn_started = False, None
     started = time.perf_counter()
     try:
-        inner = StepTimer(make_task(task, env_kwargs, max_episode_steps))
+        inner = timer(make_task(task, env_kwargs, max_episode_steps, None if envs == 1 else envs))
         env, details = check_algorithm(algo).wrap(inner, task, hp, seed, progress)
         inner.clear()  # SafeLayer's pretraining stepped it
-        outer = StepTimer(env)
-        model = check_algorithm(algo).model(outer, hp, seed)
+        outer = timer(env)
+        model = check_algorithm(algo).model(outer if envs == 1 else SB3VectorEnv(outer), hp, seed)
         learn_started = time.perf_counter()
         model.learn(total_timesteps=steps, callback=[logger, *callbacks])
     except KeyboardInterrupt:
@@ -123,7 +143,7 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
     layer_ms = None if outer is None or outer.steps == 0 else outer.mean_ms() - env_ms
     env_steps = logger.num_timesteps
     first_s = outer.first_s if outer is not None and outer.first_s is not None else 0.0
-    training_ms = 1e3 * (wall_s - first_s) / (env_steps - 1) if env_steps > 1 else None
+    training_ms = 1e3 * (wall_s - first_s) / (env_steps - envs) if env_steps > envs else None
     return {"seed": seed, "interrupted": interrupted, "env_steps": env_steps, "episodes": len(curves["return"]),
             "curves": curves, "final_success_rate": _final(curves["success"]), "final_return": _final(curves["return"]),
             "total_contacts": logger.contacts, "total_margin_violations": logger.margin_violations,
@@ -164,11 +184,26 @@ def _checked_overrides(task: str, algo: str, overrides: dict[str, float | bool] 
     return overrides
 
 
+def _check_vector(task: str, algo: str, envs: int, overrides: dict[str, float | bool]) -> None:
+    """A one-line :class:`RedsdfError` unless ``envs > 1`` environments can train ``algo`` on ``task``."""
+    if envs == 1:
+        return
+    from redsdf.evaluation.vector import VECTOR_TASK_NAMES
+
+    if algo not in VECTOR_ALGORITHMS or task not in VECTOR_TASK_NAMES:
+        raise RedsdfError(f"envs > 1 trains {' and '.join(VECTOR_ALGORITHMS)} on {', '.join(VECTOR_TASK_NAMES)} only, "
+                          f"not {algo} on {task}: use envs=1", params=("envs",))
+    if task == "hri" and algo == "atacom-sac" and overrides.get("shield") is not False:
+        raise RedsdfError("HRI's backup shield does not run on vector environments: with envs > 1 turn it off "
+                          "(atacom_overrides={'shield': False}, --no-shield)", params=("envs",))
+
+
 def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, quick: bool = False,
                 threads: int = 1, output_dir: str | Path = "benchmarks/results", fields: str = "builtin",
                 env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = (),
                 compile_atacom: bool = False, first_seed: int = 0,
-                atacom_overrides: dict[str, float | bool] | None = None) -> dict:
+                atacom_overrides: dict[str, float | bool] | None = None, envs: int = 1,
+                gradient_steps: int | None = None) -> dict:
     """Train ``algo`` on ``task`` for seeds ``first_seed .. first_seed + seeds - 1``; write and
     return the JSON document.
 
@@ -189,22 +224,31 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         first_seed: the first seed (more seeds of an earlier run without repeating its seeds).
         atacom_overrides: atacom-sac and d-atacom only: replacements of :func:`redsdf.envs.atacom_settings`'
             defaults, names of :data:`redsdf.envs.ATACOM_OVERRIDES` (e.g. ``{"action_scale": 1.0}``).
+        envs: environments N trained at once (``n_envs``); N > 1: :data:`VECTOR_ALGORITHMS` on the
+            tasks with a native vector version, HRI with ``{"shield": False}`` (module docstring).
+        gradient_steps: SAC's gradient steps per (batched) step; ``None``: the shared setting (1).
 
     Raises:
-        RedsdfError: unknown task, algorithm or fields, a bad count or ATACOM override, a missing
-            output folder or pretrained field; before any training.
+        RedsdfError: unknown task, algorithm or fields, a bad count or ATACOM override, N > 1 for
+            an algorithm or task without a vector version, a missing output folder or pretrained
+            field; before any training.
     """
     started()
     check_task(task)
     algorithm = check_algorithm(algo)
     steps = (QUICK_STEPS if quick else DEFAULT_STEPS) if steps is None else steps
-    for name, value in (("steps", steps), ("seeds", seeds), ("threads", threads)):
-        if not isinstance(value, int) or value < 1:
+    for name, value in (("steps", steps), ("seeds", seeds), ("threads", threads), ("envs", envs),
+                        ("gradient_steps", 1 if gradient_steps is None else gradient_steps)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise RedsdfError(f"{name} must be a positive integer, got {value!r}", params=(name,))
     if not isinstance(first_seed, int) or first_seed < 0:
         raise RedsdfError(f"first_seed must be a non-negative integer, got {first_seed!r}", params=("first_seed",))
     seed_list = list(range(first_seed, first_seed + seeds))
-    hp = hyperparameters(quick, compile_atacom, _checked_overrides(task, algo, atacom_overrides))
+    overrides = _checked_overrides(task, algo, atacom_overrides)
+    _check_vector(task, algo, envs, overrides)
+    hp = hyperparameters(quick, compile_atacom, overrides)
+    if gradient_steps is not None:
+        hp["sac"]["gradient_steps"] = gradient_steps
     json_path, png_path = result_paths(output_dir, task, algo)
     sb3_version = require_sb3()
     kwargs, field_args = field_kwargs(task, fields)
@@ -220,7 +264,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     runs = []
     with sigterm_interrupts():
         for seed in seed_list:
-            runs.append(_train_seed(task, algo, seed, steps, hp, kwargs, max_episode_steps, progress, callbacks))
+            runs.append(_train_seed(task, algo, seed, steps, hp, kwargs, max_episode_steps, progress, callbacks,
+                                    envs))
             if runs[-1]["interrupted"]:
                 break
     from redsdf.envs import TASKS
@@ -228,7 +273,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
 
     doc = {"task": task, "algo": algo, "description": algorithm.description, "quick": quick,
            **({"quick_note": QUICK_NOTE} if quick else {}), "interrupted": any(r["interrupted"] for r in runs),
-           "settings": {"steps_per_seed": steps, "seeds": seed_list, "threads": threads,
+           "settings": {"steps_per_seed": steps, "seeds": seed_list, "threads": threads, "envs": envs,
                         "max_episode_steps": max_episode_steps or TASKS[task][2],
                         "fields": fields if FIELD_ARGS[task] else "none (the task has no learned field)",
                         "field_args": field_args,
@@ -244,7 +289,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
 def summary_table(doc: dict) -> str:
     """A Markdown table of ``doc["summary"]`` (mean ± std over seeds), headed by the run's settings."""
     s = doc["settings"]
-    head = (f"safe RL: {doc['task']} / {doc['algo']}, {s['steps_per_seed']} steps x {len(doc['runs'])} seed(s), "
+    envs = f", {s['envs']} envs" if s.get("envs", 1) > 1 else ""
+    head = (f"safe RL: {doc['task']} / {doc['algo']}{envs}, {s['steps_per_seed']} steps x {len(doc['runs'])} seed(s), "
             f"fields {s['fields']}{' (--quick)' if doc['quick'] else ''}{' INTERRUPTED' if doc['interrupted'] else ''}")
     lines = [head, "", "| metric | mean | std | seeds |", "|---|---|---|---|"]
     for key, v in doc["summary"].items():

@@ -50,13 +50,18 @@ def field_kwargs(task: str, fields: str) -> tuple[dict[str, Any], dict[str, str]
     return ({name: analytic[name][0]() for name in names}, {name: analytic[name][1] for name in names})
 
 
-def make_task(task: str, env_kwargs: dict[str, Any], max_episode_steps: int | None = None) -> gym.Env:
-    """``gymnasium.make`` of the task with ``env_kwargs``; a missing pretrained field names ``fields='analytic'``."""
+def make_task(task: str, env_kwargs: dict[str, Any], max_episode_steps: int | None = None,
+              num_envs: int | None = None) -> gym.Env | gym.vector.VectorEnv:
+    """``gymnasium.make`` of the task with ``env_kwargs`` (``num_envs`` given: ``gymnasium.make_vec``, the
+    native vector task of N environments); a missing pretrained field names ``fields='analytic'``."""
     from redsdf.envs import TASKS
 
     steps = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+    gym_id = TASKS[check_task(task)][0]
     try:
-        return gym.make(TASKS[check_task(task)][0], **steps, **env_kwargs)
+        if num_envs is not None:
+            return gym.make_vec(gym_id, num_envs=num_envs, **steps, **env_kwargs)
+        return gym.make(gym_id, **steps, **env_kwargs)
     except RedsdfError as err:
         if "pretrained field" not in str(err):
             raise

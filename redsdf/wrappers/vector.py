@@ -25,6 +25,7 @@ import torch
 from gymnasium.vector.utils import batch_space
 
 from redsdf.constraints import ATACOM, Constraint
+from redsdf.envs.vector import _masked
 from redsdf.errors import RedsdfError
 from redsdf.wrappers.atacom import _row_members, build_atacom, safe_controls
 from redsdf.wrappers.task import safe_vector_task
@@ -35,7 +36,8 @@ class VectorATACOMWrapper(gym.vector.VectorActionWrapper):
 
     ``step``'s info gains the single wrapper's ATACOM keys as ``(N,)`` arrays (each with its
     all-True ``_key`` mask): ``atacom_bounds_violated``, ``atacom_scale``,
-    ``atacom_max_violation``, ``atacom_worst``.
+    ``atacom_max_violation``, ``atacom_worst``; ``info["final_info"]`` gains them for the
+    environments whose episode ended in the step (masked as the task's own final keys).
 
     Args:
         env: a vector environment with the batched :class:`~redsdf.wrappers.SafeTask` members.
@@ -78,8 +80,13 @@ class VectorATACOMWrapper(gym.vector.VectorActionWrapper):
         return dict(self._last)
 
     def step(self, actions: np.ndarray):
-        """Step all environments with their safe controls; ATACOM's diagnostics go into ``info``."""
+        """Step all environments with their safe controls; ATACOM's diagnostics go into ``info`` and, for the
+        environments whose episode ended, into ``info["final_info"]`` too (they describe its last step)."""
         obs, reward, terminated, truncated, info = self.env.step(self.actions(actions))
         for key, value in self._last.items():
             info[key], info[f"_{key}"] = value, np.ones(self.num_envs, dtype=bool)
+        if "final_info" in info:
+            done = info["_final_info"]
+            for key, value in self._last.items():
+                info["final_info"][key], info["final_info"][f"_{key}"] = _masked(value, done), done.copy()
         return obs, reward, terminated, truncated, info
