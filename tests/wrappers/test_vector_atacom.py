@@ -128,3 +128,17 @@ def test_sac_trains_on_the_adapter():
     with pytest.raises(RedsdfError, match="same-step"):
         SB3VectorEnv(gym.make_vec(IDS["navigation"], num_envs=2, vectorization_mode="sync",
                                   vector_kwargs={"autoreset_mode": AutoresetMode.NEXT_STEP}))
+
+
+def test_final_info_holds_atacom_diagnostics_of_the_ending_step():
+    env = _vector("navigation", 3, max_episode_steps=2)
+    env.reset(seed=0)
+    actions = np.full((3, 2), 0.3, dtype=np.float32)
+    env.step(actions)
+    _, _, terminated, truncated, info = env.step(actions)
+    done = terminated | truncated
+    assert done.all()  # truncated after 2 steps
+    last = env.diagnostics
+    for key, value in last.items():
+        np.testing.assert_array_equal(info["final_info"][f"_{key}"], done)
+        np.testing.assert_array_equal(info["final_info"][key], value)  # the ending step's, as at the top level
