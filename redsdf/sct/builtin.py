@@ -8,15 +8,21 @@ Both follow the frame conventions of the SCT task protocol (``redsdf/Pour-v0``,
 =============  ==============================  ==========================================  ========================
 phase          input mapping                   active constraints                          transition
 =============  ==============================  ==========================================  ========================
-translational  a -> (x, y, z), 0.1 m/s         upright; keep-outs "mug", "table"           tip distance < 0.15 m
-tilt           a -> (x, y, z), 0.05 m/s        tilt from 0 at 0.15 m to 1.0 rad at 0.04 m  tip distance < 0.04 m
+translational  a -> (x, y, z), 0.1 m/s         upright; keep-outs "mug", "table"           tip distance < 0.25 m
+tilt           a -> (x, y, z), 0.05 m/s        tilt from 0 at 0.25 m to 1.5 rad at 0.05 m  tip distance < 0.05 m
                                                (about +x); keep-outs
 pour           a₃ -> z 0.05 m/s,               tilt in [1.0, 2.2] rad; keep-outs           |α - 2.0 rad| < 0.05
                [a₁ a₂ 0] -> tilt 0.5 rad/s                                                 (final)
 =============  ==============================  ==========================================  ========================
 
-The keep-outs hold three thermos points (tool frame: the tip and 0.1 m, 0.2 m down its axis)
-0.02 m from the mug and the table. The tilt target 2.0 rad lies past the balls' release at
+The keep-outs hold the whole thermos (radius 3 cm, 22 cm long from the tip down its axis, as
+``redsdf/Pour-v0`` holds it) 1 cm clear of the mug and the table: :data:`THERMOS_POINTS` on its
+axis, 4.4 cm apart, each kept ``THERMOS_RADIUS + 0.01`` m away, whose spheres contain the
+cylinder (``√(r² + (s/2)²) ≤ r + 0.01`` with ``s`` the spacing; at least 2.8 mm clear between two
+points). The tip can then come no nearer the mug's opening than 4 cm, so the tilt phase ends at 5 cm;
+upright, the thermos' far end keeps the tip 16 cm above the opening (the mug is 10 cm high), so the
+translational phase ends at 25 cm, and the tilt raises the far end as the tip comes down.
+The tilt target 2.0 rad lies past the balls' release at
 ``redsdf.envs.pour.BALL_RELEASE_TILT`` (1.75 rad). Shaped reward as eq. 10: ``k = 200``,
 ``R_a = I``, no force cost.
 
@@ -37,18 +43,23 @@ from redsdf.sct.template import Phase, SharedControlTemplate, Transition
 #: depth (m) below the hole's entry at which the insert template's final phase is complete (Insert-v0's success)
 INSERTED_DEPTH = 0.01
 
-#: thermos points (tool frame, m) kept out of the mug and the table: the tip and two points down its axis
-THERMOS_POINTS = ((0.0, 0.0, 0.0), (0.0, 0.0, -0.1), (0.0, 0.0, -0.2))
+#: the thermos of ``redsdf/Pour-v0`` (m): a cylinder from the tip (the tool frame's origin) down its -z axis
+THERMOS_RADIUS, THERMOS_LENGTH = 0.03, 0.22
+#: points on the thermos' axis (tool frame, m), the tip to the far end, 4.4 cm apart
+THERMOS_POINTS = tuple((0.0, 0.0, -THERMOS_LENGTH * i / 5) for i in range(6))
+#: clearance (m) the keep-outs leave between the thermos' points' spheres and the mug or the table
+THERMOS_CLEARANCE = 0.01
 
 
 def _pour() -> SharedControlTemplate:
-    keep_out = (KeepOut("mug", 0.02, THERMOS_POINTS), KeepOut("table", 0.02, THERMOS_POINTS))
+    margin = THERMOS_RADIUS + THERMOS_CLEARANCE
+    keep_out = (KeepOut("mug", margin, THERMOS_POINTS), KeepOut("table", margin, THERMOS_POINTS))
     return SharedControlTemplate((
         Phase("translational", Translation(speed=0.1), (FixedOrientation(), *keep_out),
-              Transition("tip", threshold=0.15, to="tilt")),
+              Transition("tip", threshold=0.25, to="tilt")),
         Phase("tilt", Translation(speed=0.05),
-              (TiltFromDistance(near_distance=0.04, far_distance=0.15, near_tilt=1.0, far_tilt=0.0), *keep_out),
-              Transition("tip", threshold=0.04, to="pour")),
+              (TiltFromDistance(near_distance=0.05, far_distance=0.25, near_tilt=1.5, far_tilt=0.0), *keep_out),
+              Transition("tip", threshold=0.05, to="pour")),
         Phase("pour", TiltProjection(speed=0.05, angular_speed=0.5), (TiltBound(1.0, 2.2), *keep_out),
               Transition("tilt", threshold=0.05, target=2.0)),
     ), k=200.0, action_cost=1.0, force_cost=0.0)

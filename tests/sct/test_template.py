@@ -210,8 +210,9 @@ def test_keep_out_by_name_resolves_in_the_task_fields_and_refuses_unresolved_use
 def test_transitions_fire_only_below_the_threshold():
     pour = builtin_template("pour")
     assert pour.initial == "translational" and pour.names == ("translational", "tilt", "pour")
-    assert pour.next_phase("translational", make_pose((0.0, 0.0, 0.15))) == "translational"
-    assert pour.next_phase("translational", make_pose((0.0, 0.0, 0.149))) == "tilt"
+    assert pour.next_phase("translational", make_pose((0.0, 0.0, 0.25))) == "translational"
+    assert pour.next_phase("translational", make_pose((0.0, 0.0, 0.249))) == "tilt"
+    assert pour.next_phase("tilt", make_pose((0.0, 0.0, 0.05))) == "tilt"
     assert pour.next_phase("tilt", make_pose((0.0, 0.03, 0.0))) == "pour"
     assert pour.next_phase("pour", make_pose(rotvec=(1.99, 0.0, 0.0))) == "pour"  # the final phase stays
     assert pour.complete("pour", make_pose(rotvec=(1.99, 0.0, 0.0)))
@@ -277,7 +278,7 @@ def test_the_shaping_term_is_continuous_across_a_phase_change():
     assert len(changes) == 2
     i = changes[1]  # tilt -> pour: the naive d_{t-1} of the old phase against d_t of the new would jump
     naive = 200.0 * (template.distance("tilt", steps[i][1]) - template.distance("pour", steps[i][2]))
-    assert naive < -150.0
+    assert naive < -50.0
     assert abs(terms[i]) <= 200.0 * 0.025 + 1e-9
 
 

@@ -8,6 +8,7 @@ from gymnasium.utils.env_checker import check_env
 from redsdf.errors import RedsdfError
 from redsdf.fields.primitives import Plane, Sphere
 from redsdf.sct import builtin_template
+from redsdf.sct.builtin import THERMOS_CLEARANCE, THERMOS_LENGTH, THERMOS_RADIUS
 from redsdf.sct.se3 import displacement, tilt_angle
 from redsdf.wrappers import ATACOMWrapper, SCTTask, SCTWrapper
 from tests.helpers import FakeToolTask
@@ -102,8 +103,8 @@ def test_keep_out_by_name_holds_the_tool_above_the_tasks_table():
     env.reset(seed=0)
     for _ in range(40):
         env.step(np.array([0.0, 0.0, -1.0], dtype=np.float32))
-    lowest = task.tool_pose[2, 3] - 0.2  # the lowest thermos point of the built-in
-    assert lowest == pytest.approx(0.02, abs=1e-6)
+    lowest = task.tool_pose[2, 3] - THERMOS_LENGTH  # the thermos' far end, upright
+    assert lowest == pytest.approx(THERMOS_RADIUS + THERMOS_CLEARANCE, abs=1e-6)
 
 
 def test_bad_setups_raise_one_line():
