@@ -644,11 +644,19 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = args = None
     try:
-        with signals_raise((signal.SIGTERM,)):  # a SIGTERM unwinds like Ctrl-C: atomic writes clean up
+        # a SIGTERM unwinds like Ctrl-C (atomic writes clean up); either stops the command even where a
+        # library swallowed the exception it raised
+        with signals_raise((signal.SIGTERM,)) as terminated, \
+                signals_raise((signal.SIGINT,), lambda signum: KeyboardInterrupt()) as interrupted:
             warnings.formatwarning = _one_line_warning
             parser = build_parser()
             args = parser.parse_args(argv)
-            return args.func(args)
+            status = args.func(args)
+            if terminated:
+                raise Interrupted(terminated[0])
+            if interrupted:
+                raise KeyboardInterrupt
+            return status
     except RedsdfError as err:
         return _fail(2, in_cli_terms(err, parser, args) if args is not None else str(err))
     except KeyboardInterrupt as stop:

@@ -183,3 +183,24 @@ def test_library_errors_name_no_command_line_flags():
                 # a script's command line (how to remake a missing asset) is no CLI flag
                 text = call.group(1).replace("benchmarks.pretrained --only", "")
                 assert not re.search(r"--[a-z]", text), f"{path.name}: {call.group(1)[:80]}"
+
+
+def test_a_ctrl_c_a_library_swallows_still_stops_the_command(monkeypatch, capsys):
+    """A bare ``except:`` (as around some optional imports) catching Ctrl-C's exception does not make a run succeed."""
+    import os
+    import signal
+    import time
+
+    import redsdf.cli as cli
+
+    def swallowing(args):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+        except BaseException:
+            pass
+        return 0
+
+    monkeypatch.setattr(cli, "cmd_show", swallowing)
+    assert cli.main(["show", "anything.pt"]) == 130
+    assert capsys.readouterr().err.strip() == "redsdf: error: interrupted (SIGINT)"
