@@ -500,6 +500,13 @@ def cmd_bench_safety_cost(args) -> int:
     return 0
 
 
+def _add_random_action_options(parser: argparse.ArgumentParser) -> None:
+    """``--hold``, ``--seed`` and ``--threads`` of the benchmarks that time tasks under random actions."""
+    parser.add_argument("--hold", type=int, default=10, help="steps each random action is held (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+
+
 def _add_bench_safety_cost(benchmarks) -> None:
     """`redsdf bench safety-cost`: ATACOM and HRI's shield against a SAC training step, every task in one run."""
     from redsdf.envs import TASKS
@@ -508,10 +515,8 @@ def _add_bench_safety_cost(benchmarks) -> None:
                                                   "(env step + ATACOM + shield + one gradient step)")
     c.add_argument("--tasks", default=",".join(TASKS), help=f"comma-separated (default {','.join(TASKS)})")
     c.add_argument("--steps", type=int, default=300, help="timed steps per task (default %(default)s)")
-    c.add_argument("--hold", type=int, default=10, help="steps each random action is held (default %(default)s)")
     c.add_argument("--sac-steps", type=int, default=50, help="timed SAC gradient steps per task (default %(default)s)")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    _add_random_action_options(c)
     c.add_argument("--json", action="store_true", help="print the JSON document instead of the Markdown table")
     c.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for safety_cost.json and .png (created if missing; default %(default)s)")
@@ -618,9 +623,7 @@ def _add_bench_vector(benchmarks) -> None:
     v.add_argument("--envs", default="1,8,64,256", help="comma-separated numbers of environments (default %(default)s)")
     v.add_argument("--steps", type=int, default=200,
                    help="timed steps per number of environments (default %(default)s)")
-    v.add_argument("--hold", type=int, default=10, help="steps each random action is held (default %(default)s)")
-    v.add_argument("--seed", type=int, default=0)
-    v.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
+    _add_random_action_options(v)
     v.add_argument("--no-profile", action="store_true", help="skip the cProfile of the largest N up to 64")
     v.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for vector_TASK.json and .png (created if missing; default %(default)s)")

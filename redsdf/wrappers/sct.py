@@ -174,7 +174,9 @@ class SCTWrapper(gym.Wrapper):
     def twist(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
         """The tool twist ``(6,)`` for the agent's input ``action`` ``(n,)`` at the current pose, and whether it
         was scaled down to fit the action space."""
-        pose = self._pose()
+        return self._twist_at(self._pose(), action)
+
+    def _twist_at(self, pose: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, bool]:
         desired = self.template.step(self.phase, pose, action, self.task.dt)
         space = self.env.action_space
         return fit_twist(displacement(pose, desired) / self.task.dt, space.low.astype(np.float64),
@@ -184,7 +186,7 @@ class SCTWrapper(gym.Wrapper):
         """Step the task with the twist towards the template's desired pose; the reward is the chosen one."""
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         before = self._pose()
-        twist, clipped = self.twist(a)
+        twist, clipped = self._twist_at(before, a)
         obs, env_reward, terminated, truncated, info = self.env.step(twist.astype(self.env.action_space.dtype))
         if "terminal_reward" not in info:
             raise RedsdfError(f"{type(self.task).__name__}.step's info lacks 'terminal_reward' (r_T), which the "
