@@ -71,3 +71,16 @@ def test_bad_settings_fail_in_one_line():
     learner = FeasibilityLearner(_navigation(), QUICK)
     with pytest.raises(RedsdfError, match="call reset"):
         learner.step(np.zeros(2, dtype=np.float32))
+
+
+def test_a_sampled_batch_holds_stored_transitions_and_none_before_the_first():
+    learner = FeasibilityLearner(_navigation(), QUICK, seed=0)
+    with pytest.raises(RedsdfError, match="no transition stored yet"):
+        learner.sample_batch()
+    learner.reset(seed=0)
+    for _ in range(5):
+        learner.step(learner.action_space.sample())
+    batch = learner.sample_batch()
+    assert batch.state.shape == (QUICK.batch_size, 5) and batch.k.shape == (QUICK.batch_size, 2)
+    stored = {tuple(row) for row in learner._x[:5]}
+    assert all(tuple(row) in stored for row in batch.state.numpy())
