@@ -130,8 +130,20 @@ def validate_mesh(mesh: trimesh.Trimesh, name: str = "mesh") -> trimesh.Trimesh:
 
 
 def mesh_hash(mesh: trimesh.Trimesh) -> str:
-    """SHA-256 of the mesh's vertices (float64) and faces (int64): identifies the geometry."""
+    """SHA-256 of the mesh's geometry, whatever the order of its vertices and faces.
+
+    Vertices are rounded to whole micrometres (a float32 file keeps them to a tenth of one
+    within ten metres) and sorted, faces renumbered onto them, each face
+    turned to start at its smallest vertex (its orientation kept) and the faces sorted: the
+    same triangles hash the same however a mesh library orders them, a moved vertex or a
+    flipped face does not."""
+    micrometres = np.round(np.asarray(mesh.vertices, dtype=np.float64) * 1e6).astype(np.int64)
+    vertices, inverse = np.unique(micrometres, axis=0, return_inverse=True)
+    faces = inverse.reshape(-1)[np.asarray(mesh.faces, dtype=np.int64)]
+    turns = np.argmin(faces, axis=1)[:, None]
+    faces = np.take_along_axis(faces, (turns + np.arange(3)) % 3, axis=1)
+    faces = faces[np.lexsort(faces.T[::-1])]
     h = hashlib.sha256()
-    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    h.update(np.ascontiguousarray(vertices).tobytes())
+    h.update(np.ascontiguousarray(faces).tobytes())
     return h.hexdigest()

@@ -92,3 +92,17 @@ def test_bad_sampling_options_are_refused():
         SamplingConfig(near=-1)
     with pytest.raises(RedsdfError):
         SamplingConfig(near_sigma=1.0, mid_max=0.5)
+
+
+def test_the_mesh_hash_ignores_vertex_and_face_order_but_not_geometry():
+    from redsdf.data.meshes import mesh_hash
+    box = trimesh.creation.box((0.4, 0.3, 0.2))
+    order = np.random.default_rng(0).permutation(len(box.vertices))
+    renumbered = np.argsort(order)[box.faces]
+    shuffled = trimesh.Trimesh(box.vertices[order], np.roll(renumbered[::-1], 1, axis=1), process=False)
+    assert mesh_hash(shuffled) == mesh_hash(box)
+    assert mesh_hash(trimesh.Trimesh(box.vertices.astype(np.float32), box.faces, process=False)) == mesh_hash(box)
+    moved = box.copy()
+    moved.vertices[0] += 1e-5
+    flipped = trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False)
+    assert mesh_hash(moved) != mesh_hash(box) and mesh_hash(flipped) != mesh_hash(box)
