@@ -1,16 +1,19 @@
-"""Articulated objects: link frames, their boxes as far prior, and the kinematic ReDSDF.
+"""Articulated objects: link frames, their boxes and hull planes as far prior, and the kinematic ReDSDF.
 
 A robot's (or the human's) signed distance depends on q only through where its links are, so
 an articulated ReDSDF sees a point in each link's frame, ``x_l = R_l(q)ᵀ (x - t_l(q))`` for the
 L links that carry geometry (:class:`LinkFrames`), and learns one field per link on it
 (:class:`KinematicReDSDF`). The same frames give a configuration-dependent far prior, the
-minimum over links of the signed distance to each link's oriented bounding box:
+minimum over links of a lower bound of each link's signed distance: the larger of the distance
+to its oriented bounding box and to the polytope of some of its convex hull's face planes
+(:mod:`redsdf.fields.hull`):
 
-    g(x, q) = min_l box_l(x_l).
+    g(x, q) = min_l prior_l(x_l),   prior_l = max(box_l, hull_l).
 
-Each link lies inside its box, so outside every box g never exceeds the true distance to the
-posed union of links: a lower bound for that configuration, far tighter than one box around
-every pose of a dataset.
+Both are lower bounds of the link's distance, inside and out, so g never exceeds the true
+distance to the posed union of links: a lower bound for every configuration, far tighter than
+one box around every pose of a dataset, and for rounded links far tighter than their boxes
+(a field file without hull planes uses the boxes alone).
 
 The object is a union of rigid links, so its distance is the minimum over links of each
 link's distance, a function of x_l alone:
@@ -20,7 +23,7 @@ link's distance, a function of x_l alone:
 
 each link with its own network h_l and gate α_l, ρ_l (:mod:`redsdf.fields.linkwise`,
 :mod:`redsdf.fields.gate`), centre c_l and length unit r_l (its box's centre and
-half-diagonal), and its box as prior. h_l starts at zero, so every link starts at a lower bound
+half-diagonal), and its prior. h_l starts at zero, so every link starts at a lower bound
 of its own distance and the minimum picks the nearest link; trained from the union's labels, a
 link whose network started too high would never be the minimum and never learn. Every link
 field is learned once for all configurations, so accuracy carries over to poses never seen in
@@ -41,27 +44,40 @@ import torch
 from torch import nn
 
 from redsdf.errors import RedsdfError
+from redsdf.fields import hull
 from redsdf.fields.config import EncodingConfig, GateConfig, NetworkConfig, as_config
 from redsdf.fields.gate import GatedField, blend
 from redsdf.fields.linkwise import linkwise_mlp
 
+#: hull planes kept per link by default (:func:`redsdf.fields.hull.hull_planes`)
+HULL_PLANES = 32
 
-def link_boxes(robot) -> dict:
-    """The kinematics config of ``robot``: its geometry links and an oriented bounding box per link.
+
+def link_priors(robot, hull_planes: int = HULL_PLANES) -> dict:
+    """The kinematics config of ``robot``: its geometry links, an oriented bounding box and
+    ``hull_planes`` convex-hull face planes per link (0: boxes only).
 
     Returns ``{"links": [L names], "box_centers": (L, 3), "box_half_extents": (L, 3),
-    "box_rotations": (L, 3, 3)}`` as lists, in metres and in each link's frame (rotation
-    columns are the box axes). A small pad (0.1 mm) keeps surface points inside their box.
+    "box_rotations": (L, 3, 3), "hull_normals": (L, K, 3), "hull_offsets": (L, K)}`` as lists,
+    in metres and in each link's frame (rotation columns are the box axes; planes ``n·x = b``
+    with outward unit ``n``). A small pad (0.1 mm) keeps surface points inside their box and
+    behind their planes.
     """
-    centers, halves, rotations = [], [], []
+    centers, halves, rotations, normals, offsets = [], [], [], [], []
     meshes = robot.collision_meshes
     for mesh in meshes.values():
         obb = mesh.bounding_box_oriented
         transform = np.asarray(obb.primitive.transform)
-        centers.append(transform[:3, 3].tolist())
-        halves.append((np.asarray(obb.primitive.extents) / 2 + 1e-4).tolist())
-        rotations.append(transform[:3, :3].tolist())
-    return {"links": list(meshes), "box_centers": centers, "box_half_extents": halves, "box_rotations": rotations}
+        box = (transform[:3, 3], np.asarray(obb.primitive.extents) / 2 + 1e-4, transform[:3, :3])
+        centers.append(box[0].tolist())
+        halves.append(box[1].tolist())
+        rotations.append(box[2].tolist())
+        if hull_planes:
+            n, b = hull.hull_planes(mesh, box, hull_planes)
+            normals.append(n.tolist())
+            offsets.append((b + 1e-4).tolist())
+    config = {"links": list(meshes), "box_centers": centers, "box_half_extents": halves, "box_rotations": rotations}
+    return config | ({"hull_normals": normals, "hull_offsets": offsets} if hull_planes else {})
 
 
 def load_robot_spec(robot_spec: str):
@@ -86,12 +102,15 @@ class LinkFrames(nn.Module):
         links: the L link names that carry geometry, in the order of the boxes.
         box_centers, box_half_extents, box_rotations: ``(L, 3)``, ``(L, 3)``, ``(L, 3, 3)``
             oriented bounding boxes in the links' frames (m).
+        hull_normals, hull_offsets: ``(L, K, 3)``, ``(L, K)`` convex-hull face planes ``n·x = b``
+            per link in its frame (m), or None for the boxes alone (:func:`link_priors`).
 
     Each link's box centre and half-diagonal (``link_radii`` (L,), m) are the origin and the
     length unit of that link's network in a kinematic ReDSDF.
     """
 
-    def __init__(self, robot: str, links: Sequence[str], box_centers, box_half_extents, box_rotations):
+    def __init__(self, robot: str, links: Sequence[str], box_centers, box_half_extents, box_rotations,
+                 hull_normals=None, hull_offsets=None):
         super().__init__()
         self.robot_spec = str(robot)
         self.links = list(links)
@@ -100,6 +119,19 @@ class LinkFrames(nn.Module):
         self.register_buffer("box_rotations", torch.tensor(box_rotations, dtype=torch.float32))
         if self.box_centers.shape != (len(self.links), 3) or self.box_rotations.shape != (len(self.links), 3, 3):
             raise RedsdfError("kinematics config: one box centre, half-extent and rotation per link is needed")
+        if (hull_normals is None) != (hull_offsets is None):
+            raise RedsdfError("kinematics config: hull_normals and hull_offsets come together (or neither)")
+        self.has_hull = hull_normals is not None
+        if self.has_hull:
+            normals = torch.tensor(hull_normals, dtype=torch.float32)
+            offsets = torch.tensor(hull_offsets, dtype=torch.float32)
+            if normals.ndim != 3 or normals.shape[0] != len(self.links) or normals.shape[2] != 3 \
+                    or offsets.shape != normals.shape[:2]:
+                raise RedsdfError("kinematics config: hull_normals must be (L, K, 3) and hull_offsets (L, K), "
+                                  f"L={len(self.links)}: rebuild them with link_priors(robot)")
+            self.register_buffer("hull_normals", normals)
+            # planes about each box centre, the origin of the offsets the field works with
+            self.register_buffer("hull_offsets", offsets - torch.einsum("lkj,lj->lk", normals, self.box_centers))
         self.register_buffer("link_radii", torch.linalg.vector_norm(self.box_half_extents, dim=-1),
                              persistent=False)
         self._robot = None
@@ -152,17 +184,27 @@ class LinkFrames(nn.Module):
         inside = excess.amax(dim=-1).clamp(max=0.0)
         return outside + inside
 
+    def prior_distances(self, offset: torch.Tensor) -> torch.Tensor:
+        """Each link's prior ``(..., L)`` (m), a lower bound of its signed distance, from ``offset``
+        ``(..., L, 3)`` as in :meth:`box_distances`: the larger of the box's distance and the
+        hull planes' (module docstring), or the box's alone without hull planes."""
+        box = self.box_distances(offset)
+        if not self.has_hull:
+            return box
+        planes = torch.einsum("...li,lki->...lk", offset, self.hull_normals.to(offset)) - self.hull_offsets.to(offset)
+        return torch.maximum(box, planes.amax(dim=-1))
+
 
 class KinematicReDSDF(GatedField):
     """A ReDSDF of an articulated object: the union of per-link ReDSDFs in the links' frames
-    (module docstring), with the posed link boxes as far prior.
+    (module docstring), with the posed links' boxes and hull planes as far prior.
 
     Args:
         centre: x_c (3,) in metres, the object's nominal centre.
         bounding_radius: r (m), radius about x_c of the object's poses (the loss's length unit).
         q_dim: number of joints of the robot.
         kinematics: the :class:`LinkFrames` arguments (robot, links and per-link boxes, see
-            :func:`link_boxes`).
+            :func:`link_priors`).
         network: each link's network is ``link_hidden`` x ``link_layers``; encoding: Fourier
             features (no feature grids: they cover a fixed box of space); gate: bounds and start
             in units of each link's r_l (:mod:`redsdf.fields.config`; a dataclass or its plain
@@ -216,7 +258,7 @@ class KinematicReDSDF(GatedField):
         close = ball <= cutoff
         offset = self._box_offsets(x.expand(*ball.shape, 3)[close],
                                    poses.expand(*ball.shape, *poses.shape[-3:])[close])
-        prior = self.links.box_distances(offset).amin(-1)
+        prior = self.links.prior_distances(offset).amin(-1)
         near = prior <= cutoff
         values = prior.clone()  # copies, so that autograd keeps the minima it differentiates
         values[near] = self._offset_components(offset[near])["d"]
@@ -263,8 +305,8 @@ class KinematicReDSDF(GatedField):
         # the links' networks act on (L, N, features), each on its link's clipped input
         h = self.features(self.gate.clip(offset / radii[:, None]).reshape(-1, n_links, 3).transpose(0, 1))
         h = self.trunk(h)
-        g = frames.box_distances(offset)
-        # each link's network corrects its box distance, from zero at the start: every link
+        g = frames.prior_distances(offset)
+        # each link's network corrects its prior, from zero at the start: every link
         # starts at a lower bound of its own distance, so the minimum picks the right link
         f = g + self.distance_head(h).squeeze(-1).transpose(0, 1).reshape(*lead, n_links) * radii
         alpha, rho = self.gate.sharpness_and_radius(self.gate_head(h).transpose(0, 1).reshape(*lead, n_links, 2),

@@ -86,15 +86,15 @@ def _box_grid_bounds(attrs: dict, padding: float) -> list[list[float]]:
 
 
 def _kinematics(data: PointDataset) -> dict:
-    """The link frames and boxes of the robot a dataset was made from (its ``source``: a
+    """The link frames, boxes and hull planes of the robot a dataset was made from (its ``source``: a
     :func:`redsdf.kinematics.load_robot` name or a URDF path)."""
-    from redsdf.fields.kinematic import link_boxes, load_robot_spec
+    from redsdf.fields.kinematic import link_priors, load_robot_spec
 
     source = str(data.attrs["source"])
     robot = load_robot_spec(source)
     if list(robot.joint_names) != list(data.attrs["generator"].get("joint_names", robot.joint_names)):
         raise RedsdfError(f"the dataset's joints differ from those of '{source}' now: regenerate the dataset")
-    return {"robot": source, **link_boxes(robot)}
+    return {"robot": source, **link_priors(robot)}
 
 
 def build_redsdf(data: PointDataset, config: TrainConfig) -> ReDSDF | KinematicReDSDF:

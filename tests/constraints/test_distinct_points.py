@@ -8,7 +8,7 @@ from redsdf.constraints.distinct import DistinctPoints, distinct_points
 from redsdf.errors import RedsdfError
 from redsdf.fields import KinematicReDSDF, NativePrecision, NetworkConfig
 from redsdf.fields.base import DistanceField
-from redsdf.fields.kinematic import link_boxes
+from redsdf.fields.kinematic import link_priors
 from redsdf.fields.primitives import Sphere
 from tests.helpers import MovingSphere, fd_jacobian
 
@@ -93,7 +93,7 @@ def test_a_kinematic_field_runs_its_kinematics_per_group_with_the_same_rows_and_
 
     panda = load_robot("panda_arm")
     torch.manual_seed(0)
-    field = KinematicReDSDF([0.0, 0.0, 0.5], 1.0, 7, {"robot": "panda_arm", **link_boxes(panda)},
+    field = KinematicReDSDF([0.0, 0.0, 0.5], 1.0, 7, {"robot": "panda_arm", **link_priors(panda)},
                             network=NetworkConfig(link_hidden=16, link_layers=2))
     torch.nn.init.normal_(field.distance_head[-1].weight, std=0.3)
     posed = NativePrecision(KinematicReDSDF(**field.config).double())

@@ -13,10 +13,10 @@ from redsdf.fields.io import upgrade_v1
 
 @pytest.fixture(scope="module")
 def kinematic():
-    from redsdf.fields.kinematic import link_boxes
+    from redsdf.fields.kinematic import link_priors
     from redsdf.kinematics import load_robot
     torch.manual_seed(0)
-    field = KinematicReDSDF([0.0, 0.0, 0.5], 1.0, 7, {"robot": "panda_arm", **link_boxes(load_robot("panda_arm"))},
+    field = KinematicReDSDF([0.0, 0.0, 0.5], 1.0, 7, {"robot": "panda_arm", **link_priors(load_robot("panda_arm"))},
                             network=NetworkConfig(link_hidden=16, link_layers=2))
     torch.nn.init.normal_(field.distance_head[-1].weight, std=0.3)
     return field

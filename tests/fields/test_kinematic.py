@@ -1,4 +1,4 @@
-"""Kinematic (link-frame) ReDSDF fields of a robot: the link-box prior, poses, gradients, files."""
+"""Kinematic (link-frame) ReDSDF fields of a robot: the link prior, poses, gradients, files."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ import torch
 from redsdf import RedsdfError, load_field, save_field
 from redsdf.data.articulated import PosedRobot, union_signed_distance
 from redsdf.fields import NativePrecision, NetworkConfig
-from redsdf.fields.kinematic import KinematicReDSDF, LinkFrames, link_boxes
+from redsdf.fields.kinematic import KinematicReDSDF, LinkFrames, link_priors
 from redsdf.fields.linkwise import LinkwiseLinear
 from redsdf.fields.redsdf import ReDSDF
 from tests.helpers import fd_jacobian
@@ -22,24 +22,22 @@ def panda():
 @pytest.fixture(scope="module")
 def field(panda):
     torch.manual_seed(0)
-    field = KinematicReDSDF([0.0, 0.0, 0.5], 1.0, panda.num_joints, {"robot": "panda_arm", **link_boxes(panda)},
+    field = KinematicReDSDF([0.0, 0.0, 0.5], 1.0, panda.num_joints, {"robot": "panda_arm", **link_priors(panda)},
                             network=NetworkConfig(link_hidden=32, link_layers=2))
     torch.nn.init.normal_(field.distance_head[-1].weight, std=0.3)  # as if trained: not the bare box prior
     return field
 
 
-def test_link_box_prior_is_a_lower_bound_of_the_exact_distance(panda, field):
+def test_link_prior_is_a_lower_bound_of_the_exact_distance_inside_and_out(panda, field):
     posed = PosedRobot.of(panda)
     rng = np.random.default_rng(0)
     for q in panda.sample_configurations(3, generator=torch.Generator().manual_seed(1), dtype=torch.float64):
         x = rng.uniform(-1.2, 1.2, (3000, 3)) + [0.0, 0.0, 0.5]
         exact, _ = union_signed_distance(posed.links, posed.poses(panda, q), x)
         prior = field.components(torch.tensor(x, dtype=torch.float32), q.float())["g"].detach().numpy()
-        outside = prior > 0
-        assert outside.mean() > 0.9
-        assert (prior[outside] <= exact[outside] + 1e-4).all()
-        far = exact > 0.3  # far from the arm the boxes are tight: within 10 cm
-        assert np.median(exact[far] - prior[far]) < 0.1
+        assert (prior <= exact + 1e-6).all()  # the pads (0.1 mm) keep float32 on the safe side
+        near = exact < 0.05  # the hull planes hug the Panda's convex links: within 2 mm
+        assert np.median(exact[near] - prior[near]) < 0.002
 
 
 def test_precomputed_poses_give_the_same_field(panda, field):
@@ -70,7 +68,7 @@ def test_kinematic_field_round_trips_through_a_file(tmp_path, panda, field):
 
 
 def test_unknown_links_or_robot_are_clear_errors(panda):
-    boxes = link_boxes(panda)
+    boxes = link_priors(panda)
     wrong = LinkFrames("panda_arm", ["no_such_link"] + boxes["links"][1:], boxes["box_centers"],
                        boxes["box_half_extents"], boxes["box_rotations"])
     with pytest.raises(RedsdfError, match="no links"):
@@ -80,7 +78,7 @@ def test_unknown_links_or_robot_are_clear_errors(panda):
     with pytest.raises(RedsdfError, match="prior of a kinematic field: build a KinematicReDSDF"):
         ReDSDF([0.0, 0.0, 0.0], 1.0, far_field="links")
     with pytest.raises(RedsdfError, match="a kinematic field takes none"):
-        KinematicReDSDF([0.0, 0.0, 0.0], 1.0, 7, {"robot": "panda_arm", **link_boxes(panda)},
+        KinematicReDSDF([0.0, 0.0, 0.0], 1.0, 7, {"robot": "panda_arm", **link_priors(panda)},
                         encoding={"grid_levels": 2})
 
 
@@ -164,14 +162,14 @@ def test_the_far_bound_is_the_distance_to_the_link_balls_and_the_screened_distan
     assert torch.equal(bound[beyond], screened[beyond])
 
 
-def test_the_link_balls_bound_the_link_boxes_from_below(panda, field):
+def test_the_link_balls_bound_the_link_priors_from_below(panda, field):
     frames = field.links
     poses = field.link_poses(panda.sample_configurations(3, generator=torch.Generator().manual_seed(3)))
     x = torch.rand(3, 400, 3) * 2 - 1
     balls = frames.ball_distances(x, poses[:, None])
-    boxes = frames.box_distances(LinkFrames.local(x, poses[:, None]) - frames.box_centers)
-    assert balls.shape == boxes.shape == (3, 400, len(frames.links))
-    assert (balls <= boxes + 1e-6).all()
+    priors = frames.prior_distances(LinkFrames.local(x, poses[:, None]) - frames.box_centers)
+    assert balls.shape == priors.shape == (3, 400, len(frames.links))
+    assert (balls <= priors + 1e-6).all()
     # at each box's centre the ball's distance is minus its radius
     centres = torch.einsum("bnji,bnj->bni", poses[..., :3], frames.box_centers - poses[..., 3])
     torch.testing.assert_close(torch.diagonal(frames.ball_distances(centres, poses[:, None]), dim1=-2, dim2=-1),
