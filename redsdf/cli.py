@@ -140,33 +140,33 @@ def cmd_train(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from redsdf.fields.io import load_field
+    """Shell metrics of a field, or with ``--certify`` its certificate written into the file."""
+    from redsdf.fields.io import BUILTIN_PREFIX, load_field
 
+    if args.certify and str(args.field).startswith(BUILTIN_PREFIX) and not args.output:
+        raise RedsdfError(f"'{args.field}' is a shipped field: give -o FILE to write the certified copy there")
+    if args.output and not args.certify:
+        raise RedsdfError("-o writes a certified copy of the field: use it with --certify")
+    if args.output:
+        from redsdf._atomic import check_output_path
+        check_output_path(args.output)
     field = load_field(args.field)
+    if args.certify:
+        from redsdf.evaluation.certify import CERTIFY_POINTS
+    points = args.points or (CERTIFY_POINTS if args.certify else 20_000)
     if args.robot or args.urdf:
-        from redsdf.data.articulated import sample_free_configurations
-        from redsdf.evaluation.shells import evaluate_articulated
-        if args.plot:
-            raise RedsdfError("--plot is for rigid meshes: drop it when evaluating a robot field")
-        robot = _robot_from_args(args)
-        if field.q_dim != robot.num_joints:
-            raise RedsdfError(f"the field takes {field.q_dim} joints but '{robot.name}' has {robot.num_joints}: "
-                              "evaluate it on the robot it was trained on")
-        configs = sample_free_configurations(robot, args.configs, seed=args.seed)
-        metrics = evaluate_articulated(field, robot, configs, n_per_shell=args.points, seed=args.seed)
+        cert, metrics = _eval_robot_field(field, args, points)
     else:
-        from redsdf.data.meshes import load_mesh
-        from redsdf.evaluation.shells import evaluate_field
-        if not args.mesh:
-            raise RedsdfError("evaluate against what? give --mesh MESH, or --robot NAME / --urdf PATH")
-        if field.q_dim:
-            raise RedsdfError(f"this field is articulated ({field.q_dim} joints): evaluate it with --robot or --urdf")
-        mesh = load_mesh(args.mesh)
-        check_same_source(field, mesh, args.mesh)
-        metrics = evaluate_field(field, mesh, n_per_shell=args.points, seed=args.seed)
-    if args.plot:
-        from redsdf.evaluation.plot import plot_slice
-        plot_slice(field, mesh, args.plot, normal_axis=args.slice_axis, at=args.slice_at)
+        cert, metrics = _eval_mesh_field(field, args, points)
+    if args.certify:
+        from redsdf.evaluation.certify import describe
+        from redsdf.fields.io import save_field
+        output = args.output or args.field
+        save_field(field, output, {**field.metadata, "certified": cert})
+        print(json.dumps(cert, allow_nan=False) if args.json else "\n".join(describe(cert)))
+        if not args.json:
+            print(f"wrote the certificate into {output}")
+        return 0
     if args.json:
         print(json.dumps(metrics, allow_nan=False))
     else:
@@ -176,6 +176,58 @@ def cmd_eval(args) -> int:
         if args.plot:
             print(f"wrote {args.plot}")
     return 0
+
+
+def _eval_robot_field(field, args, points: int) -> tuple[dict | None, dict | None]:
+    """``(certificate, None)`` with ``--certify``, else ``(None, shell metrics)`` of a robot field on
+    held-out configurations (random collision-free ones, plus ``--motion`` frames if given)."""
+    from redsdf.data.articulated import sample_free_configurations
+    if args.plot:
+        raise RedsdfError("--plot is for rigid meshes: drop it when evaluating a robot field")
+    robot = _robot_from_args(args)
+    if field.q_dim != robot.num_joints:
+        raise RedsdfError(f"the field takes {field.q_dim} joints but '{robot.name}' has {robot.num_joints}: "
+                          "evaluate it on the robot it was trained on")
+    configs = {"random": sample_free_configurations(robot, args.configs, seed=args.seed, progress=not args.quiet)}
+    if args.motion:
+        import torch
+
+        from redsdf.kinematics import human_motion
+        configs[f"motion:{args.motion}"] = human_motion(args.motion, args.configs, seed=args.seed,
+                                                        robot=robot).to(torch.float64)
+    if args.certify:
+        from redsdf.evaluation.certify import certify_robot_field
+        return certify_robot_field(field, robot, configs, points, seed=args.seed, progress=not args.quiet), None
+    import torch
+
+    from redsdf.evaluation.shells import evaluate_articulated
+    return None, evaluate_articulated(field, robot, torch.cat(list(configs.values())), n_per_shell=points,
+                                      seed=args.seed)
+
+
+def _eval_mesh_field(field, args, points: int) -> tuple[dict | None, dict | None]:
+    """``(certificate, None)`` with ``--certify``, else ``(None, shell metrics)`` of a rigid field
+    (and its ``--plot``)."""
+    from redsdf.data.meshes import load_mesh
+    if not args.mesh:
+        raise RedsdfError("evaluate against what? give --mesh MESH, or --robot NAME / --urdf PATH")
+    if field.q_dim:
+        raise RedsdfError(f"this field is articulated ({field.q_dim} joints): evaluate it with --robot or --urdf")
+    if args.motion:
+        raise RedsdfError("--motion is for a robot field (--robot human): drop it for a mesh")
+    mesh = load_mesh(args.mesh)
+    check_same_source(field, mesh, args.mesh)
+    if args.certify:
+        from redsdf.evaluation.certify import certify_mesh_field
+        if args.plot:
+            raise RedsdfError("--plot shows an evaluation, not a certificate: run it without --certify")
+        return certify_mesh_field(field, mesh, points, seed=args.seed, progress=not args.quiet), None
+    from redsdf.evaluation.shells import evaluate_field
+    metrics = evaluate_field(field, mesh, n_per_shell=points, seed=args.seed)
+    if args.plot:
+        from redsdf.evaluation.plot import plot_slice
+        plot_slice(field, mesh, args.plot, normal_axis=args.slice_axis, at=args.slice_at)
+    return None, metrics
 
 
 def check_same_source(field, mesh, source: str) -> None:
@@ -274,6 +326,8 @@ def cmd_bench_sct(args) -> int:
 
 
 def cmd_show(args) -> int:
+    """The metadata of a dataset or field file as JSON on stdout; a field's certificate, if any,
+    also as a table on stderr."""
     if args.path.endswith((".h5", ".hdf5")):
         from redsdf.data.dataset import read_dataset
         data = read_dataset(args.path)
@@ -282,8 +336,14 @@ def cmd_show(args) -> int:
     else:
         from redsdf.fields.io import read_field_file
         payload = read_field_file(args.path)
-        print(json.dumps({"class": payload["class"], "config": payload["config"], "metadata": payload["metadata"]},
-                         indent=2))
+        config = dict(payload["config"])
+        if "kinematics" in config:  # the hull planes are thousands of numbers: their shape says enough
+            config["kinematics"] = {k: (f"{len(v)} links x {len(v[0])} planes" if k.startswith("hull_") else v)
+                                    for k, v in config["kinematics"].items()}
+        print(json.dumps({"class": payload["class"], "config": config, "metadata": payload["metadata"]}, indent=2))
+        if "certified" in payload["metadata"]:
+            from redsdf.evaluation.certify import describe
+            print("\n".join(describe(payload["metadata"]["certified"])), file=sys.stderr)
     return 0
 
 
@@ -439,8 +499,16 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_options(t, TrainConfig)
     t.set_defaults(func=cmd_train)
 
-    e = sub.add_parser("eval", help="accuracy of a field against exact distances in four shells")
+    e = sub.add_parser("eval", help="accuracy of a field against exact distances in four shells; --certify stores "
+                       "its measured overestimate in the file")
     e.add_argument("field", help="field file written by `redsdf train`")
+    e.add_argument("--certify", action="store_true",
+                   help="measure the largest and the 99.99th-percentile overestimate per shell on 10^6 points per "
+                   "shell (unless --points) and store them in the field file")
+    e.add_argument("-o", "--output", default=None, help="with --certify: write the certified field here instead")
+    e.add_argument("--motion", default=None, help="robot fields: also held-out frames of this generated motion "
+                   "(the human's reach, walk, handover, bend), as many as --configs")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.add_argument("--mesh", help="the object's mesh file or builtin:NAME")
     e.add_argument("--robot", help="evaluate a robot field on held-out random configurations of this named model")
     e.add_argument("--urdf", help="... or of this URDF")
@@ -450,7 +518,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--slice-axis", choices=["x", "y", "z"], default="y", help="normal of the slice plane (default y)")
     e.add_argument("--slice-at", type=finite, default=None,
                    help="coordinate of the slice plane, m (default: the centre)")
-    e.add_argument("--points", type=count, default=20_000, help="test points per shell (default 20000)")
+    e.add_argument("--points", type=count, default=None,
+                   help="test points per shell (default 20000; 10^6 with --certify)")
     e.add_argument("--seed", type=whole_number, default=12345)
     e.set_defaults(func=cmd_eval)
 

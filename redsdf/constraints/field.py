@@ -45,6 +45,16 @@ def check_radii(radii: torch.Tensor | None, groups: int) -> torch.Tensor | None:
     return radii
 
 
+def certified_margin(fields: Sequence[DistanceField]) -> float:
+    """The largest :attr:`~redsdf.fields.DistanceField.certified_overestimate` (m) of ``fields``;
+    refuses a field that has none."""
+    values = [f.certified_overestimate for f in fields]
+    if any(v is None for v in values):
+        raise RedsdfError("margin='certified' needs certified fields, and a field here has no certificate: run "
+                          "`redsdf eval FIELD --certify` on its file, or give the margin in metres")
+    return max(values)
+
+
 def _is_number(value) -> bool:
     """Whether ``value`` is a finite real number (an infinite margin or temperature makes every state unsafe)."""
     try:
@@ -74,7 +84,9 @@ class FieldConstraint(Constraint):
             obstacle, ``F`` of them); an articulated field (``q_dim > 0``) stands alone.
         points: ``s (B, S) -> x (B, G, P, 3)`` (m, in the fields' frame; ``(B, G, 3)`` means
             ``P = 1``), or ``(s, z) -> x`` when ``external_dim > 0``.
-        margin: safety distance (m), at least 0.
+        margin: safety distance (m), at least 0; ``"certified"``: the largest of the fields'
+            :attr:`~redsdf.fields.DistanceField.certified_overestimate` (a clearance on top is
+            ``clearance + field.certified_overestimate``).
         groups: ``G``.
         state_dim: ``S``.
         reduce: ``"min"`` or ``"softmin"``.
@@ -94,7 +106,7 @@ class FieldConstraint(Constraint):
             derivatives of ``d``): they are those of the present distance.
     """
 
-    def __init__(self, field: DistanceField | Sequence[DistanceField], points: PointsFn, margin: float,
+    def __init__(self, field: DistanceField | Sequence[DistanceField], points: PointsFn, margin: float | str,
                  groups: int, state_dim: int, reduce: str = "min", temperature: float = 0.01,
                  external_dim: int = 0, points_jacobian: PointsJacobian | None = None,
                  radii: torch.Tensor | None = None, point_ids: torch.Tensor | None = None,
@@ -113,6 +125,8 @@ class FieldConstraint(Constraint):
             raise RedsdfError("look_ahead needs an articulated field (it predicts the body's configuration)")
         if reduce not in REDUCTIONS:
             raise RedsdfError(f"reduce must be 'min' or 'softmin', got {reduce!r}")
+        if isinstance(margin, str) and margin == "certified":
+            margin = certified_margin(fields)
         for name, value, positive in (("temperature", temperature, True), ("margin", margin, False),
                                       ("look_ahead", look_ahead, False)):
             if not _is_number(value) or not (float(value) > 0 if positive else float(value) >= 0):

@@ -55,6 +55,20 @@ class DistanceField(nn.Module):
 
     #: number of configuration variables; 0 for a rigid object
     q_dim: int = 0
+    #: whether the field is the object's exact signed distance (analytic primitives), which
+    #: overestimates nowhere; a learned field's overestimate is measured (``redsdf eval --certify``)
+    exact: bool = False
+
+    @property
+    def certified_overestimate(self) -> float | None:
+        """How far (m) the field may read above the true distance where a margin acts: 0 for an
+        exact field, else the ``"certified"`` entry of its file's metadata (the 99.99th
+        percentile over the near and mid shells, :mod:`redsdf.evaluation.certify`), None for a
+        field never certified."""
+        if self.exact:
+            return 0.0
+        cert = (getattr(self, "metadata", None) or {}).get("certified")
+        return None if cert is None else float(cert["overestimate_m"])
 
     @property
     def compute_dtype(self) -> torch.dtype | None:

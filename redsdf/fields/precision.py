@@ -19,7 +19,7 @@ class NativePrecision(DistanceField):
     the caller's dtype. A field without parameters is evaluated in the caller's dtype.
 
     Args:
-        field: any :class:`DistanceField`; its ``q_dim`` and ``metadata`` are passed through.
+        field: any :class:`DistanceField`; its ``q_dim``, ``metadata`` and ``exact`` are passed through.
     """
 
     def __init__(self, field: DistanceField):
@@ -27,6 +27,7 @@ class NativePrecision(DistanceField):
         self.field = field
         self.q_dim = field.q_dim
         self.metadata = getattr(field, "metadata", {})
+        self.exact = field.exact
 
     def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Signed distance ``(...)`` in m, in ``x``'s dtype, at points ``x`` ``(..., 3)`` (m) and

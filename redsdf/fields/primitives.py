@@ -30,7 +30,9 @@ def _unit(v: torch.Tensor) -> torch.Tensor:
 
 
 class AnalyticField(DistanceField):
-    """A field whose gradient has a closed form: subclasses implement :meth:`closed_form`."""
+    """An exact signed distance whose gradient has a closed form: subclasses implement :meth:`closed_form`."""
+
+    exact = True
 
     def closed_form(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(d (...), ∇x d (..., 3))`` at ``x`` (..., 3), without input checks."""

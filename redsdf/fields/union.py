@@ -28,6 +28,12 @@ class FieldUnion(DistanceField):
             raise RedsdfError("FieldUnion needs a non-empty list of rigid (not articulated) DistanceField objects")
         self.members = torch.nn.ModuleList(fields)
 
+    @property
+    def certified_overestimate(self) -> float | None:
+        """The largest of the members' certified overestimates (m), None if any member has none."""
+        values = [f.certified_overestimate for f in self.members]
+        return None if any(v is None for v in values) else max(values)
+
     def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Distances ``(...)`` (m) at points ``x`` ``(..., 3)``: the smallest member's."""
         return torch.stack([f.distance(x) for f in self.members]).amin(dim=0)
