@@ -197,7 +197,8 @@ def _eval_robot_field(field, args, points: int) -> tuple[dict | None, dict | Non
                                                         robot=robot).to(torch.float64)
     if args.certify:
         from redsdf.evaluation.certify import certify_robot_field
-        return certify_robot_field(field, robot, configs, points, seed=args.seed, progress=not args.quiet), None
+        return certify_robot_field(field, robot, configs, points, seed=args.seed, progress=not args.quiet,
+                                   source=args.robot or args.urdf), None
     import torch
 
     from redsdf.evaluation.shells import evaluate_articulated

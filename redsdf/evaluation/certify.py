@@ -84,7 +84,8 @@ def certify_mesh_field(field: torch.nn.Module, mesh: trimesh.Trimesh, n_per_shel
 
 
 def certify_robot_field(field: torch.nn.Module, robot, configs: dict[str, torch.Tensor],
-                        n_per_shell: int = CERTIFY_POINTS, seed: int = 2024, progress: bool = True) -> dict:
+                        n_per_shell: int = CERTIFY_POINTS, seed: int = 2024, progress: bool = True,
+                        source: str | None = None) -> dict:
     """The :func:`certificate` of an articulated ``field`` over held-out configurations of ``robot``.
 
     Args:
@@ -93,6 +94,8 @@ def certify_robot_field(field: torch.nn.Module, robot, configs: dict[str, torch.
             (:func:`~redsdf.evaluation.shells.sample_articulated_shells`), and the certificate
             pools all sets.
         n_per_shell, seed, progress: as in :func:`certify_mesh_field`.
+        source: how the robot was loaded (a model name or URDF path), recorded in the settings;
+            default its URDF's robot name.
     """
     parts = []
     total = sum(len(c) for c in configs.values())
@@ -105,7 +108,7 @@ def certify_robot_field(field: torch.nn.Module, robot, configs: dict[str, torch.
                                                     seed + 100_003 * offset + start)
                 parts.append(predict_articulated(field, samples))
                 bar.update(len(chunk))
-    settings = {"points_per_shell": n_per_shell, "seed": seed, "against": f"robot:{robot.name}",
+    settings = {"points_per_shell": n_per_shell, "seed": seed, "against": f"robot:{source or robot.name}",
                 "configurations": {name: len(c) for name, c in configs.items()}}
     return certificate(_pooled(parts), settings)
 
