@@ -1,9 +1,11 @@
 """Make the pretrained fields shipped as ``builtin:NAME`` (redsdf/assets/fields/NAME.pt).
 
-Runs, for each object, the `redsdf generate` and `redsdf train` commands recorded in
-redsdf/assets/fields/README.md (keep the two in step). Datasets, checkpoints and logs go to
-build/fields/; only the field files land in the package. 10 minutes of training per field on
-one thread (40 in all; `--only` runs of two fields side by side fit a 2-core machine).
+Runs, for each object, the `redsdf generate`, `redsdf train` and `redsdf eval --certify`
+commands recorded in redsdf/assets/fields/README.md (keep the two in step). Datasets,
+checkpoints and logs go to build/fields/; only the field files land in the package, each with
+its certificate (the measured overestimate, docs/fields.md). 10 minutes of training per field
+on one thread (40 in all) and 2-8 minutes of certification; `--only` runs of two fields side by
+side fit a 2-core machine.
 
     python -m benchmarks.pretrained                 # all four
     python -m benchmarks.pretrained --only table    # one
@@ -25,16 +27,21 @@ BUILD = "build/fields"
 ASSETS = "redsdf/assets/fields"
 
 TRAIN = "--max-minutes 10 --seed 0 --threads 1"
-#: object -> (generate arguments, train arguments); run from the repository root
+#: object -> (generate, train, eval arguments); run from the repository root. The certificates
+#: are measured on held-out points and configurations (eval's seed 12345, training's 0).
 COMMANDS = {
     "table": (f"builtin:table -o {BUILD}/table.h5 --seed 0",
-              f"{BUILD}/table.h5 -o {ASSETS}/table.pt {TRAIN} --run-dir {BUILD}/table_run"),
+              f"{BUILD}/table.h5 -o {ASSETS}/table.pt {TRAIN} --run-dir {BUILD}/table_run",
+              f"{ASSETS}/table.pt --mesh builtin:table --certify"),
     "shelf": (f"builtin:shelf -o {BUILD}/shelf.h5 --seed 0",
-              f"{BUILD}/shelf.h5 -o {ASSETS}/shelf.pt {TRAIN} --run-dir {BUILD}/shelf_run"),
+              f"{BUILD}/shelf.h5 -o {ASSETS}/shelf.pt {TRAIN} --run-dir {BUILD}/shelf_run",
+              f"{ASSETS}/shelf.pt --mesh builtin:shelf --certify"),
     "panda": (f"--robot panda_arm --configs 10000 -o {BUILD}/panda.h5 --seed 0",
-              f"{BUILD}/panda.h5 -o {ASSETS}/panda.pt {TRAIN} --run-dir {BUILD}/panda_run"),
+              f"{BUILD}/panda.h5 -o {ASSETS}/panda.pt {TRAIN} --run-dir {BUILD}/panda_run",
+              f"{ASSETS}/panda.pt --robot panda_arm --configs 200 --certify"),
     "human": (f"--robot human --motion reach --configs 2000 -o {BUILD}/human.h5 --seed 0",
-              f"{BUILD}/human.h5 -o {ASSETS}/human.pt {TRAIN} --run-dir {BUILD}/human_run"),
+              f"{BUILD}/human.h5 -o {ASSETS}/human.pt {TRAIN} --run-dir {BUILD}/human_run",
+              f"{ASSETS}/human.pt --robot human --motion reach --configs 100 --certify"),
 }
 
 
@@ -47,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     redsdf = str(Path(sys.executable).with_name("redsdf"))
     (ROOT / BUILD).mkdir(parents=True, exist_ok=True)
     for name in args.only or list(COMMANDS):
-        for verb, rest in zip(("generate", "train"), COMMANDS[name]):
+        for verb, rest in zip(("generate", "train", "eval"), COMMANDS[name]):
             command = [redsdf, verb, *shlex.split(rest)]
             print("$ redsdf", verb, rest, flush=True)
             if not args.dry_run and subprocess.run(command, cwd=ROOT).returncode != 0:
