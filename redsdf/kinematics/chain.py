@@ -99,6 +99,26 @@ def build_pk_chain(robot, frozen: Mapping[str, float], urdf_name: str, dtype: to
 
 
 @dataclass(frozen=True)
+class Coupling:
+    """An actuated joint that a real mechanism drives from another one, its leader (e.g. an
+    underactuated finger: one motor flexes every phalanx).
+
+    The follower's value is ``clip(multiplier * (q[leader] - dead_band), lower, upper)``, also
+    clipped into the follower's own limits: a piecewise-linear transmission with a dead band
+    (the follower stays at ``lower`` until the leader passes ``dead_band``, for ``multiplier > 0``)
+    and saturation, which a URDF ``<mimic>`` (purely affine) cannot express. The follower stays
+    in ``q`` (FK, the Jacobian and the labels are those of the URDF); only sampling and
+    :meth:`~redsdf.kinematics.Robot.couple` apply the coupling. Values in rad or m.
+    """
+
+    leader: str
+    multiplier: float
+    dead_band: float = 0.0
+    lower: float = -math.inf
+    upper: float = math.inf
+
+
+@dataclass(frozen=True)
 class JointSpace:
     """Actuated joints, their limits, and the map onto the chain's joint vector.
 

@@ -22,7 +22,7 @@ import trimesh
 
 from redsdf._checks import value_checks_enabled
 from redsdf.errors import RedsdfError
-from redsdf.kinematics.chain import JointSpace, build_pk_chain, frozen_values, joint_space
+from redsdf.kinematics.chain import Coupling, JointSpace, build_pk_chain, frozen_values, joint_space
 from redsdf.kinematics.geometry import Shape, link_meshes, read_link_shapes
 from redsdf.kinematics.points import sample_surface_points
 from redsdf.kinematics.spheres import cover_with_spheres
@@ -110,7 +110,8 @@ class Robot:
     """
 
     def __init__(self, model, urdf_path: Path, shapes: dict[str, list[Shape]], fixed_joints: Mapping[str, float],
-                 base_pose: np.ndarray | None, home: Mapping[str, float], allowed_pairs: Iterable[tuple[str, str]]):
+                 base_pose: np.ndarray | None, home: Mapping[str, float], allowed_pairs: Iterable[tuple[str, str]],
+                 coupled_joints: Mapping[str, Coupling] | None = None):
         self.name: str = model.name
         self._model = model
         self._urdf_path = urdf_path
@@ -139,14 +140,16 @@ class Robot:
         if unknown:
             raise RedsdfError(f"home names {unknown} that are not actuated joints of '{self.name}': use "
                               "robot.joint_names")
-        start = np.array([home.get(n, 0.0) for n in self.joint_names])
-        self._home = np.clip(start, self._space.lower, self._space.upper)
+        self.coupled_joints: dict[str, Coupling] = self._check_couplings(dict(coupled_joints or {}))
+        start = torch.as_tensor([home.get(n, 0.0) for n in self.joint_names], dtype=torch.float64)
+        self._home = self.couple(self.clip(start)).numpy()
 
     @classmethod
     def from_urdf(cls, path: str | Path, *, package_dirs: Mapping[str, str | Path] | None = None,
                   fixed_joints: Mapping[str, float] | None = None, base_pose: np.ndarray | None = None,
                   home: Mapping[str, float] | None = None,
-                  allowed_pairs: Iterable[tuple[str, str]] = ()) -> "Robot":
+                  allowed_pairs: Iterable[tuple[str, str]] = (),
+                  coupled_joints: Mapping[str, Coupling] | None = None) -> "Robot":
         """Load a robot from a URDF file.
 
         Args:
@@ -158,11 +161,14 @@ class Robot:
             home: joint values (rad or m) of the home configuration; unnamed joints use 0,
                 clipped into their limits.
             allowed_pairs: link pairs the self-collision check skips (see :mod:`.collision`).
+            coupled_joints: ``{follower: Coupling}`` for joints a mechanism drives from another
+                actuated joint (see :class:`~redsdf.kinematics.chain.Coupling`); sampling and
+                the home configuration respect them.
         """
         path = Path(path)
         model = _parse(path)
         shapes = read_link_shapes(model, path, mesh_resolver(path, package_dirs))
-        return cls(model, path, shapes, fixed_joints or {}, base_pose, home or {}, allowed_pairs)
+        return cls(model, path, shapes, fixed_joints or {}, base_pose, home or {}, allowed_pairs, coupled_joints)
 
     @property
     def urdf_path(self) -> Path:
@@ -199,12 +205,51 @@ class Robot:
 
     def sample_configurations(self, n: int, generator: torch.Generator | None = None,
                               dtype: torch.dtype | None = None) -> torch.Tensor:
-        """(n, Q) configurations uniform within the joint limits; continuous joints in [-pi, pi]."""
+        """(n, Q) configurations uniform within the joint limits, continuous joints in [-pi, pi];
+        coupled joints then follow their leaders (:meth:`couple`)."""
         dtype = dtype or torch.get_default_dtype()
         lower = np.where(np.isfinite(self._space.lower), self._space.lower, -math.pi)
         upper = np.where(np.isfinite(self._space.upper), self._space.upper, math.pi)
         u = torch.rand(n, self.num_joints, generator=generator, dtype=torch.float64)
-        return (torch.as_tensor(lower) + u * torch.as_tensor(upper - lower)).to(dtype)
+        return self.couple(torch.as_tensor(lower) + u * torch.as_tensor(upper - lower)).to(dtype)
+
+    def _check_couplings(self, couplings: dict[str, Coupling]) -> dict[str, Coupling]:
+        """``couplings`` after checking that followers and leaders are actuated joints and no leader follows."""
+        names = set(couplings) | {c.leader for c in couplings.values()}
+        unknown = sorted(names - set(self.joint_names))
+        if unknown:
+            raise RedsdfError(f"coupled_joints names {unknown} that are not actuated joints of '{self.name}': use "
+                              "robot.joint_names")
+        chained = sorted(n for n, c in couplings.items() if c.leader in couplings)
+        if chained:
+            raise RedsdfError(f"coupled joints {chained} follow a leader that itself follows another joint: "
+                              "couple them to the driving joint directly")
+        index = [self.joint_names.index(n) for n in couplings]
+        lower = np.maximum([c.lower for c in couplings.values()], self._space.lower[index])
+        upper = np.minimum([c.upper for c in couplings.values()], self._space.upper[index])
+        if np.any(lower > upper):
+            bad = next(iter(np.asarray(list(couplings))[lower > upper]))
+            raise RedsdfError(f"coupled joint '{bad}': its coupling's [lower, upper] misses the joint's limits: "
+                              "fix the Coupling bounds")
+        self._coupling = (torch.as_tensor(index, dtype=torch.long),
+                          torch.as_tensor([self.joint_names.index(c.leader) for c in couplings.values()],
+                                          dtype=torch.long),
+                          *(torch.as_tensor(np.asarray(v, dtype=np.float64)) for v in (
+                              [c.multiplier for c in couplings.values()], [c.dead_band for c in couplings.values()],
+                              lower, upper)))
+        return couplings
+
+    def couple(self, q: torch.Tensor) -> torch.Tensor:
+        """``q`` (..., Q) with every coupled joint set from its leader (see
+        :class:`~redsdf.kinematics.chain.Coupling`); a new tensor of ``q``'s dtype and device,
+        ``q`` itself when the robot has no couplings."""
+        if not self.coupled_joints:
+            return q
+        follower, leader, multiplier, dead_band, lower, upper = (v.to(q.device) for v in self._coupling)
+        value = multiplier.to(q.dtype) * (q[..., leader] - dead_band.to(q.dtype))
+        coupled = q.clone()
+        coupled[..., follower] = torch.clamp(value, lower.to(q.dtype), upper.to(q.dtype))
+        return coupled
 
     # ---------------------------------------------------------------- tensors per dtype/device
     def _build_tensors(self, chain) -> _Tensors:
@@ -535,8 +580,10 @@ class Robot:
 
 def load_robot(name: str, **overrides) -> Robot:
     """A named model: ``"panda"`` (Q=8: 7 arm joints + finger, the second finger mimics it),
-    ``"panda_arm"`` (Q=7, fingers fixed open), ``"tiago"``, ``"iiwa"`` or ``"human"`` (36 joints,
-    z-up, soles on z=0). Needs the pip extra named in the error if its package is missing.
+    ``"panda_arm"`` (Q=7, fingers fixed open), ``"tiago"`` (Q=46: torso lift, head, arm, the
+    Hey5 hand's three motors and the 33 finger joints they drive, see :attr:`Robot.coupled_joints`;
+    wheels fixed), ``"iiwa"`` or ``"human"`` (36 joints, z-up, soles on z=0). Needs the pip
+    extra named in the error if its package is missing.
 
     Args:
         name: the model name.
@@ -544,5 +591,5 @@ def load_robot(name: str, **overrides) -> Robot:
     """
     path, spec = model_urdf(name)
     options = {"fixed_joints": dict(spec.fixed_joints), "base_pose": spec.base_pose, "home": dict(spec.home),
-               "allowed_pairs": spec.allowed_pairs} | overrides
+               "allowed_pairs": spec.allowed_pairs, "coupled_joints": dict(spec.coupled_joints)} | overrides
     return Robot.from_urdf(path, **options)

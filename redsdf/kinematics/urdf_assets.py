@@ -19,6 +19,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from redsdf.errors import RedsdfError
+from redsdf.kinematics.chain import Coupling
 
 _ERD_DIST = "example-robot-data"
 _ERD_SHARE = "cmeel.prefix/share/example-robot-data"
@@ -41,6 +42,34 @@ _PANDA_READY = {
 }
 
 
+
+def _hey5_couplings() -> dict[str, Coupling]:
+    """The Hey5 hand's underactuation: three motors (the URDF's ``hand_thumb_joint``,
+    ``hand_index_joint`` and ``hand_mrl_joint``, whose links are 1 mm spheres) drive every
+    abduction and flexion joint of their fingers.
+
+    The numbers are the URDF's ``tiago_transmissions/Hey5Reducer`` transmissions, read as
+    ``joint = clip(mechanicalReduction * (motor - deadBandUpper), saturationLower,
+    saturationUpper)``: a finger first abducts (its abduction saturates), then, past the dead
+    band, all its phalanges flex together at one rate. The URDF has no ``<mimic>`` tags, and
+    its Gazebo ``underactuated_finger`` plugins (used only in simulation) give other factors.
+    """
+    fingers = (  # finger, motor, abduction (reduction, saturation), flexion (reduction, dead band), phalanges
+        ("thumb", "hand_thumb_joint", (0.654498469498, 0.0, 1.57079632679), (0.162993578547, 2.0), 2),
+        ("index", "hand_index_joint", (0.49866550057, 0.0, 0.523598775598), (0.102888610798, 0.7), 3),
+        ("middle", "hand_mrl_joint", (1.0, 0.0, 0.0), (0.0679245283019, 0.0), 3),
+        ("ring", "hand_mrl_joint", (-0.232710566933, -0.261799387799, 0.0), (0.0739176962651, 0.75), 3),
+        ("little", "hand_mrl_joint", (-0.465421133865, -0.523598775598, 0.0), (0.0739176962651, 0.75), 3),
+    )
+    couplings = {}
+    for finger, motor, (abd, abd_lower, abd_upper), (flex, dead_band), phalanges in fingers:
+        couplings[f"hand_{finger}_abd_joint"] = Coupling(motor, abd, lower=abd_lower, upper=abd_upper)
+        for i in range(1, phalanges + 1):
+            for kind in ("virtual", "flex"):
+                couplings[f"hand_{finger}_{kind}_{i}_joint"] = Coupling(motor, flex, dead_band, lower=0.0)
+    return couplings
+
+
 @dataclass(frozen=True)
 class ModelSpec:
     """Where a named model's URDF lives and how :func:`load_robot` configures it."""
@@ -51,6 +80,7 @@ class ModelSpec:
     base_pose: np.ndarray | None = None
     home: Mapping[str, float] = field(default_factory=dict)
     allowed_pairs: tuple[tuple[str, str], ...] = ()
+    coupled_joints: Mapping[str, Coupling] = field(default_factory=dict)
 
 
 MODELS: dict[str, ModelSpec] = {
@@ -61,7 +91,20 @@ MODELS: dict[str, ModelSpec] = {
         fixed_joints={"panda_finger_joint1": 0.04},
         home={k: v for k, v in _PANDA_READY.items() if k != "panda_finger_joint1"},
     ),
-    "tiago": ModelSpec("example-robot-data", "robots/tiago_description/robots/tiago.urdf"),
+    # The wheels spin about their own axles (their cylinders look the same at any angle) and
+    # stay at 0; torso lift, head, arm and the hand's three motors are sampled, the fingers
+    # follow their motors. The allowed pairs touch when one motor alone closes its finger(s)
+    # with everything else at home (thumb abductor / first phalanx from motor 3.4 rad, palm /
+    # thumb tip from 6.2, palm / index from 5.7, palm / little from 1.8, palm / ring from 7.8):
+    # the collision meshes of a closing finger and its own palm overlap by construction.
+    "tiago": ModelSpec("example-robot-data", "robots/tiago_description/robots/tiago.urdf",
+                       fixed_joints={"wheel_right_joint": 0.0, "wheel_left_joint": 0.0},
+                       coupled_joints=_hey5_couplings(),
+                       allowed_pairs=(("hand_thumb_abd_link", "hand_thumb_flex_1_link"),
+                                      ("hand_palm_link", "hand_thumb_flex_2_link"),
+                                      ("hand_palm_link", "hand_index_flex_1_link"),
+                                      ("hand_palm_link", "hand_little_flex_1_link"),
+                                      ("hand_palm_link", "hand_ring_flex_1_link"))),
     # The thorax and pelvis meshes touch through the abdomen as soon as the lumbar spine flexes.
     "human": ModelSpec("example-robot-data", "robots/human_description/robots/human.urdf", base_pose=_HUMAN_BASE,
                        allowed_pairs=(("middle_pelvis", "middle_thorax"),)),
