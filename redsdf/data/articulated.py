@@ -6,12 +6,20 @@ self-collision, and its links posed; points are drawn around the posed links as 
 the links: the minimum over links of each link's exact signed distance, computed in the
 link's own frame against a distance tree built once. A link whose bounding sphere is farther
 than the best distance found so far is skipped, which is exact.
+
+:func:`generate_robot_dataset` gives the labels of the per-configuration recipe (pose the union
+mesh, :func:`~redsdf.data.sampling.sample_points` on it, :func:`union_signed_distance`) to
+rounding, faster: the union's arrays are posed from per-link arrays built once (face areas do
+not change under a rigid motion), and the per-link distance queries of a batch of
+configurations are made in one libigl call per link (each call rebuilds the link's winding-number
+tree, which dominates small queries). ``workers`` processes share the batches.
 """
 
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+import multiprocessing
+from dataclasses import dataclass, field
 
 import igl
 import numpy as np
@@ -71,23 +79,114 @@ def union_signed_distance(links: list[LinkDistance], poses: np.ndarray, points: 
     return best, normal
 
 
+def _union_signed_distance_batch(links: list[LinkDistance], poses: np.ndarray, points: np.ndarray,
+                                 config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`union_signed_distance` for the points of several configurations at once.
+
+    Args:
+        links: K link distances. poses: (B, K, 4, 4) link poses of B configurations.
+        points: (N, 3) world points (m). config: (N,) configuration of each point, in [0, B).
+
+    Each point is first labelled by its link with the lowest bound, then by every other link whose
+    bound is below the best distance so far: exact, as in :func:`union_signed_distance`, and ties
+    go to the link that comes first in :func:`union_signed_distance`'s order, so both give the
+    same label and normal up to rounding. One libigl call per link and pass serves all B configurations.
+    """
+    centres = np.stack([link.center for link in links])  # (K, 3)
+    radii = np.array([link.radius for link in links])
+    world = np.einsum("bkij,kj->bki", poses[:, :, :3, :3], centres) + poses[:, :, :3, 3]  # (B, K, 3)
+    bounds = np.empty((len(points), len(links)))
+    rank = np.empty((len(points), len(links)), dtype=np.int64)
+    for b in range(len(poses)):
+        rows = np.flatnonzero(config == b)
+        bounds[rows] = np.linalg.norm(points[rows, None] - world[b], axis=-1) - radii
+        order = np.argsort(bounds[rows].min(axis=0))  # union_signed_distance's order of links
+        rank[rows[:, None], order] = np.arange(len(links))
+    best = np.full(len(points), np.inf)
+    best_rank = np.zeros(len(points), dtype=np.int64)
+    normal = np.zeros((len(points), 3))
+    first = np.argmin(bounds, axis=1)
+    for second_pass in (False, True):
+        for k in range(len(links)):
+            todo = np.flatnonzero((bounds[:, k] < best) & (first != k) if second_pass else first == k)
+            if len(todo) == 0:
+                continue
+            # grouped by configuration: the same matrix products as union_signed_distance
+            todo = todo[np.argsort(config[todo], kind="stable")]
+            groups = np.split(np.arange(len(todo)), np.flatnonzero(np.diff(config[todo])) + 1)
+            rot = poses[config[todo[[g[0] for g in groups]]], k, :3, :3]
+            trans = poses[config[todo[[g[0] for g in groups]]], k, :3, 3]
+            local = np.concatenate([(points[todo[g]] - t) @ r for g, r, t in zip(groups, rot, trans)])
+            d, grad = links[k].signed_distance(local)
+            better = (d < best[todo]) | ((d == best[todo]) & (rank[todo, k] < best_rank[todo]))
+            best[todo[better]] = d[better]
+            best_rank[todo[better]] = rank[todo[better], k]
+            for g, r in zip(groups, rot):
+                win = g[better[g]]
+                normal[todo[win]] = grad[win] @ r.T
+    return best, normal
+
+
+class _FaceNormals:
+    """``trimesh.Trimesh.face_normals`` of a triangle soup, computed only for the faces indexed."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        self._vertices, self._faces = vertices, faces
+
+    def __getitem__(self, index) -> np.ndarray:
+        unit, valid = trimesh.triangles.normals(self._vertices[self._faces[index]])
+        padded = np.zeros((len(valid), 3))
+        padded[valid] = unit
+        return padded
+
+
+class _UnionArrays:
+    """The union of a robot's link meshes at one configuration as the arrays
+    :func:`~redsdf.data.sampling.sample_points` reads from a ``trimesh.Trimesh`` (``vertices``,
+    ``faces``, ``face_normals``, ``area_faces``, ``bounds``), posed without building a mesh; the face
+    normals are computed as trimesh does, for the faces sampled only."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, area_faces: np.ndarray):
+        self.vertices, self.faces, self.area_faces = vertices, faces, area_faces
+        self.face_normals = _FaceNormals(vertices, faces)
+        self.bounds = np.stack([vertices.min(axis=0), vertices.max(axis=0)])
+
+
 @dataclass
 class PosedRobot:
     """A robot's link distances and the poses of one configuration."""
 
     links: list[LinkDistance]
     names: list[str]
+    # per link, in the order of names: homogeneous local vertices (V_k, 4); the union's faces and areas
+    _vertices: list[np.ndarray] = field(default_factory=list, repr=False)
+    _faces: np.ndarray | None = field(default=None, repr=False)
+    _areas: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def of(cls, robot) -> "PosedRobot":
         meshes = robot.collision_meshes
         if not meshes:
             raise RedsdfError(f"robot '{robot.name}' has no collision or visual geometry to learn a field of")
-        return cls([LinkDistance(m) for m in meshes.values()], list(meshes))
+        parts = list(meshes.values())
+        starts = np.cumsum([0] + [len(m.vertices) for m in parts[:-1]])
+        return cls([LinkDistance(m) for m in parts], list(meshes),
+                   [np.column_stack((m.vertices, np.ones(len(m.vertices)))) for m in parts],
+                   np.concatenate([np.asarray(m.faces, dtype=np.int64) + s for m, s in zip(parts, starts)]),
+                   np.concatenate([m.area_faces for m in parts]))
 
     def poses(self, robot, q: torch.Tensor) -> np.ndarray:
+        """(K, 4, 4) world poses of the links at one configuration ``q`` (Q,); (..., K, 4, 4) for (..., Q)."""
         all_poses = robot.fk(torch.as_tensor(q, dtype=torch.float64)).numpy()
-        return all_poses[[robot.link_names.index(n) for n in self.names]]
+        return all_poses[..., [robot.link_names.index(n) for n in self.names], :, :]
+
+    def _union_arrays(self, poses: np.ndarray) -> _UnionArrays:
+        """The posed union (see :class:`_UnionArrays`) for link poses (K, 4, 4): the arithmetic of
+        ``trimesh.Trimesh.apply_transform``, so the vertices are those of :meth:`union_mesh`."""
+        identity = np.abs(poses - np.eye(4)).max(axis=(1, 2)) < 1e-8
+        vertices = np.concatenate([v[:, :3] if same else np.dot(p, v.T).T[:, :3]
+                                   for v, p, same in zip(self._vertices, poses, identity)])
+        return _UnionArrays(vertices, self._faces, self._areas)
 
     def union_mesh(self, robot, poses: np.ndarray) -> trimesh.Trimesh:
         meshes = robot.collision_meshes
@@ -125,34 +224,72 @@ def human_configurations(robot, n: int, seed: int) -> torch.Tensor:
     return torch.cat([*motions, random])
 
 
+_BATCH = 32
+"""Configurations labelled per libigl call (per link): enough to amortise the winding-number
+tree a call builds, few enough to keep a batch's arrays small."""
+
+_FORKED: dict = {}  # what forked workers of generate_robot_dataset read: posed, poses, sampling
+
+
+def _label_batch(start: int, posed: PosedRobot | None = None, poses: np.ndarray | None = None,
+                 sampling: SamplingConfig | None = None) -> dict[str, np.ndarray]:
+    """Points and labels of configurations ``start .. start + _BATCH`` (fewer at the end) of ``poses``
+    (C, K, 4, 4); the arguments default to the ones a forked worker inherits in ``_FORKED``."""
+    posed = posed or _FORKED["posed"]
+    poses = (_FORKED["poses"] if poses is None else poses)[start:start + _BATCH]
+    sampling = sampling or _FORKED["sampling"]
+    drawn, bounds = [], []
+    for b, pose in enumerate(poses):
+        union = posed._union_arrays(pose)
+        drawn.append(sample_points(union, SamplingConfig(**{**sampling.as_dict(), "seed": sampling.seed + start + b})))
+        bounds.append(union.bounds)
+    points, surface_normal, region = (np.concatenate(parts) for parts in zip(*drawn))
+    config = np.repeat(np.arange(len(poses)), [len(d[0]) for d in drawn])
+    distance, normal = _union_signed_distance_batch(posed.links, poses, points, config)
+    # surface points inside another link keep their label
+    on_surface = (region == SURFACE) & (np.abs(distance) < 1e-6)
+    normal[on_surface] = surface_normal[on_surface]
+    return {"points": points, "distance": distance, "normal": normal, "region": region,
+            "config_index": (config + start).astype(np.int32), "bounds": np.stack(bounds)}
+
+
 def generate_robot_dataset(robot, configs: torch.Tensor, sampling: SamplingConfig = ROBOT_SAMPLING,
-                           source: str = "", progress: bool = True) -> PointDataset:
+                           source: str = "", progress: bool = True, workers: int = 1) -> PointDataset:
     """Points around ``robot`` posed at each of ``configs`` (C, Q), labelled exactly.
 
-    The counts of ``sampling`` are per configuration. The dataset's centre is the centre of
-    the bounds of all posed links and its radius encloses them all; its box (the far prior
-    of a field trained on it) is those bounds, a lower bound of the distance for any of the
-    sampled configurations.
+    The counts of ``sampling`` are per configuration; configuration ``c`` draws with seed
+    ``sampling.seed + c``, so the dataset does not depend on ``workers``. The dataset's centre is
+    the centre of the bounds of all posed links and its radius encloses them all; its box (the
+    far prior of a field trained on it) is those bounds, a lower bound of the distance for any of
+    the sampled configurations.
+
+    Args:
+        workers: processes labelling batches of configurations (forked, so Linux/macOS); one
+            process per free core is the most that helps.
     """
+    if workers < 1:
+        raise RedsdfError(f"workers must be at least 1, got {workers}")
     posed = PosedRobot.of(robot)
-    rows = {k: [] for k in ("points", "distance", "normal", "region", "config_index")}
-    lows, highs = [], []
-    for c, q in enumerate(tqdm(configs, desc="labelling configurations", disable=not progress, unit="config")):
-        poses = posed.poses(robot, q)
-        union = posed.union_mesh(robot, poses)
-        seeded = SamplingConfig(**{**sampling.as_dict(), "seed": sampling.seed + c})
-        points, surface_normal, region = sample_points(union, seeded)
-        distance, normal = union_signed_distance(posed.links, poses, points)
-        # surface points inside another link keep their label
-        on_surface = (region == SURFACE) & (np.abs(distance) < 1e-6)
-        normal[on_surface] = surface_normal[on_surface]
-        for key, value in (("points", points), ("distance", distance), ("normal", normal), ("region", region),
-                           ("config_index", np.full(len(points), c, dtype=np.int32))):
-            rows[key].append(value)
-        lows.append(union.bounds[0])
-        highs.append(union.bounds[1])
-    data = {k: np.concatenate(v) for k, v in rows.items()}
-    lower, upper = np.min(lows, axis=0), np.max(highs, axis=0)
+    poses = posed.poses(robot, configs)
+    starts = range(0, len(configs), _BATCH)
+    with tqdm(total=len(configs), desc="labelling configurations", disable=not progress, unit="config") as bar:
+        if workers == 1 or len(starts) == 1:
+            batches = []
+            for start in starts:
+                batches.append(_label_batch(start, posed, poses, sampling))
+                bar.update(len(batches[-1]["bounds"]))
+        else:
+            _FORKED.update(posed=posed, poses=poses, sampling=sampling)
+            try:
+                with multiprocessing.get_context("fork").Pool(min(workers, len(starts))) as pool:
+                    batches = []
+                    for batch in pool.imap(_label_batch, starts):
+                        batches.append(batch)
+                        bar.update(len(batch["bounds"]))
+            finally:
+                _FORKED.clear()
+    data = {k: np.concatenate([batch[k] for batch in batches]) for k in batches[0]}
+    lower, upper = data["bounds"][:, 0].min(axis=0), data["bounds"][:, 1].max(axis=0)
     centre = (lower + upper) / 2
     radius = float(np.linalg.norm(np.stack([lower, upper]) - centre, axis=1).max())
     return PointDataset(

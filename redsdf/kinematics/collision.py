@@ -10,6 +10,9 @@ Rule: every pair of links that carry geometry is checked, except
 3. pairs named in ``allowed_pairs`` (like an SRDF's ``disable_collisions``).
 
 Boxes, cylinders and spheres are checked as exact primitives, meshes as BVH triangle soups.
+A pair is handed to python-fcl only when the two links' enclosing spheres overlap (an exact
+test: links whose enclosing spheres are apart cannot touch), which skips most pairs of a
+many-link robot.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ import fcl
 import numpy as np
 
 from redsdf.kinematics.geometry import Shape
+
+_SPHERE_MARGIN = 1e-6  # m added to the enclosing spheres' reach against rounding
 
 
 def _fcl_geometry(shape: Shape):
@@ -35,6 +40,29 @@ def _fcl_geometry(shape: Shape):
     model.addSubModel(np.asarray(shape.mesh.vertices, dtype=np.float64), np.asarray(shape.mesh.faces, dtype=np.int32))
     model.endModel()
     return model
+
+
+def enclosing_sphere(parts: list[Shape]) -> tuple[np.ndarray, float]:
+    """Centre (3,) in the link frame and radius (m) of a sphere that contains every shape of a
+    link: each primitive's exact bounding sphere, each mesh's vertices."""
+    centres, radii = [], []
+    for shape in parts:
+        if shape.kind == "mesh":
+            vertices = np.asarray(shape.mesh.vertices) @ shape.origin[:3, :3].T + shape.origin[:3, 3]
+            centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+            centres.append(centre)
+            radii.append(float(np.linalg.norm(vertices - centre, axis=1).max()))
+        else:
+            centres.append(shape.origin[:3, 3])
+            if shape.kind == "box":
+                radii.append(float(np.linalg.norm(shape.size)) / 2)
+            elif shape.kind == "cylinder":
+                radii.append(float(np.hypot(shape.size[0], shape.size[1] / 2)))
+            else:
+                radii.append(float(shape.size[0]))
+    centres, radii = np.array(centres), np.array(radii)
+    centre = (np.min(centres - radii[:, None], axis=0) + np.max(centres + radii[:, None], axis=0)) / 2
+    return centre, float(np.max(np.linalg.norm(centres - centre, axis=1) + radii))
 
 
 def adjacent_pairs(shape_links: list[str], parent: dict[str, str | None]) -> set[frozenset[str]]:
@@ -70,17 +98,34 @@ class SelfCollisionChecker:
     def __init__(self, shapes: dict[str, list[Shape]], parent: dict[str, str | None], link_index: dict[str, int],
                  home_poses: np.ndarray, ignore_home_contacts: bool = True,
                  allowed_pairs: Iterable[tuple[str, str]] = ()):
+        self._spheres = {name: enclosing_sphere(parts) for name, parts in shapes.items()}
         self._objects = {
             name: [(fcl.CollisionObject(_fcl_geometry(s)), s.origin) for s in parts] for name, parts in shapes.items()
         }
         self._link_index = link_index
         skipped = adjacent_pairs(list(shapes), parent) | {frozenset(p) for p in allowed_pairs}
-        self.pairs: list[tuple[str, str]] = [
+        self.pairs = [
             (a, b) for a, b in itertools.combinations(shapes, 2) if frozenset((a, b)) not in skipped
         ]
         if ignore_home_contacts:
             touching = set(self.colliding_pairs(home_poses))
             self.pairs = [p for p in self.pairs if p not in touching]
+
+    @property
+    def pairs(self) -> list[tuple[str, str]]:
+        """The checked link pairs."""
+        return self._pairs
+
+    @pairs.setter
+    def pairs(self, pairs: list[tuple[str, str]]) -> None:
+        self._pairs = list(pairs)
+        spheres = self._spheres
+        # (2, P) rows into the pose array, (2, P, 4) homogeneous local centres, (P,) summed radii
+        self._pair_rows = np.array([[self._link_index[a] for a, _ in pairs], [self._link_index[b] for _, b in pairs]],
+                                   dtype=np.int64).reshape(2, -1)
+        self._pair_centres = np.array([[np.append(spheres[n][0], 1.0) for n in names] for names in zip(*pairs)]
+                                      ).reshape(2, -1, 4)
+        self._pair_reach = np.array([spheres[a][1] + spheres[b][1] for a, b in pairs]) + _SPHERE_MARGIN
 
     def _place(self, poses: np.ndarray) -> None:
         for name, objects in self._objects.items():
@@ -94,7 +139,9 @@ class SelfCollisionChecker:
         self._place(poses)
         request = fcl.CollisionRequest()
         hits = []
-        for a, b in self.pairs:
+        world = np.einsum("kpij,kpj->kpi", poses[self._pair_rows, :3], self._pair_centres)  # (2, P, 3)
+        near = np.flatnonzero(np.linalg.norm(world[0] - world[1], axis=1) <= self._pair_reach)
+        for a, b in (self._pairs[i] for i in near):
             if any(
                 fcl.collide(oa, ob, request, fcl.CollisionResult())
                 for (oa, _), (ob, _) in itertools.product(self._objects[a], self._objects[b])
