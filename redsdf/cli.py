@@ -101,9 +101,11 @@ def cmd_generate(args) -> int:
             from redsdf.kinematics import human_motion
             configs = human_motion(args.motion, args.configs, seed=args.seed, robot=robot).to(torch.float64)
         else:
-            configs = sample_free_configurations(robot, args.configs, seed=args.seed, progress=not args.quiet)
+            configs = sample_free_configurations(robot, args.configs, seed=args.seed, progress=not args.quiet,
+                                                 workers=args.workers)
         sampling = SamplingConfig(**{**ROBOT_SAMPLING.as_dict(), **counts, **ranges})
-        data = generate_robot_dataset(robot, configs, sampling, source=args.robot or args.urdf, progress=not args.quiet)
+        data = generate_robot_dataset(robot, configs, sampling, source=args.robot or args.urdf, progress=not args.quiet,
+                                      workers=args.workers)
         what = f"{len(configs)} configurations of {robot.name}"
     else:
         from redsdf.data.generate import generate_mesh_dataset
@@ -427,6 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--far-radius", type=float, default=S.far_radius,
                    help=f"the far shell reaches this far beyond the bounding sphere, m (default {S.far_radius})")
     g.add_argument("--seed", type=whole_number, default=S.seed)
+    g.add_argument("--workers", type=count, default=1,
+                   help="robots: processes that check and label configurations (default 1; the dataset does not "
+                        "depend on it; more than one per free core does not help)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate)
 

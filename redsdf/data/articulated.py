@@ -33,6 +33,9 @@ from redsdf.data.sampling import ROBOT_SAMPLING, SURFACE, SamplingConfig, sample
 from redsdf.errors import RedsdfError
 from redsdf.kinematics import human_motion
 
+_FORKED: dict = {}
+"""What forked workers read (inherited, not pickled): the collision checker, or the posed robot, poses and sampling."""
+
 
 class LinkDistance:
     """Exact signed distance to one link's collision mesh, in the link's frame (m)."""
@@ -45,13 +48,35 @@ class LinkDistance:
         self.tree.init(self.vertices, self.faces)
         self.center = mesh.bounds.mean(axis=0)
         self.radius = float(np.linalg.norm(self.vertices - self.center, axis=1).max())
+        self.lower, self.upper = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        # a closed, consistently oriented surface has winding number 0 outside its bounding box
+        self.closed = bool(mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0)
 
-    def signed_distance(self, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(distance (N,), unit gradient (N, 3))`` at link-frame points ``local`` (N, 3)."""
+    def signed_distance(self, local: np.ndarray, box_sign: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``(distance (N,), unit gradient (N, 3))`` at link-frame points ``local`` (N, 3).
+
+        Args:
+            box_sign: on a :attr:`closed` mesh, take points outside the bounding box as outside
+                without their winding number (the same sign: the winding number is 0 there).
+        """
         sq, face, closest = self.tree.squared_distance(self.vertices, self.faces, local)
-        inside = igl.fast_winding_number(self.vertices, self.faces, local) > 0.5
+        if box_sign and self.closed:
+            inside = np.zeros(len(local), dtype=bool)
+            boxed = np.flatnonzero(((local >= self.lower) & (local <= self.upper)).all(axis=1))
+            inside[boxed] = igl.fast_winding_number(self.vertices, self.faces, local[boxed]) > 0.5
+        else:
+            inside = igl.fast_winding_number(self.vertices, self.faces, local) > 0.5
         signed = np.where(inside, -1.0, 1.0) * np.sqrt(sq)
         return signed, signed_distance_gradient(local, closest, signed, self.face_normals[face])
+
+    def box_bound(self, local: np.ndarray) -> np.ndarray:
+        """(N,) lower bound of the signed distance at link-frame points ``local`` (N, 3) on a
+        :attr:`closed` mesh: the signed distance to its bounding box (a closed surface inside the
+        box is at least as far from an outside point, and an inside point's ray to the nearest box
+        face crosses it)."""
+        below, above = self.lower - local, local - self.upper
+        outside = np.linalg.norm(np.maximum(np.maximum(below, above), 0.0), axis=1)
+        return np.where(outside > 0, outside, np.maximum(below, above).max(axis=1))
 
 
 def union_signed_distance(links: list[LinkDistance], poses: np.ndarray, points: np.ndarray
@@ -102,6 +127,10 @@ def _union_signed_distance_batch(links: list[LinkDistance], poses: np.ndarray, p
         bounds[rows] = np.linalg.norm(points[rows, None] - world[b], axis=-1) - radii
         order = np.argsort(bounds[rows].min(axis=0))  # union_signed_distance's order of links
         rank[rows[:, None], order] = np.arange(len(links))
+    for k, link in enumerate(links):  # the tighter box bound of closed links prunes more
+        if link.closed:
+            local = np.einsum("nj,nji->ni", points - poses[config, k, :3, 3], poses[config, k, :3, :3])
+            np.maximum(bounds[:, k], link.box_bound(local), out=bounds[:, k])
     best = np.full(len(points), np.inf)
     best_rank = np.zeros(len(points), dtype=np.int64)
     normal = np.zeros((len(points), 3))
@@ -117,7 +146,7 @@ def _union_signed_distance_batch(links: list[LinkDistance], poses: np.ndarray, p
             rot = poses[config[todo[[g[0] for g in groups]]], k, :3, :3]
             trans = poses[config[todo[[g[0] for g in groups]]], k, :3, 3]
             local = np.concatenate([(points[todo[g]] - t) @ r for g, r, t in zip(groups, rot, trans)])
-            d, grad = links[k].signed_distance(local)
+            d, grad = links[k].signed_distance(local, box_sign=True)
             better = (d < best[todo]) | ((d == best[todo]) & (rank[todo, k] < best_rank[todo]))
             best[todo[better]] = d[better]
             best_rank[todo[better]] = rank[todo[better], k]
@@ -193,24 +222,51 @@ class PosedRobot:
         return trimesh.util.concatenate([meshes[n].copy().apply_transform(p) for n, p in zip(self.names, poses)])
 
 
+def _collides(poses: np.ndarray) -> list[bool]:
+    """Self-collision of each of the link poses (n, L, 4, 4), by the checker a forked worker inherits."""
+    checker = _FORKED["checker"]
+    return [bool(checker.colliding_pairs(p)) for p in poses]
+
+
 def sample_free_configurations(robot, n: int, seed: int, max_tries_factor: int = 50,
-                               progress: bool = False) -> torch.Tensor:
-    """(n, Q) configurations uniform within the joint limits and free of self-collision."""
+                               progress: bool = False, workers: int = 1) -> torch.Tensor:
+    """(n, Q) configurations uniform within the joint limits (coupled joints following their
+    leaders, see :meth:`~redsdf.kinematics.Robot.sample_configurations`) and free of self-collision.
+
+    Candidates are drawn in blocks and posed by one FK call per block; ``workers`` forked processes
+    check a block's candidates (the result does not depend on ``workers``).
+    """
+    if workers < 1:
+        raise RedsdfError(f"workers must be at least 1, got {workers}")
     gen = torch.Generator().manual_seed(seed)
+    checker = robot.collision_checker
     kept, tried = [], 0
-    with tqdm(total=n, desc="collision-free configurations", disable=not progress, leave=False) as bar:
-        while len(kept) < n:
-            if tried >= max_tries_factor * n:
-                raise RedsdfError(f"only {len(kept)} of {tried} random configurations of '{robot.name}' are free of "
-                                  "self-collision: fix joints with Robot.from_urdf(fixed_joints=...) or "
-                                  "allow link pairs")
-            for q in robot.sample_configurations(max(16, n - len(kept)), generator=gen, dtype=torch.float64):
-                tried += 1
-                if not robot.self_collision(q):
-                    kept.append(q)
-                    bar.update(1)
-                    if len(kept) == n:
-                        break
+    _FORKED.update(checker=checker)
+    pool = multiprocessing.get_context("fork").Pool(workers) if workers > 1 else None
+    try:
+        with tqdm(total=n, desc="collision-free configurations", disable=not progress, leave=False) as bar:
+            while len(kept) < n:
+                if tried >= max_tries_factor * n:
+                    raise RedsdfError(f"only {len(kept)} of {tried} random configurations of '{robot.name}' are free "
+                                      "of self-collision: fix joints with Robot.from_urdf(fixed_joints=...) or "
+                                      "allow link pairs")
+                block = robot.sample_configurations(max(16, n - len(kept)), generator=gen, dtype=torch.float64)
+                poses = robot.fk(block).numpy()
+                if pool is None:
+                    collides = _collides(poses)
+                else:
+                    collides = [c for part in pool.map(_collides, np.array_split(poses, 4 * workers)) for c in part]
+                for q, hit in zip(block, collides):
+                    tried += 1
+                    if not hit:
+                        kept.append(q)
+                        bar.update(1)
+                        if len(kept) == n:
+                            break
+    finally:
+        if pool is not None:
+            pool.terminate()
+        _FORKED.clear()
     return torch.stack(kept)
 
 
@@ -228,7 +284,6 @@ _BATCH = 32
 """Configurations labelled per libigl call (per link): enough to amortise the winding-number
 tree a call builds, few enough to keep a batch's arrays small."""
 
-_FORKED: dict = {}  # what forked workers of generate_robot_dataset read: posed, poses, sampling
 
 
 def _label_batch(start: int, posed: PosedRobot | None = None, poses: np.ndarray | None = None,
