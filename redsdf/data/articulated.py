@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import multiprocessing
+import signal
 from dataclasses import dataclass, field
 
 import igl
@@ -35,6 +36,18 @@ from redsdf.kinematics import human_motion
 
 _FORKED: dict = {}
 """What forked workers read (inherited, not pickled): the collision checker, or the posed robot, poses and sampling."""
+
+
+def _worker_signals() -> None:
+    """A forked worker leaves interrupts to its parent and ends quietly when the pool ends it
+    (it would otherwise inherit the CLI's handlers that turn signals into exceptions)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _pool(workers: int):
+    """A pool of ``workers`` forked processes that inherit ``_FORKED``."""
+    return multiprocessing.get_context("fork").Pool(workers, initializer=_worker_signals)
 
 
 class LinkDistance:
@@ -242,7 +255,7 @@ def sample_free_configurations(robot, n: int, seed: int, max_tries_factor: int =
     checker = robot.collision_checker
     kept, tried = [], 0
     _FORKED.update(checker=checker)
-    pool = multiprocessing.get_context("fork").Pool(workers) if workers > 1 else None
+    pool = _pool(workers) if workers > 1 else None
     try:
         with tqdm(total=n, desc="collision-free configurations", disable=not progress, leave=False) as bar:
             while len(kept) < n:
@@ -336,7 +349,7 @@ def generate_robot_dataset(robot, configs: torch.Tensor, sampling: SamplingConfi
         else:
             _FORKED.update(posed=posed, poses=poses, sampling=sampling)
             try:
-                with multiprocessing.get_context("fork").Pool(min(workers, len(starts))) as pool:
+                with _pool(min(workers, len(starts))) as pool:
                     batches = []
                     for batch in pool.imap(_label_batch, starts):
                         batches.append(batch)
