@@ -314,11 +314,40 @@ def _label_batch(start: int, posed: PosedRobot | None = None, poses: np.ndarray 
     points, surface_normal, region = (np.concatenate(parts) for parts in zip(*drawn))
     config = np.repeat(np.arange(len(poses)), [len(d[0]) for d in drawn])
     distance, normal = _union_signed_distance_batch(posed.links, poses, points, config)
-    # surface points inside another link keep their label
-    on_surface = (region == SURFACE) & (np.abs(distance) < 1e-6)
-    normal[on_surface] = surface_normal[on_surface]
+    _keep_surface_normals(normal, surface_normal, distance, region)
     return {"points": points, "distance": distance, "normal": normal, "region": region,
             "config_index": (config + start).astype(np.int32), "bounds": np.stack(bounds)}
+
+
+def _keep_surface_normals(normal: np.ndarray, surface_normal: np.ndarray, distance: np.ndarray,
+                          region: np.ndarray) -> None:
+    """Give surface points on the union's surface (|distance| < 1 um) their face normal, in place;
+    surface points inside another link keep their label's gradient."""
+    on_surface = (region == SURFACE) & (np.abs(distance) < 1e-6)
+    normal[on_surface] = surface_normal[on_surface]
+
+
+def reference_labels(robot, configs: torch.Tensor, sampling: SamplingConfig = ROBOT_SAMPLING
+                     ) -> dict[str, np.ndarray]:
+    """The per-configuration recipe whose labels :func:`generate_robot_dataset` reproduces: pose the
+    union mesh (:meth:`PosedRobot.union_mesh`), draw with :func:`~redsdf.data.sampling.sample_points`
+    and label with :func:`union_signed_distance`, one configuration ``c`` of ``configs`` (C, Q) at a
+    time with seed ``sampling.seed + c``. Slow; the reference of the tests and benchmarks.
+
+    Returns:
+        ``points (N, 3)``, ``distance (N,)``, ``normal (N, 3)``, ``region (N,)`` and ``config_index (N,)``.
+    """
+    posed = PosedRobot.of(robot)
+    rows = {k: [] for k in ("points", "distance", "normal", "region", "config_index")}
+    for c, q in enumerate(configs):
+        poses = posed.poses(robot, q)
+        points, surface_normal, region = sample_points(
+            posed.union_mesh(robot, poses), SamplingConfig(**{**sampling.as_dict(), "seed": sampling.seed + c}))
+        distance, normal = union_signed_distance(posed.links, poses, points)
+        _keep_surface_normals(normal, surface_normal, distance, region)
+        for key, value in zip(rows, (points, distance, normal, region, np.full(len(points), c, dtype=np.int32))):
+            rows[key].append(value)
+    return {k: np.concatenate(v) for k, v in rows.items()}
 
 
 def generate_robot_dataset(robot, configs: torch.Tensor, sampling: SamplingConfig = ROBOT_SAMPLING,
