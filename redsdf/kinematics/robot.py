@@ -97,6 +97,24 @@ def _parse(path: Path):
     return urdf.robot
 
 
+def _freeze_followers(model, couplings: dict[str, Coupling], fixed: dict[str, float]
+                      ) -> tuple[dict[str, Coupling], dict[str, float]]:
+    """``(couplings, fixed_joints)`` after fixing the followers of fixed leaders at their coupled
+    value (clipped into the follower's URDF limits) and dropping the couplings of fixed followers."""
+    joints = {j.name: j for j in model.joints}
+    for follower, coupling in list(couplings.items()):
+        if follower in fixed:
+            del couplings[follower]
+        elif coupling.leader in fixed:
+            limit = joints[follower].limit if follower in joints else None
+            lower = coupling.lower if limit is None or limit.lower is None else max(coupling.lower, limit.lower)
+            upper = coupling.upper if limit is None or limit.upper is None else min(coupling.upper, limit.upper)
+            value = coupling.multiplier * (fixed[coupling.leader] - coupling.dead_band)
+            fixed[follower] = float(min(max(value, lower), upper))
+            del couplings[follower]
+    return couplings, fixed
+
+
 class Robot:
     """A kinematic tree with per-link collision geometry. Build with :meth:`from_urdf` or
     :func:`load_robot`.
@@ -117,6 +135,7 @@ class Robot:
         self._urdf_path = urdf_path
         self.shapes = shapes
         self._base = None if base_pose is None else np.asarray(base_pose, dtype=np.float64)
+        coupled_joints, fixed_joints = _freeze_followers(model, dict(coupled_joints or {}), dict(fixed_joints))
         self._frozen = frozen_values(model, fixed_joints, str(urdf_path))
         chain64 = build_pk_chain(model, self._frozen, str(urdf_path), torch.float64, torch.device("cpu"))
         self.link_names: list[str] = [chain64.idx_to_frame[i] for i in range(len(chain64.idx_to_frame))]
@@ -140,7 +159,7 @@ class Robot:
         if unknown:
             raise RedsdfError(f"home names {unknown} that are not actuated joints of '{self.name}': use "
                               "robot.joint_names")
-        self.coupled_joints: dict[str, Coupling] = self._check_couplings(dict(coupled_joints or {}))
+        self.coupled_joints: dict[str, Coupling] = self._check_couplings(coupled_joints)
         start = torch.as_tensor([home.get(n, 0.0) for n in self.joint_names], dtype=torch.float64)
         self._home = self.couple(self.clip(start)).numpy()
 
@@ -163,7 +182,8 @@ class Robot:
             allowed_pairs: link pairs the self-collision check skips (see :mod:`.collision`).
             coupled_joints: ``{follower: Coupling}`` for joints a mechanism drives from another
                 actuated joint (see :class:`~redsdf.kinematics.chain.Coupling`); sampling and
-                the home configuration respect them.
+                the home configuration respect them. The followers of a leader in ``fixed_joints``
+                are fixed at their coupled value; a follower in ``fixed_joints`` drops its coupling.
         """
         path = Path(path)
         model = _parse(path)

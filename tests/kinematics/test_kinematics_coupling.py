@@ -112,3 +112,20 @@ def test_sphere_screening_keeps_every_colliding_pair(tiago):
     finally:
         checker._pair_reach[:] = reach
     assert any(screened)
+
+
+def test_fixing_a_follower_drops_its_coupling(tiny_urdf):
+    robot = Robot.from_urdf(tiny_urdf, coupled_joints={"slide": SLIDE}, fixed_joints={"slide": 0.1})
+    assert not robot.coupled_joints and robot.joint_names == ["swing"]
+
+
+@pytest.mark.parametrize("thumb", [0.0, 6.0])
+def test_fixing_tiagos_motors_fixes_the_fingers_at_their_coupled_values(tiago, thumb):
+    motors = {"hand_thumb_joint": thumb, "hand_index_joint": 0.0, "hand_mrl_joint": 0.0}
+    robot = Robot.from_urdf(tiago.urdf_path, fixed_joints={**MODELS["tiago"].fixed_joints, **motors},
+                            coupled_joints=MODELS["tiago"].coupled_joints)
+    assert robot.num_joints == 10 and not robot.coupled_joints  # torso lift, head, arm
+    q = tiago.home.double().clone()
+    q[tiago.joint_names.index("hand_thumb_joint")] = thumb
+    q = tiago.couple(q)
+    torch.testing.assert_close(robot.fk(q[[tiago.joint_names.index(n) for n in robot.joint_names]]), tiago.fk(q))
