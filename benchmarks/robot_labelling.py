@@ -7,7 +7,8 @@ fingers sampled independently, wheels free, no allowed pairs); then ``redsdf gen
 on ``--configs`` configurations with ``--workers`` processes (collision-free sampling, then the
 default points per configuration labelled exactly), timed; then the per-configuration reference
 recipe (:func:`redsdf.data.articulated.reference_labels`) on the first ``--reference-configs``
-of them, timed and compared label by label. The load average before and after is recorded:
+of them, timed and compared label by label, and the batched path on the same configurations in one
+process, timed (the speedup of the batching alone). The load average before and after is recorded:
 the 2-core development machine is shared, so timings are upper bounds.
 
     python -m benchmarks.robot_labelling [--robots tiago,panda_arm] [--configs 1000] [--workers 2]
@@ -67,6 +68,9 @@ def bench_robot(name: str, configs: int, workers: int, share_samples: int, refer
     t = time.perf_counter()
     ref = reference_labels(robot, q[:reference_configs])
     reference = time.perf_counter() - t
+    t = time.perf_counter()
+    generate_robot_dataset(robot, q[:reference_configs], source=name, progress=False)
+    one_process = time.perf_counter() - t
     rows = len(ref["points"])
     diff = {k: float(np.abs(ref[k] - getattr(data, k)[:rows]).max()) for k in ("points", "distance", "normal")}
     total = sampling + labelling
@@ -77,7 +81,8 @@ def bench_robot(name: str, configs: int, workers: int, share_samples: int, refer
         "labelled_points_per_s": len(data) / labelling,
         "seconds_for_10000_configs": 10_000 * total / configs,
         "reference_recipe": {"configs": reference_configs, "configs_per_s": reference_configs / reference,
-                             "labelling_speedup": (reference / reference_configs) / (labelling / configs),
+                             "one_process_configs_per_s": reference_configs / one_process,
+                             "one_process_speedup": reference / one_process,
                              "max_abs_difference": diff,
                              "regions_equal": bool(np.array_equal(ref["region"], data.region[:rows]))},
         "load_average_1min": {"before": load_before[0], "after": load_after[0]},
@@ -92,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2, the machine's cores)")
     parser.add_argument("--share-samples", type=int, default=2000,
                         help="random configurations for the collision-free share (default 2000)")
-    parser.add_argument("--reference-configs", type=int, default=50)
+    parser.add_argument("--reference-configs", type=int, default=100)
     args = parser.parse_args(argv)
     json_path, _ = _common.output_paths(args.output)
     _common.pin_threads(args.threads)
