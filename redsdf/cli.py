@@ -96,6 +96,8 @@ def cmd_generate(args) -> int:
         from redsdf.data.sampling import ROBOT_SAMPLING
         if args.mesh:
             raise RedsdfError("give a mesh or --robot/--urdf, not both")
+        if args.labels != "igl":
+            raise RedsdfError(f"--labels {args.labels} labels meshes only: robots are labelled exactly (--labels igl)")
         robot = _robot_from_args(args)
         if args.motion:
             from redsdf.kinematics import human_motion
@@ -114,7 +116,7 @@ def cmd_generate(args) -> int:
             raise RedsdfError("--motion needs --robot human (or another --robot/--urdf)")
         mesh = load_mesh(args.mesh)
         data = generate_mesh_dataset(mesh, SamplingConfig(**{**SamplingConfig().as_dict(), **counts, **ranges}),
-                                     source=args.mesh, progress=not args.quiet)
+                                     source=args.mesh, progress=not args.quiet, labels=args.labels)
         what = args.mesh
     try:
         write_dataset(args.output, data)
@@ -396,6 +398,7 @@ def in_cli_terms(err: RedsdfError, parser: argparse.ArgumentParser, args: argpar
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from redsdf.data.label_backends import LABEL_BACKENDS
     from redsdf.data.sampling import ROBOT_SAMPLING as R
     from redsdf.data.sampling import SamplingConfig as S
     from redsdf.training.config import TrainConfig
@@ -427,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--far-radius", type=float, default=S.far_radius,
                    help=f"the far shell reaches this far beyond the bounding sphere, m (default {S.far_radius})")
     g.add_argument("--seed", type=whole_number, default=S.seed)
+    g.add_argument("--labels", choices=LABEL_BACKENDS, default="igl",
+                   help="label backend for a mesh: igl, exact (default), or mesh-to-sdf, approximate, needs "
+                        "pip install 'redsdf[mesh-to-sdf]' (docs/labels.md compares them); robots: igl only")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate)
 

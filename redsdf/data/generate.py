@@ -1,4 +1,4 @@
-"""Build a labelled dataset from a mesh: sample, label exactly, attach metadata."""
+"""Build a labelled dataset from a mesh: sample, label (exactly by default), attach metadata."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import trimesh
 
 from redsdf.data.dataset import PointDataset
-from redsdf.data.labels import exact_signed_distance
+from redsdf.data.label_backends import check_label_backend, label_points
 from redsdf.data.meshes import mesh_hash
 from redsdf.data.sampling import SURFACE, SamplingConfig, bounding_sphere, sample_points
 
@@ -24,10 +24,16 @@ def oriented_box(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def generate_mesh_dataset(mesh: trimesh.Trimesh, config: SamplingConfig, source: str,
-                          progress: bool = True) -> PointDataset:
-    """Sample points around ``mesh`` and label each with its exact signed distance (m)."""
+                          progress: bool = True, labels: str = "igl") -> PointDataset:
+    """Sample points around ``mesh`` and label each with its signed distance (m).
+
+    ``labels`` names the backend (:data:`redsdf.data.label_backends.LABEL_BACKENDS`): ``"igl"``,
+    exact, or ``"mesh-to-sdf"``, approximate; it is recorded as ``attrs["generator"]["labels"]``.
+    Surface points keep distance 0 and the sampled face's normal whichever backend labels the rest.
+    """
+    check_label_backend(labels)
     points, surface_normal, region = sample_points(mesh, config)
-    distance, normal = exact_signed_distance(mesh, points, progress=progress, desc="exact labels")
+    distance, normal = label_points(mesh, points, labels, progress=progress, desc=f"{labels} labels")
     on_surface = region == SURFACE
     distance[on_surface] = 0.0
     normal[on_surface] = surface_normal[on_surface]
@@ -40,5 +46,5 @@ def generate_mesh_dataset(mesh: trimesh.Trimesh, config: SamplingConfig, source:
         attrs={"units": "m", "centre": centre.tolist(), "bounding_radius": radius,
                "box_center": box_center.tolist(), "box_half_extents": box_half.tolist(),
                "box_rotation": box_rot.tolist(), "source": source, "source_hash": mesh_hash(mesh),
-               "generator": config.as_dict()},
+               "generator": {**config.as_dict(), "labels": labels}},
     )
