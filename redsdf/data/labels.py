@@ -53,6 +53,9 @@ def exact_signed_distance(mesh: trimesh.Trimesh, points: np.ndarray, progress: b
         chunk = points[start:start + _CHUNK]
         s, face, closest, _ = igl.signed_distance(
             chunk, vertices, faces, sign_type=igl.SIGNED_DISTANCE_TYPE_WINDING_NUMBER)
+        # igl returns (1 - 2w) times the distance, w the winding number: on an open mesh w is
+        # fractional and so is that factor; keep its sign, take the magnitude from the closest point
+        s = np.where(s < 0, -1.0, 1.0) * np.linalg.norm(chunk - closest, axis=1)
         distance[start:start + _CHUNK] = s
         normal[start:start + _CHUNK] = signed_distance_gradient(chunk, closest, s, face_normals[face])
     return distance, normal

@@ -1,3 +1,4 @@
+import igl
 import numpy as np
 import pytest
 import trimesh
@@ -39,6 +40,25 @@ def test_winding_number_keeps_signs_on_an_open_mesh():
     inside = np.random.default_rng(2).uniform(-0.3, 0.3, (500, 3))
     distance, _ = exact_signed_distance(open_box, inside)
     assert (distance < 0).all()
+
+
+def test_open_mesh_labels_keep_the_exact_magnitude():
+    """igl scales a distance by 1 - 2w, w the winding number; on an open mesh w is fractional everywhere
+    (an outside point sees the hole's solid angle). Where the closest point of the closed box is off the
+    missing triangle (farther from its centroid than |d| plus the centroid's distance to its corners), the
+    open box's distance is the closed box's."""
+    box = trimesh.creation.box(extents=(1, 1, 1))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)
+    hole = box.triangles[-1].mean(axis=0)
+    reach = np.linalg.norm(box.triangles[-1] - hole, axis=1).max()
+    points = np.random.default_rng(3).uniform(-2, 2, (4000, 3))
+    distance, _ = exact_signed_distance(open_box, points)
+    closed = box_sdf(points, center=(0, 0, 0), half=(0.5, 0.5, 0.5))
+    off_hole = np.linalg.norm(points - hole, axis=1) > np.abs(closed) + reach
+    assert off_hole.sum() > 1000
+    np.testing.assert_allclose(distance[off_hole], closed[off_hole], atol=1e-12)
+    unsigned = np.sqrt(igl.point_mesh_squared_distance(points, open_box.vertices, open_box.faces)[0])
+    np.testing.assert_allclose(np.abs(distance), unsigned, atol=1e-12)
 
 
 def test_generated_dataset_regions_and_labels(box_mesh):
