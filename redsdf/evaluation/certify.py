@@ -1,7 +1,10 @@
 """A measured safety margin for a field: how far it overestimates the true distance.
 
 A field used as a safety constraint ``d(x) ≥ m`` is safe wherever its overestimate
-``d - d_true`` stays below the margin ``m``. Certification measures that overestimate on
+``d - d_true`` stays below the margin ``m``. For a margin ``m ≥ 0`` (every constraint's) a point
+inside the object is unsafe however deep it is, so the overestimate is measured against
+``max(d_true, 0)``: reading a point 24 mm deep in a table leg as 2 mm deep is no overestimate,
+reading it as outside is (by its positive reading). Certification measures that overestimate on
 :data:`CERTIFY_POINTS` fresh points per shell (:mod:`redsdf.evaluation.shells`; for a robot,
 spread over held-out configurations), labelled exactly, and records per shell the largest
 overestimate and its :data:`PERCENTILE`-th percentile.
@@ -46,10 +49,11 @@ CONFIGS_PER_CALL = 25
 
 
 def overestimate_stats(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:
-    """The largest and the :data:`PERCENTILE`-th percentile overestimate ``pred - true`` (mm; 0
-    where the field never overestimates), with the shell metrics of
-    :func:`~redsdf.evaluation.shells.shell_metrics`."""
-    over = np.clip(pred - true, 0.0, None) * 1000.0
+    """The largest and the :data:`PERCENTILE`-th percentile overestimate ``pred - max(true, 0)``
+    (mm; 0 where the field never overestimates; the module docstring says why inside depths do
+    not count), with the shell metrics of :func:`~redsdf.evaluation.shells.shell_metrics` (of
+    the plain errors, inside points included)."""
+    over = np.clip(pred - np.maximum(true, 0.0), 0.0, None) * 1000.0
     return {**metrics_per_shell({"_": (pred, true)})["_"], "max_overestimate_mm": float(over.max()),
             "p9999_overestimate_mm": float(np.percentile(over, PERCENTILE))}
 

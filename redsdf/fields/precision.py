@@ -19,7 +19,8 @@ class NativePrecision(DistanceField):
     the caller's dtype. A field without parameters is evaluated in the caller's dtype.
 
     Args:
-        field: any :class:`DistanceField`; its ``q_dim``, ``metadata`` and ``exact`` are passed through.
+        field: any :class:`DistanceField`; its ``q_dim``, ``metadata``, ``exact`` and
+            ``certified_overestimate`` are passed through.
     """
 
     def __init__(self, field: DistanceField):
@@ -28,6 +29,11 @@ class NativePrecision(DistanceField):
         self.q_dim = field.q_dim
         self.metadata = getattr(field, "metadata", {})
         self.exact = field.exact
+
+    @property
+    def certified_overestimate(self) -> float | None:
+        """The wrapped field's (a union's is its members' largest, not in any metadata)."""
+        return self.field.certified_overestimate
 
     def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Signed distance ``(...)`` in m, in ``x``'s dtype, at points ``x`` ``(..., 3)`` (m) and

@@ -13,6 +13,7 @@ from redsdf.data.meshes import mesh_hash
 from redsdf.evaluation.certify import certificate, certify_mesh_field, certify_robot_field, overestimate_stats
 from redsdf.fields import Box, FieldUnion, ReDSDF, Sphere
 from redsdf.fields.base import DistanceField
+from redsdf.fields.precision import NativePrecision
 
 BOX = trimesh.creation.box((0.4, 0.3, 0.2))
 
@@ -36,6 +37,16 @@ def test_overestimate_stats_count_only_what_reads_too_far():
     assert stats["max_overestimate_mm"] == pytest.approx(5.0)
     assert stats["p9999_overestimate_mm"] == pytest.approx(2.0, abs=0.01)
     assert stats["over_1cm_frac"] == 0.0 and stats["n"] == 10_000
+
+
+def test_inside_a_field_may_misread_the_depth_but_not_read_outside():
+    """For a margin m >= 0 a point 24 mm deep read as 2 mm deep is as unsafe as it is: no
+    overestimate; read as 3 mm outside it is one, by its positive reading."""
+    true = np.full(4, -0.024)
+    assert overestimate_stats(np.full(4, -0.002), true)["max_overestimate_mm"] == 0.0
+    assert overestimate_stats(np.array([-0.002, -0.002, -0.002, 0.003]), true)["max_overestimate_mm"] == \
+        pytest.approx(3.0)
+    assert overestimate_stats(np.full(4, 0.013), np.full(4, 0.010))["max_overestimate_mm"] == pytest.approx(3.0)
 
 
 def test_the_certificate_takes_the_larger_of_the_near_and_mid_percentiles():
@@ -95,6 +106,7 @@ def test_exact_fields_and_unions_have_certified_overestimates():
     assert sphere.certified_overestimate == 0.0
     assert FieldUnion([sphere, Box([1.0, 0.0, 0.0], [0.1, 0.1, 0.1])]).certified_overestimate == 0.0
     assert FieldUnion([sphere, Biased(0.01)]).certified_overestimate is None
+    assert NativePrecision(FieldUnion([sphere, sphere])).certified_overestimate == 0.0
 
 
 def test_certify_refuses_shipped_files_without_an_output_and_output_without_certify(tmp_path, capsys):
