@@ -40,13 +40,15 @@ Navigation-v0       [x, y, θ] / [v, ω],    ``walls``: 4 plane fields (4) +    
 Table-v0            q (7) / q̇ (7) rad/s,   ``joints``: limits − 0.05 rad (14) +     none
 (TableEnv)          |q̇_i| ≤ 1.5;           ``table``: field at the covering spheres
                     dt 0.02 s, 200 steps   of 10 links (2-14 each), soft-min per
-                                           link, margin 0.04 m (10)
+                                           link, margin 0.02 m + the field's
+                                           certified overestimate (10)
 Shelf-v0            as Table               ``joints`` (14) + ``shelf`` (10)         none
 (ShelfEnv)
 HRI-v0 (HRIEnv)     as Table, but          ``joints`` (14) + ``table`` (10) +       human configuration (36,),
                     |q̇_i| ≤ URDF limits    ``human``: field d(x, z) (10), margin    rad; ż rad/s (with
-                    (2.175-2.61 rad/s)     0.05 m (with ``look_ahead``: plus the    ``look_ahead``: [z, ż] (72,)
-                                           human's closing speed times τ)           and its rate [ż, z̈])
+                    (2.175-2.61 rad/s)     0.03 m + its certified overestimate      ``look_ahead``: [z, ż] (72,)
+                                           (with ``look_ahead``: plus the human's   and its rate [ż, z̈])
+                                           closing speed times τ)
 AirHockey-v0        q (3) / q̇ (3) rad/s,   ``joints``: limits − 0.05 rad (6) +      none (the puck is in the
 (AirHockeyEnv)      |q̇| ≤ (1.57, 1.57,     ``mallet``: 4 plane fields at the        observation only)
                     2.36); dt 0.02 s,      mallet: near wall, centre line, sides

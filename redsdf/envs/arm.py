@@ -19,6 +19,7 @@ import trimesh
 
 from redsdf.constraints import Constraint, ConstraintSet, ControlAffine, FieldConstraint, JointLimits
 from redsdf.envs.audit import AuditResult, LinkSet, MeshAudit, StaticMesh
+from redsdf.envs.fields import certified_allowance
 from redsdf.envs.reward import reach_reward
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
@@ -59,7 +60,10 @@ class ArmReachEnv(gym.Env):
         name: the obstacle's name in ``info["closest_pair"]`` and of its constraint.
         boxes: ``(extents, centre)`` boxes whose union contains ``mesh``, for the audit's lower
             bound (:class:`~redsdf.envs.audit.StaticMesh`); ``None``: the mesh's bounds.
-        margin: distance (m) the arm keeps from the obstacle (the declared margin).
+        margin: the exact distance (m) the arm keeps from the obstacle (the declared margin, which the
+            audit checks). The obstacle's constraint keeps ``field_margin``: this plus the field's
+            certified overestimate (:func:`~redsdf.envs.fields.certified_allowance`), so a tighter
+            field lets the arm come closer in its reading, never in fact.
         joint_margin: distance (rad) kept from the joint limits.
         max_joint_velocity: bound (rad/s) of every joint velocity (the action space); ``None``:
             the Panda's own limits from its URDF (2.175 rad/s for joints 1-4, 2.61 for 5-7).
@@ -82,11 +86,12 @@ class ArmReachEnv(gym.Env):
     progress_gain = 10.0
 
     def __init__(self, base_pose: np.ndarray, field: DistanceField, mesh: trimesh.Trimesh, name: str,
-                 boxes=None, margin: float = 0.04, joint_margin: float = 0.05, max_joint_velocity: float | None = 1.5,
+                 boxes=None, margin: float = 0.02, joint_margin: float = 0.05, max_joint_velocity: float | None = 1.5,
                  spheres: float | None = 0.02, n_points: int = 512, per_link: int = 16, temperature: float = 0.005,
                  dt: float = 0.02):
         self.dt = float(dt)
         self.margin = float(margin)
+        self.field_margin = self.margin + certified_allowance(field, f"the {name} field")
         self.robot = load_robot("panda_arm", base_pose=np.asarray(base_pose, dtype=np.float64))
         lower, upper = self.robot.joint_limits
         self.lower, self.upper = lower.double().numpy(), upper.double().numpy()
@@ -94,9 +99,9 @@ class ArmReachEnv(gym.Env):
         self.temperature = float(temperature)
         self.constraints = ConstraintSet({
             "joints": JointLimits(lower + joint_margin, upper - joint_margin),
-            name: FieldConstraint(field, self.points.positions, margin, self.points.groups, self.robot.num_joints,
-                                  reduce="softmin", temperature=self.temperature, points_jacobian=self.points,
-                                  radii=self.points.radii, point_ids=self.points.index),
+            name: FieldConstraint(field, self.points.positions, self.field_margin, self.points.groups,
+                                  self.robot.num_joints, reduce="softmin", temperature=self.temperature,
+                                  points_jacobian=self.points, radii=self.points.radii, point_ids=self.points.index),
             **self.scene_constraints(),
         })
         self.dynamics = ControlAffine.single_integrator(self.robot.num_joints)

@@ -28,7 +28,7 @@ from redsdf.constraints import Constraint, FieldConstraint
 from redsdf.data.meshes import make_table, table_parts
 from redsdf.envs.arm import ArmReachEnv
 from redsdf.envs.audit import LinkSet
-from redsdf.envs.fields import FieldSpec, resolve_field
+from redsdf.envs.fields import FieldSpec, certified_allowance, resolve_field
 from redsdf.envs.table import TABLE_BASE, TARGET_HIGH, TARGET_LOW, checked_table_field
 from redsdf.envs.tracks import track_at, track_rate
 from redsdf.errors import RedsdfError
@@ -56,8 +56,9 @@ class HRIEnv(ArmReachEnv):
         human_field: the human's articulated field (36 configuration variables): object, file or
             ``"builtin:human"`` (default).
         motion: the kind of generated human motion (see :data:`~redsdf.kinematics.HUMAN_MOTIONS`).
-        human_margin: distance (m) the arm keeps from the human: 5 cm with the arm's covering
-            spheres and ``atacom_settings("hri")``'s slack on the human's rows (docs/tasks.md).
+        human_margin: the exact distance (m) the arm keeps from the human, with the arm's covering
+            spheres and ``atacom_settings("hri")``'s slack on the human's rows (docs/tasks.md); the
+            human's constraint keeps this plus the human field's certified overestimate.
         look_ahead: seconds (τ) the arm also keeps the margin from where the human will be at
             its present speed (speed-and-separation; see :class:`~redsdf.constraints.FieldConstraint`);
             0 for none.
@@ -72,7 +73,7 @@ class HRIEnv(ArmReachEnv):
     """
 
     def __init__(self, table_field: FieldSpec = "builtin:table", human_field: FieldSpec = "builtin:human",
-                 motion: str = "reach", human_margin: float = 0.05, look_ahead: float = 0.0,
+                 motion: str = "reach", human_margin: float = 0.03, look_ahead: float = 0.0,
                  horizon: int = 200, hidden_dynamics: bool = False, **kwargs):
         if hidden_dynamics and look_ahead:
             raise RedsdfError("look_ahead predicts the human from its velocity, which hidden_dynamics hides: "
@@ -90,6 +91,7 @@ class HRIEnv(ArmReachEnv):
         kwargs.setdefault("max_joint_velocity", None)
         self._human_field = resolve_field(human_field, "human_field", ("human",), q_dim=self.human.num_joints)
         self._human_margin = float(human_margin)
+        self.human_field_margin = self._human_margin + certified_allowance(self._human_field, "the human field")
         super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", table_parts(), **kwargs)
         self.audit.margin = min(self.margin, self._human_margin)
 
@@ -97,7 +99,7 @@ class HRIEnv(ArmReachEnv):
         """``"human"``: each arm link ``human_margin`` from the human's articulated field, in its frame."""
         placement = torch.as_tensor(HUMAN_PLACEMENT)
         return {"human": FieldConstraint(
-            self._human_field, lambda s: self.points.positions_in_frame(s, placement), self._human_margin,
+            self._human_field, lambda s: self.points.positions_in_frame(s, placement), self.human_field_margin,
             self.points.groups, self.robot.num_joints, reduce="softmin", temperature=self.temperature,
             points_jacobian=lambda s: self.points.in_frame(s, placement), radii=self.points.radii,
             point_ids=self.points.index, look_ahead=self.look_ahead)}

@@ -103,9 +103,19 @@ def test_atacom_settings_take_the_overrides_and_keep_the_other_defaults():
     assert repr(changed["shield"]) == repr(default["shield"])
 
 
-def test_table_task_runs_on_a_trained_field_file(tiny_table_field):
-    env = gym.make("redsdf/Table-v0", table_field=tiny_table_field)
-    check_env(env.unwrapped, skip_render_check=True)
+def test_table_task_sizes_its_margin_from_a_trained_field_files_certificate(tiny_table_field, tmp_path):
+    from redsdf.cli import main
+
+    with pytest.raises(RedsdfError, match="no certified overestimate"):
+        gym.make("redsdf/Table-v0", table_field=tiny_table_field)
+    certified = str(tmp_path / "certified.pt")
+    assert main(["eval", tiny_table_field, "--mesh", "builtin:table", "--certify", "--points", "2000", "--quiet",
+                 "-o", certified]) == 0
+    env = gym.make("redsdf/Table-v0", table_field=certified).unwrapped
+    allowance = env.constraints["table"].fields[0].certified_overestimate
+    assert allowance > 0 and env.field_margin == pytest.approx(env.margin + allowance)
+    assert env.constraints["table"].margin == env.field_margin
+    check_env(env, skip_render_check=True)
 
 
 def test_compiled_atacom_traces_the_whole_hri_step_and_matches_eager():
