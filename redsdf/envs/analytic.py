@@ -55,6 +55,11 @@ class LinkSpheres(DistanceField):
         self.register_buffer("centres", torch.tensor(np.array([c for c, _ in spheres]), dtype=torch.float64))
         self.register_buffer("radii", torch.tensor([r for _, r in spheres], dtype=torch.float64))
 
+    @property
+    def certified_overestimate(self) -> float:
+        """0: each sphere contains its link, so the field never reads above the true distance."""
+        return 0.0
+
     def distance(self, x, q=None):
         q = q.to(x).expand(*x.shape[:-1], self.q_dim)
         poses = self.robot.fk(q.reshape(-1, self.q_dim))[:, self.index]  # (M, K, 4, 4)

@@ -118,6 +118,13 @@ def test_table_task_sizes_its_margin_from_a_trained_field_files_certificate(tiny
     check_env(env, skip_render_check=True)
 
 
+def test_hri_with_the_analytic_human_keeps_just_its_margin(analytic_kwargs):
+    """The bounding spheres never read above the true distance, so they need no allowance."""
+    env = gym.make("redsdf/HRI-v0", **analytic_kwargs["hri"]).unwrapped
+    assert analytic_kwargs["hri"]["human_field"].certified_overestimate == 0.0
+    assert env.human_field_margin == env._human_margin == 0.03
+
+
 def test_compiled_atacom_traces_the_whole_hri_step_and_matches_eager():
     """``atacom_settings(task, compile=True)`` on the hardest task (pretrained table and articulated
     human fields, differentiated by autograd inside the step): one graph, no graph break, and the

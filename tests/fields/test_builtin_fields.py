@@ -1,16 +1,16 @@
-"""The pretrained builtin fields load from their shipped files and give the values they gave
-before the rigid and the kinematic ReDSDF were two classes (regression values below), and
-distances near the exact geometry."""
+"""The pretrained builtin fields load from their shipped files, give the values they gave when
+they were made (regression values below: a change of the field code that moves them changes
+what every task keeps), carry a certificate, and are near the exact geometry."""
 
 import numpy as np
 import pytest
 import torch
 
 from redsdf import KinematicReDSDF, ReDSDF, load_field
-from redsdf.fields.io import BUILTIN_FIELDS, builtin_field_path, read_field_file
+from redsdf.fields.io import BUILTIN_FIELDS, FORMAT_VERSION, builtin_field_path, read_field_file
 
 #: d (m), the screened d at a cutoff of 0.2 m and the gradient at fixed points x (m) and
-#: configurations q (rad), computed by the single-class ReDSDF of field format 1 from these files
+#: configurations q (rad), computed from these files when they were made (2026-12-22)
 EXPECTED = {'table': {'x': [[0.081, 0.163, 0.294],
                  [0.406, -0.244, 0.538],
                  [-0.569, 0.325, 0.863],
@@ -18,12 +18,12 @@ EXPECTED = {'table': {'x': [[0.081, 0.163, 0.294],
                  [0.0, 0.0, 2.407],
                  [2.438, 0.813, -0.438]],
            'q': None,
-           'd': [0.413853, 0.107451, 0.112956, 0.439319, 1.656999, 1.934077],
-           'screened': [0.413853, 0.107451, 0.112956, 0.293999, 1.656999, 1.934076],
-           'grad': [[-0.26746, 0.0069, -0.7166],
-                    [-0.87507, 0.44099, -0.08566],
-                    [-0.00046, -4e-05, 0.99901],
-                    [0.5337, 0.01098, -0.35125],
+           'd': [0.404225, 0.105316, 0.112973, 0.441853, 1.656999, 1.934077],
+           'screened': [0.404225, 0.105316, 0.112973, 0.293999, 1.656999, 1.934076],
+           'grad': [[-0.24602, -0.10181, -0.65796],
+                    [-0.85847, 0.32501, -0.07702],
+                    [-0.00019, -3e-05, 0.9992],
+                    [0.56629, -0.03957, -0.35949],
                     [0.0, 0.0, 1.0],
                     [0.95032, 0.21354, -0.22646]]},
  'shelf': {'x': [[0.075, 0.15, 0.525],
@@ -33,12 +33,12 @@ EXPECTED = {'table': {'x': [[0.081, 0.163, 0.294],
                  [0.0, 0.0, 2.471],
                  [2.245, 0.748, -0.148]],
            'q': None,
-           'd': [0.064088, 0.023981, 0.158683, 0.422963, 1.270999, 1.930344],
-           'screened': [0.064088, 0.023981, 0.158683, 0.422999, 1.270999, 1.930344],
-           'grad': [[0.05547, -0.00565, -0.93554],
-                    [-0.02471, -0.99369, -0.0023],
-                    [-0.78168, 0.62473, -0.00018],
-                    [0.99988, -2e-05, 0.00018],
+           'd': [0.061117, 0.023136, 0.158676, 0.422962, 1.270999, 1.930344],
+           'screened': [0.061117, 0.023136, 0.158676, 0.422999, 1.270999, 1.930344],
+           'grad': [[-0.07747, -0.02223, -1.14082],
+                    [-0.04645, -0.96787, -0.0068],
+                    [-0.78128, 0.62432, -0.00018],
+                    [1.00025, -1e-05, -1e-05],
                     [0.0, 0.0, 1.0],
                     [0.95579, 0.28389, -0.07667]]},
  'panda': {'x': [[0.164, 0.326, 0.287],
@@ -51,17 +51,33 @@ EXPECTED = {'table': {'x': [[0.081, 0.163, 0.294],
                  [0.276, -0.28, 0.486],
                  [0.202, -0.398, 0.206]],
            'q': [-2.7, -0.752, 1.581, -2.547, 1.48, 2.276, -1.746],
-           'd': [0.235139, 0.621263, 1.556495, 1.412857, 3.802099, 5.038369, -0.02448, -0.010353, 0.007732],
-           'screened': [0.235138, 0.496444, 1.537234, 1.363462, 3.757154, 5.020545, -0.02448, -0.010353, 0.007732],
-           'grad': [[0.21434, 0.66074, -0.71929],
-                    [0.82678, -0.33448, 0.45229],
+           'd': [0.270137,
+                 0.622542,
+                 1.556495,
+                 1.438317,
+                 3.802099,
+                 5.056636,
+                 -0.030144,
+                 -0.009335,
+                 0.008589],
+           'screened': [0.270137,
+                        0.496444,
+                        1.537234,
+                        1.363462,
+                        3.757154,
+                        5.020545,
+                        -0.030144,
+                        -0.009335,
+                        0.008589],
+           'grad': [[0.25824, 0.85657, -0.44677],
+                    [0.80619, -0.37556, 0.45718],
                     [-0.65211, 0.34894, 0.67305],
-                    [0.99485, -0.01114, -0.10077],
+                    [0.99946, -0.0188, -0.02687],
                     [-0.0863, 0.01382, 0.99617],
-                    [0.89306, 0.29745, -0.33758],
-                    [-0.0687, -0.14129, 0.55622],
-                    [0.38573, -0.36577, 0.62284],
-                    [0.92924, 0.31641, 0.14339]]},
+                    [0.88452, 0.26187, -0.38606],
+                    [0.00761, 0.00383, 1.00565],
+                    [0.55175, -0.51755, 0.7316],
+                    [0.60043, 0.29253, -0.11569]]},
  'human': {'x': [[0.441, 0.169, 0.775],
                  [0.919, -0.428, 1.133],
                  [-0.513, 0.408, 1.61],
@@ -107,17 +123,33 @@ EXPECTED = {'table': {'x': [[0.081, 0.163, 0.294],
                  0.307,
                  -1.26,
                  0.603],
-           'd': [0.360291, 0.836595, 0.583092, 1.415644, 2.120939, 3.882868, -0.040908, -0.003556, 0.035056],
-           'screened': [0.203456, 0.731943, 0.428807, 1.277923, 2.109633, 3.760992, -0.040908, -0.003556, 0.035056],
-           'grad': [[0.91271, 0.14662, -0.38139],
-                    [0.92714, -0.37461, 0.00849],
-                    [-0.2335, 0.76219, 0.60378],
-                    [0.9577, -0.22141, -0.18384],
-                    [0.11269, 0.05345, 0.99219],
-                    [0.90245, 0.07233, -0.42469],
-                    [0.12043, -0.15879, 0.23048],
-                    [0.17974, -0.719, 0.89475],
-                    [0.50175, -0.47508, 0.37566]]}}
+           'd': [0.361939,
+                 0.852489,
+                 0.583331,
+                 1.428696,
+                 2.164211,
+                 3.893773,
+                 -0.027404,
+                 -0.003377,
+                 0.026623],
+           'screened': [0.203456,
+                        0.731943,
+                        0.428807,
+                        1.277923,
+                        2.109633,
+                        3.760992,
+                        -0.027404,
+                        -0.003376,
+                        0.026623],
+           'grad': [[0.99312, -0.0, -0.11727],
+                    [0.79392, -0.4783, -0.3754],
+                    [-0.13389, 0.81125, 0.56916],
+                    [0.93825, -0.08606, -0.33509],
+                    [0.06343, -0.06152, 0.99609],
+                    [0.9091, 0.11, -0.4018],
+                    [-0.20586, 0.10163, 1.11729],
+                    [0.21168, -0.72125, 0.80149],
+                    [0.02382, -0.38564, 0.46473]]}}
 
 CLASSES = {"table": ReDSDF, "shelf": ReDSDF, "panda": KinematicReDSDF, "human": KinematicReDSDF}
 
@@ -127,14 +159,15 @@ def builtin(request):
     return request.param, load_field(f"builtin:{request.param}")
 
 
-def test_every_builtin_is_a_format_1_file_read_as_the_current_classes(builtin):
+def test_every_builtin_is_a_current_format_file_with_a_certificate(builtin):
     name, field = builtin
-    assert torch.load(builtin_field_path(name), weights_only=True)["format_version"] == 1  # the shipped file
+    assert torch.load(builtin_field_path(name), weights_only=True)["format_version"] == FORMAT_VERSION  # the shipped file
+    assert 0 < field.certified_overestimate < 0.05
     assert type(field) is CLASSES[name] and read_field_file(f"builtin:{name}")["class"] == CLASSES[name].__name__
     assert field.q_dim == (len(EXPECTED[name]["q"]) if EXPECTED[name]["q"] else 0)
 
 
-def test_builtins_give_the_values_they_gave_before_the_split(builtin):
+def test_builtins_give_their_recorded_values(builtin):
     name, field = builtin
     ref = EXPECTED[name]
     x = torch.tensor(ref["x"])
@@ -186,4 +219,4 @@ def test_builtins_are_near_the_exact_distance_close_to_the_object(builtin):
         d = field(torch.tensor(x, dtype=torch.float32), q_field).numpy()
     near = np.abs(exact) < 0.1
     assert near.sum() > 100
-    assert np.abs(d - exact)[near].mean() < 0.01  # the shipped fields: 1.5-6 mm near the surface
+    assert np.abs(d - exact)[near].mean() < 0.01  # the shipped fields: a few mm near the surface
