@@ -24,6 +24,8 @@ from redsdf.fields.io import BUILTIN_FIELDS, read_field_file
 #: per field kind: the largest near MAE, near p95, mid MAE and far MAE (mm) the issue asks for
 TARGETS_MM = {"rigid": {"near_mae": 1.0, "near_p95": 3.0, "mid_mae": 2.0, "far_mae": None},
               "robot": {"near_mae": 1.5, "near_p95": 5.0, "mid_mae": 5.0, "far_mae": 10.0}}
+#: fields whose accuracy targets are this many times the robot ones (issue 28: TIAGo "within 2×")
+RELAXED = {"tiago": 2.0}
 #: the 99.99th-percentile overestimate every shipped field is to stay under (mm)
 CERTIFIED_TARGET_MM = 5.0
 #: no point may read more than this much too far, in any shell (mm)
@@ -39,7 +41,8 @@ def field_row(name: str) -> dict:
                           f"--only {name}` (its last command certifies it)")
     shells = cert["shells"]
     kind = "robot" if str(cert["settings"]["against"]).startswith("robot:") else "rigid"
-    wanted = TARGETS_MM[kind]
+    factor = RELAXED.get(name, 1.0)
+    wanted = {key: None if limit is None else limit * factor for key, limit in TARGETS_MM[kind].items()}
     measured = {"near_mae": shells["near"]["mae_mm"], "near_p95": shells["near"]["p95_mm"],
                 "mid_mae": shells["mid"]["mae_mm"], "far_mae": shells["far"]["mae_mm"]}
     checks = {key: {"measured_mm": measured[key], "target_mm": limit, "met": measured[key] <= limit}
@@ -50,8 +53,8 @@ def field_row(name: str) -> dict:
     checks["certified_overestimate"] = {"measured_mm": cert["overestimate_m"] * 1000.0,
                                         "target_mm": CERTIFIED_TARGET_MM,
                                         "met": cert["overestimate_m"] * 1000.0 <= CERTIFIED_TARGET_MM}
-    return {"kind": kind, "train_steps": meta.get("train", {}).get("steps"), "certificate": cert, "targets": checks,
-            "all_met": all(c["met"] for c in checks.values())}
+    return {"kind": kind, "target_factor": factor, "train_steps": meta.get("train", {}).get("steps"),
+            "certificate": cert, "targets": checks, "all_met": all(c["met"] for c in checks.values())}
 
 
 def plot(rows: dict, path) -> None:

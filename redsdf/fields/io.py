@@ -63,7 +63,7 @@ def upgrade_v1(class_name: str, config: dict) -> tuple[str, dict]:
     return "ReDSDF", {**common, **rigid, "encoding": encoding, "gate": gate,
                       "network": {"hidden": flat["hidden"], "layers": flat["layers"]}}
 #: pretrained fields shipped as package data, loaded as ``load_field("builtin:NAME")``
-BUILTIN_FIELDS = ("table", "shelf", "panda", "human")
+BUILTIN_FIELDS = ("table", "shelf", "panda", "human", "tiago")
 BUILTIN_PREFIX = "builtin:"
 BUILTIN_DIR = Path(__file__).resolve().parent.parent / "assets" / "fields"
 
@@ -186,7 +186,7 @@ def _check_map_location(map_location: object) -> None:
 def load_field(path: str | Path, map_location=None) -> DistanceField:
     """Load a field saved by :func:`save_field`, in eval mode, its metadata on ``.metadata``.
 
-    ``"builtin:NAME"`` (table, shelf, panda, human) loads the pretrained field shipped in
+    ``"builtin:NAME"`` (table, shelf, panda, human, tiago) loads the pretrained field shipped in
     ``redsdf/assets/fields/NAME.pt``.
     """
     payload = read_field_file(path, map_location)
