@@ -62,8 +62,8 @@ class ArmReachEnv(gym.Env):
             bound (:class:`~redsdf.envs.audit.StaticMesh`); ``None``: the mesh's bounds.
         margin: the exact distance (m) the arm keeps from the obstacle (the declared margin, which the
             audit checks). The obstacle's constraint keeps ``field_margin``: this plus the field's
-            certified overestimate (:func:`~redsdf.envs.fields.certified_allowance`), so a tighter
-            field lets the arm come closer in its reading, never in fact.
+            certified overestimate (:func:`~redsdf.envs.fields.certified_allowance`), so the true
+            clearance stays at least ``margin`` and a tighter field leaves the arm more room.
         joint_margin: distance (rad) kept from the joint limits.
         max_joint_velocity: bound (rad/s) of every joint velocity (the action space); ``None``:
             the Panda's own limits from its URDF (2.175 rad/s for joints 1-4, 2.61 for 5-7).
