@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 from redsdf import RedsdfError, load_field, save_field
@@ -81,6 +82,7 @@ def test_an_untrained_robot_field_is_its_prior_and_never_overestimates():
 
 
 def test_certify_writes_the_certificate_that_the_constraint_margin_reads(tmp_path, capsys):
+    torch.manual_seed(0)  # an untrained field; some initial weights never read too far (margin 0)
     field = ReDSDF([0.0, 0.0, 0.0], 0.3, [0.0, 0.0, 0.0], [0.2, 0.15, 0.1])
     path, mesh_path = tmp_path / "box.pt", tmp_path / "box.stl"
     BOX.export(mesh_path)
