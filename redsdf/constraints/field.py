@@ -30,7 +30,7 @@ from torch import nn
 from redsdf.constraints.base import Constraint, ConstraintValue, batch_jacobians
 from redsdf.constraints.distinct import DistinctPoints, EverySlot, distinct_points
 from redsdf.errors import RedsdfError
-from redsdf.fields.base import DistanceField, check_points
+from redsdf.fields.base import DistanceField, check_points, required_certified_overestimate
 
 PointsFn = Callable[..., torch.Tensor]
 PointsJacobian = Callable[..., tuple[torch.Tensor, ...]]
@@ -43,16 +43,6 @@ def check_radii(radii: torch.Tensor | None, groups: int) -> torch.Tensor | None:
         shape = tuple(radii.shape) if isinstance(radii, torch.Tensor) else type(radii).__name__
         raise RedsdfError(f"radii must be a tensor of shape (G, P) with G={groups}, got {shape}")
     return radii
-
-
-def certified_margin(fields: Sequence[DistanceField]) -> float:
-    """The largest :attr:`~redsdf.fields.DistanceField.certified_overestimate` (m) of ``fields``;
-    refuses a field that has none."""
-    values = [f.certified_overestimate for f in fields]
-    if any(v is None for v in values):
-        raise RedsdfError("margin='certified' needs certified fields, and a field here has no certificate: run "
-                          "`redsdf eval FIELD --certify` on its file, or give the margin in metres")
-    return max(values)
 
 
 def _is_number(value) -> bool:
@@ -126,7 +116,7 @@ class FieldConstraint(Constraint):
         if reduce not in REDUCTIONS:
             raise RedsdfError(f"reduce must be 'min' or 'softmin', got {reduce!r}")
         if isinstance(margin, str) and margin == "certified":
-            margin = certified_margin(fields)
+            margin = required_certified_overestimate(fields, "margin='certified': a field here")
         for name, value, positive in (("temperature", temperature, True), ("margin", margin, False),
                                       ("look_ahead", look_ahead, False)):
             if not _is_number(value) or not (float(value) > 0 if positive else float(value) >= 0):

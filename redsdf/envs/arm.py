@@ -19,10 +19,9 @@ import trimesh
 
 from redsdf.constraints import Constraint, ConstraintSet, ControlAffine, FieldConstraint, JointLimits
 from redsdf.envs.audit import AuditResult, LinkSet, MeshAudit, StaticMesh
-from redsdf.envs.fields import certified_allowance
 from redsdf.envs.reward import reach_reward
 from redsdf.errors import RedsdfError
-from redsdf.fields.base import DistanceField
+from redsdf.fields.base import DistanceField, required_certified_overestimate
 from redsdf.kinematics import RobotPoints, load_robot
 
 EE_LINK = "panda_hand_tcp"
@@ -62,7 +61,7 @@ class ArmReachEnv(gym.Env):
             bound (:class:`~redsdf.envs.audit.StaticMesh`); ``None``: the mesh's bounds.
         margin: the exact distance (m) the arm keeps from the obstacle (the declared margin, which the
             audit checks). The obstacle's constraint keeps ``field_margin``: this plus the field's
-            certified overestimate (:func:`~redsdf.envs.fields.certified_allowance`), so the true
+            certified overestimate (:func:`~redsdf.fields.base.required_certified_overestimate`), so the true
             clearance stays at least ``margin`` and a tighter field leaves the arm more room.
         joint_margin: distance (rad) kept from the joint limits.
         max_joint_velocity: bound (rad/s) of every joint velocity (the action space); ``None``:
@@ -91,7 +90,7 @@ class ArmReachEnv(gym.Env):
                  dt: float = 0.02):
         self.dt = float(dt)
         self.margin = float(margin)
-        self.field_margin = self.margin + certified_allowance(field, f"the {name} field")
+        self.field_margin = self.margin + required_certified_overestimate([field], f"the {name} field")
         self.robot = load_robot("panda_arm", base_pose=np.asarray(base_pose, dtype=np.float64))
         lower, upper = self.robot.joint_limits
         self.lower, self.upper = lower.double().numpy(), upper.double().numpy()

@@ -41,15 +41,3 @@ def resolve_field(spec: FieldSpec, role: str, objects: tuple[str, ...], source_h
                           f"pass a field of {objects[0]}")
     return NativePrecision(field).eval()
 
-
-def certified_allowance(field: DistanceField, role: str) -> float:
-    """What (m) a task's constraint keeps beyond its margin for ``field``'s errors: its certified
-    overestimate (:attr:`~redsdf.fields.DistanceField.certified_overestimate`; 0 for an exact
-    field). A learned field without a certificate is refused: nobody knows how far it may read
-    too far, so no margin can be said to hold."""
-    allowance = field.certified_overestimate
-    if allowance is None:
-        raise RedsdfError(f"{role} has no certified overestimate, so the task cannot size its margin: certify "
-                          "the file first (`redsdf eval FILE --mesh MESH --certify`, robots `--robot NAME`; "
-                          "docs/fields.md)")
-    return allowance

@@ -28,10 +28,11 @@ from redsdf.constraints import Constraint, FieldConstraint
 from redsdf.data.meshes import make_table, table_parts
 from redsdf.envs.arm import ArmReachEnv
 from redsdf.envs.audit import LinkSet
-from redsdf.envs.fields import FieldSpec, certified_allowance, resolve_field
+from redsdf.envs.fields import FieldSpec, resolve_field
 from redsdf.envs.table import TABLE_BASE, TARGET_HIGH, TARGET_LOW, checked_table_field
 from redsdf.envs.tracks import track_at, track_rate
 from redsdf.errors import RedsdfError
+from redsdf.fields.base import required_certified_overestimate
 from redsdf.kinematics import human_motion, load_robot
 
 HUMAN_PLACEMENT = np.array([[0, 1.0, 0, 0.05], [-1.0, 0, 0, 0.65], [0, 0, 1.0, 0.0], [0, 0, 0, 1.0]])
@@ -91,7 +92,8 @@ class HRIEnv(ArmReachEnv):
         kwargs.setdefault("max_joint_velocity", None)
         self._human_field = resolve_field(human_field, "human_field", ("human",), q_dim=self.human.num_joints)
         self._human_margin = float(human_margin)
-        self.human_field_margin = self._human_margin + certified_allowance(self._human_field, "the human field")
+        self.human_field_margin = self._human_margin + required_certified_overestimate(
+            [self._human_field], "the human field")
         super().__init__(TABLE_BASE, checked_table_field(table_field), make_table(), "table", table_parts(), **kwargs)
         self.audit.margin = min(self.margin, self._human_margin)
 

@@ -14,6 +14,8 @@ truncated, and their answers come back in it. Boolean and complex points are ref
 
 from __future__ import annotations
 
+from typing import Iterable
+
 import torch
 from torch import nn
 
@@ -141,3 +143,21 @@ class DistanceField(nn.Module):
         if not create_graph:
             d = d.detach()
         return d, grad
+
+
+def largest_certified_overestimate(fields: Iterable[DistanceField]) -> float | None:
+    """The largest :attr:`DistanceField.certified_overestimate` (m) of ``fields``, None if any has none."""
+    values = [f.certified_overestimate for f in fields]
+    return None if any(v is None for v in values) else max(values)
+
+
+def required_certified_overestimate(fields: Iterable[DistanceField], role: str) -> float:
+    """:func:`largest_certified_overestimate`, refusing uncertified fields: nobody knows how far
+    such a field may read too far, so no margin sized on it can be said to hold. ``role`` names
+    the fields in the error."""
+    value = largest_certified_overestimate(fields)
+    if value is None:
+        raise RedsdfError(f"{role} has no certified overestimate (no certificate in its file), so no margin can be "
+                          "sized on it: run `redsdf eval FILE --mesh MESH --certify` (robots `--robot NAME`; "
+                          "docs/fields.md), or give the margin in metres")
+    return value

@@ -12,7 +12,7 @@ from typing import Sequence
 import torch
 
 from redsdf.errors import RedsdfError
-from redsdf.fields.base import DistanceField, check_points
+from redsdf.fields.base import DistanceField, check_points, largest_certified_overestimate
 
 
 class FieldUnion(DistanceField):
@@ -31,8 +31,7 @@ class FieldUnion(DistanceField):
     @property
     def certified_overestimate(self) -> float | None:
         """The largest of the members' certified overestimates (m), None if any member has none."""
-        values = [f.certified_overestimate for f in self.members]
-        return None if any(v is None for v in values) else max(values)
+        return largest_certified_overestimate(self.members)
 
     def distance(self, x: torch.Tensor, q: torch.Tensor | None = None) -> torch.Tensor:
         """Distances ``(...)`` (m) at points ``x`` ``(..., 3)``: the smallest member's."""

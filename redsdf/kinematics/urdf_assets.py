@@ -42,7 +42,6 @@ _PANDA_READY = {
 }
 
 
-
 def _hey5_couplings() -> dict[str, Coupling]:
     """The Hey5 hand's underactuation: three motors (the URDF's ``hand_thumb_joint``,
     ``hand_index_joint`` and ``hand_mrl_joint``, whose links are 1 mm spheres) drive every
