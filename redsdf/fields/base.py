@@ -158,6 +158,6 @@ def required_certified_overestimate(fields: Iterable[DistanceField], role: str) 
     value = largest_certified_overestimate(fields)
     if value is None:
         raise RedsdfError(f"{role} has no certified overestimate (no certificate in its file), so no margin can be "
-                          "sized on it: run `redsdf eval FILE --mesh MESH --certify` (robots `--robot NAME`; "
-                          "docs/fields.md), or give the margin in metres")
+                          "sized on it: certify the file first (redsdf.evaluation.certify, or `redsdf eval` with "
+                          "its certify option; docs/fields.md, 'Certified margins'), or give the margin in metres")
     return value
