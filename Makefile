@@ -41,9 +41,9 @@ bench: venv
 lint: venv
 	$(BIN)/ruff check .
 
-## test: the default test suite (slow tests excluded)
+## test: the default test suite (slow tests excluded), one worker per core, each test on one torch thread
 test: venv
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 clean:
 	rm -rf $(VENV) demo_out $(BENCH_OUT)

@@ -16,6 +16,13 @@ def one_thread():
     torch.set_num_threads(previous)
 
 
+@pytest.fixture(autouse=True)
+def seeded_random():
+    """Every test starts from the same torch and NumPy global seeds, whatever ran before it on its worker."""
+    torch.manual_seed(0)
+    np.random.seed(0)
+
+
 @pytest.fixture
 def box_mesh() -> trimesh.Trimesh:
     """A 0.4 x 0.3 x 0.2 m box centred at (0.1, -0.2, 0.3): its exact SDF is known in closed form."""

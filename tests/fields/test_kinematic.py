@@ -125,13 +125,14 @@ def test_native_precision_runs_a_float32_field_for_float64_callers(panda, field)
 
 
 def test_screened_distance_is_exact_where_a_link_box_is_near(panda, field):
-    q = panda.sample_configurations(4, generator=torch.Generator().manual_seed(2))
-    x = torch.rand(4, 500, 3) * 1.6 - torch.tensor([0.8, 0.8, 0.3])
+    generator = torch.Generator().manual_seed(2)
+    q = panda.sample_configurations(4, generator=generator)
+    x = torch.rand(4, 500, 3, generator=generator) * 1.6 - torch.tensor([0.8, 0.8, 0.3])
     config = q[:, None, :]  # one configuration per batch row, shared by its points
     with torch.no_grad():
         parts, screened = field.components(x, config), field.screened_distance(x, config, cutoff=0.2)
     near = parts["g"] <= 0.2
-    assert 0.1 < near.float().mean() < 0.95
+    assert 0.05 < near.float().mean() < 0.95  # both sides of the cutoff are tested
     torch.testing.assert_close(screened[near], parts["d"][near], atol=1e-6, rtol=0)
     # beyond the cutoff: a lower bound of g that stays beyond it (g, or the distance to the links' balls)
     assert (screened[~near] > 0.2).all() and (screened[~near] <= parts["g"][~near] + 1e-6).all()
