@@ -706,6 +706,9 @@ def _add_bench_vector(benchmarks) -> None:
                    help="timed steps per number of environments (default %(default)s)")
     _add_random_action_options(v)
     v.add_argument("--no-profile", action="store_true", help="skip the cProfile of the largest N up to 64")
+    v.add_argument("--exact-field", action="store_true",
+                   help="arm tasks: the vector tasks' learned field exact everywhere, not screened by its box prior "
+                        "beyond VECTOR_FIELD_SCREEN")
     v.add_argument("--output-dir", default="benchmarks/results",
                    help="folder for vector_TASK.json and .png (created if missing; default %(default)s)")
     v.set_defaults(func=cmd_bench_vector)
@@ -715,7 +718,7 @@ def cmd_bench_vector(args) -> int:
     from redsdf.evaluation.vector import parse_envs, run_vector_bench
 
     doc = run_vector_bench(args.task, parse_envs(args.envs), args.steps, args.threads, args.output_dir, hold=args.hold,
-                           seed=args.seed, profile=not args.no_profile)
+                           seed=args.seed, profile=not args.no_profile, exact_field=args.exact_field)
     print(json.dumps({key: doc[key] for key in ("task", "single", "envs")}, indent=2))
     return 0
 

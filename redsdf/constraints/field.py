@@ -94,13 +94,22 @@ class FieldConstraint(Constraint):
         look_ahead: ``τ`` (s) for an articulated field, 0 for none. With ``τ > 0``, ``dk/dq̇`` is
             exact, and ``dk/ds``, ``dk/dq`` leave out the look-ahead term's own change (second
             derivatives of ``d``): they are those of the present distance.
+        screen_beyond: rigid fields only, ``None`` (exact, the default) or a distance (m) above
+            ``margin``: the fields run only at points whose far-field bound
+            (:meth:`~redsdf.fields.DistanceField.far_bound`, a learned ReDSDF's box prior) is at
+            most this, and the bound's value and gradient stand in elsewhere
+            (:meth:`~redsdf.fields.DistanceField.screened_distance`). Far from the object the learned
+            field tends to its prior, so the rows jump there by the field's own ``|d - g|`` (under
+            1 mm at 0.2 m for ``builtin:table``), where the slack's gain makes them inactive. A
+            batch of many states, most of whose points are far, then evaluates the network on
+            the few near ones (the vector tasks); variable sizes do not suit ``torch.compile``.
     """
 
     def __init__(self, field: DistanceField | Sequence[DistanceField], points: PointsFn, margin: float | str,
                  groups: int, state_dim: int, reduce: str = "min", temperature: float = 0.01,
                  external_dim: int = 0, points_jacobian: PointsJacobian | None = None,
                  radii: torch.Tensor | None = None, point_ids: torch.Tensor | None = None,
-                 look_ahead: float = 0.0):
+                 look_ahead: float = 0.0, screen_beyond: float | None = None):
         fields = [field] if isinstance(field, DistanceField) else list(field)
         if not fields or not all(isinstance(f, DistanceField) for f in fields):
             raise RedsdfError("FieldConstraint needs a DistanceField or a non-empty list of them")
@@ -124,6 +133,12 @@ class FieldConstraint(Constraint):
                                   f"got {value!r}")
         if not callable(points):
             raise RedsdfError("FieldConstraint needs a callable points(s) -> (B, G, P, 3)")
+        if screen_beyond is not None:
+            if articulated:
+                raise RedsdfError("screen_beyond is for rigid fields: leave it None for an articulated field")
+            if not _is_number(screen_beyond) or not float(screen_beyond) > float(margin):
+                raise RedsdfError(f"screen_beyond must be None or a distance (m) above the margin {float(margin)}, "
+                                  f"got {screen_beyond!r}")
         q_dim = fields[0].q_dim if articulated else 0
         super().__init__(len(fields) * groups, state_dim, q_dim * (2 if look_ahead > 0 else 1) or external_dim)
         self.fields = nn.ModuleList(fields)
@@ -134,6 +149,7 @@ class FieldConstraint(Constraint):
         self.reduce = reduce
         self.temperature = float(temperature)
         self.look_ahead = float(look_ahead)
+        self.screen_beyond = None if screen_beyond is None else float(screen_beyond)
         self.q_dim = q_dim
         self.radii = check_radii(radii, groups)
         self.distinct = distinct_points(point_ids, groups)
@@ -179,7 +195,7 @@ class FieldConstraint(Constraint):
         """Distances ``(B, M)`` at the distinct points ``x`` ``(B, M, 3)``; ``config`` ``(B, G, Q)`` is
         each group's configuration (articulated fields), and a kinematic field poses its links once per group."""
         if config is None:
-            return f.distance(x)
+            return f.distance(x) if self.screen_beyond is None else f.screened_distance(x, cutoff=self.screen_beyond)
         group = layout.group.to(x.device)
         if f.has_link_poses:
             return f.distance_at_poses(x, f.link_poses(config)[:, group])
@@ -202,7 +218,7 @@ class FieldConstraint(Constraint):
         return self.margin - clearance.movedim(0, 1).reshape(clearance.shape[1], -1)
 
     def value(self, s, z=None):
-        return self.screened_value(s, z, cutoff=None)
+        return self.screened_value(s, z, cutoff=self.screen_beyond)
 
     def screened_value(self, s, z=None, cutoff=0.2):
         """:meth:`value`, the fields screened beyond ``cutoff`` (m; ``None``: exact) by their far-field

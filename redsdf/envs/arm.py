@@ -25,6 +25,10 @@ from redsdf.fields.base import DistanceField, required_certified_overestimate
 from redsdf.kinematics import RobotPoints, load_robot
 
 EE_LINK = "panda_hand_tcp"
+#: ``field_screen`` (m) of the vector tasks: their batched ATACOM call runs the learned field only for
+#: the covering spheres whose centre is within this of the obstacle's box prior (about 2 % of them
+#: under random actions on the table), the prior's value and gradient for the rest
+VECTOR_FIELD_SCREEN = 0.2
 
 
 def integrate_joints(state: np.ndarray, action: np.ndarray, dt: float, space: gym.spaces.Box, lower: np.ndarray,
@@ -72,6 +76,10 @@ class ArmReachEnv(gym.Env):
         n_points: surface points sampled on the arm (when ``spheres`` is ``None``).
         per_link: most surface points kept per link.
         temperature: soft-min temperature (m) over each link's points.
+        field_screen: ``None`` (exact, the default) or the distance (m) beyond which the obstacle's
+            constraint stands in the field's box prior for the learned field
+            (:class:`~redsdf.constraints.FieldConstraint`'s ``screen_beyond``); the vector tasks
+            default to :data:`VECTOR_FIELD_SCREEN`.
         dt: control period (s).
     """
 
@@ -87,7 +95,7 @@ class ArmReachEnv(gym.Env):
     def __init__(self, base_pose: np.ndarray, field: DistanceField, mesh: trimesh.Trimesh, name: str,
                  boxes=None, margin: float = 0.02, joint_margin: float = 0.05, max_joint_velocity: float | None = 1.5,
                  spheres: float | None = 0.02, n_points: int = 512, per_link: int = 16, temperature: float = 0.005,
-                 dt: float = 0.02):
+                 field_screen: float | None = None, dt: float = 0.02):
         self.dt = float(dt)
         self.margin = float(margin)
         self.field_margin = self.margin + required_certified_overestimate([field], f"the {name} field")
@@ -100,7 +108,8 @@ class ArmReachEnv(gym.Env):
             "joints": JointLimits(lower + joint_margin, upper - joint_margin),
             name: FieldConstraint(field, self.points.positions, self.field_margin, self.points.groups,
                                   self.robot.num_joints, reduce="softmin", temperature=self.temperature,
-                                  points_jacobian=self.points, radii=self.points.radii, point_ids=self.points.index),
+                                  points_jacobian=self.points, radii=self.points.radii, point_ids=self.points.index,
+                                  screen_beyond=field_screen),
             **self.scene_constraints(),
         })
         self.dynamics = ControlAffine.single_integrator(self.robot.num_joints)

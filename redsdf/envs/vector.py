@@ -43,7 +43,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from redsdf.envs.arm import ArmReachEnv, arm_observation, integrate_joints
+from redsdf.envs.arm import VECTOR_FIELD_SCREEN, ArmReachEnv, arm_observation, integrate_joints
 from redsdf.envs.audit import BatchAudit, disc_room_distances
 from redsdf.envs.hri import HRIEnv, human_observation
 from redsdf.envs.navigation import OBSTACLE_RADIUS, ROBOT_RADIUS, ROOM, NavigationEnv, drive, navigation_observation
@@ -187,7 +187,8 @@ class ArmVectorEnv(TaskVectorEnv):
         exact_audit: run fcl for every environment every step (exact ``exact_distance``
             everywhere, slower) instead of only where the sphere screen cannot rule out the margin.
         kwargs: the single task's settings (:class:`~redsdf.envs.TableEnv`, :class:`~redsdf.envs.ShelfEnv`,
-            :class:`~redsdf.envs.HRIEnv`).
+            :class:`~redsdf.envs.HRIEnv`); ``field_screen`` defaults to
+            :data:`~redsdf.envs.arm.VECTOR_FIELD_SCREEN` here (``None``: the exact field everywhere).
     """
 
     task_class: type[ArmReachEnv]
@@ -196,6 +197,7 @@ class ArmVectorEnv(TaskVectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, exact_audit: bool = False,
                  **kwargs: Any):
+        kwargs.setdefault("field_screen", VECTOR_FIELD_SCREEN)
         super().__init__(num_envs, max_episode_steps, **kwargs)
         task = self.template
         self.exact_audit = bool(exact_audit)

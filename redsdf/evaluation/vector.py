@@ -13,8 +13,11 @@ The reference "one environment" is the single task (``gym.make``) under the sing
 
 Reported per N: environment steps per second (``N × steps / seconds``) with and without ATACOM,
 the ATACOM share of the batched step (ATACOM seconds over ATACOM plus environment seconds), and
-the ratios to one environment's steps per second. ``profile`` adds a cProfile of ``profile_steps``
-ATACOM steps at the largest N up to 64: the functions with the most time of their own.
+the ratios to one environment's steps per second. On the arm tasks the vector tasks screen their
+learned field beyond :data:`~redsdf.envs.arm.VECTOR_FIELD_SCREEN` (their default), the single
+task evaluates it exactly (its default); ``exact_field`` makes the vector tasks exact too.
+``profile`` adds a cProfile of ``profile_steps`` ATACOM steps at the largest N up to 64: the
+functions with the most time of their own.
 
 Writes ``vector_{task}.json`` and ``.png`` into the output folder (created if missing).
 """
@@ -33,6 +36,7 @@ import torch
 
 from redsdf._atomic import check_output_path, save_png
 from redsdf.envs import TASKS, VECTOR_ENTRY_POINTS, atacom_settings
+from redsdf.envs.arm import VECTOR_FIELD_SCREEN, ArmReachEnv
 from redsdf.errors import RedsdfError
 from redsdf.provenance import started, write_result_json
 from redsdf.wrappers import ATACOMWrapper
@@ -129,13 +133,14 @@ def plot(doc: dict, path: Path) -> None:
 
 def run_vector_bench(task: str, envs: list[int], steps: int = 200, threads: int = 1, output_dir: str | Path = ".",
                      hold: int = 10, seed: int = 0, profile: bool = True, profile_steps: int = 30,
-                     progress: bool = True) -> dict:
+                     progress: bool = True, exact_field: bool = False) -> dict:
     """Run the benchmark on ``task`` for each N of ``envs``; write ``vector_{task}.json`` / ``.png``
     into ``output_dir`` and return the JSON document.
 
     Raises:
         RedsdfError: a task without a vector version, no or bad counts, ``steps`` / ``hold`` /
-            ``threads`` below 1, or ``output_dir`` is a file.
+            ``threads`` below 1, ``output_dir`` is a file, or ``exact_field`` on a task without a
+            learned field (navigation).
     """
     started()
     if task not in VECTOR_TASK_NAMES:
@@ -145,6 +150,10 @@ def run_vector_bench(task: str, envs: list[int], steps: int = 200, threads: int 
             raise RedsdfError(f"{name} must be at least 1, got {value}")
     if not envs or min(envs) < 1:
         raise RedsdfError(f"envs needs one or more counts of at least 1, got {envs}")
+    arm = issubclass(TASKS[task][1], ArmReachEnv)
+    if exact_field and not arm:
+        raise RedsdfError("exact_field is for the arm tasks: navigation's fields are closed-form, never screened")
+    vector_kwargs = {"field_screen": None if exact_field else VECTOR_FIELD_SCREEN} if arm else {}
     output_dir = Path(output_dir)
     if output_dir.exists() and not output_dir.is_dir():
         raise RedsdfError(f"output_dir '{output_dir}' is a file: name a folder")
@@ -167,7 +176,7 @@ def run_vector_bench(task: str, envs: list[int], steps: int = 200, threads: int 
         f"{single['steps_per_s_without_atacom']:.0f} without")
     rows, profiled = [], None
     for n in envs:
-        safe = ATACOMWrapper(gym.make_vec(gym_id, num_envs=n), **atacom_settings(task, shield=False))
+        safe = ATACOMWrapper(gym.make_vec(gym_id, num_envs=n, **vector_kwargs), **atacom_settings(task, shield=False))
         with_atacom = _drive(safe, steps, hold, seed, safe=True)
         without = _drive(safe.env, steps, hold, seed, safe=False)
         row = {"num_envs": n,
@@ -188,7 +197,8 @@ def run_vector_bench(task: str, envs: list[int], steps: int = 200, threads: int 
             profiled = (n, safe)
     doc = {"task": task,
            "settings": {"envs": envs, "steps": steps, "hold": hold, "seed": seed, "threads": threads,
-                        "fields": "builtin (pretrained)", "atacom": "atacom_settings(task, shield=False), eager"},
+                        "fields": "builtin (pretrained)", **vector_kwargs,
+                        "atacom": "atacom_settings(task, shield=False), eager"},
            "single": single, "envs": rows,
            "target": {"num_envs": 64, "ratio_to_one_env_with_atacom_at_least": 20.0, "atacom_share_at_most": 0.25}}
     if profiled is not None:

@@ -94,3 +94,51 @@ def test_far_value_is_exact_for_the_states_beyond_the_cutoff_and_flags_them():
     both = ConstraintSet({"a": c, "b": c})
     rows2, exact2 = both.far_value(s, None, 0.2)
     assert rows2.shape == (3, 4) and torch.equal(exact2, exact)
+
+
+def _box_field():
+    """A small learned field (box prior) in float64, and the box of its prior."""
+    from redsdf.fields import NetworkConfig
+    from redsdf.fields.primitives import Box
+    from redsdf.fields.redsdf import ReDSDF
+
+    torch.manual_seed(0)
+    field = ReDSDF(centre=(0.0, 0.0, 0.0), bounding_radius=0.4, far_field="box", box_center=(0.0, 0.0, 0.0),
+                   box_half_extents=(0.3, 0.2, 0.1), network=NetworkConfig(hidden=32, layers=2)).double()
+    return field, Box((0.0, 0.0, 0.0), (0.3, 0.2, 0.1))
+
+
+def _two_groups(s):
+    """Group 0: three points at the state; group 1: the same 1 m further along x (B, 2, 3, 3)."""
+    near = s[:, None, :] + torch.tensor([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.02, 0.0]], dtype=s.dtype)
+    return torch.stack([near, near + torch.tensor([1.0, 0.0, 0.0], dtype=s.dtype)], 1)
+
+
+def test_a_screened_field_constraint_is_exact_near_and_the_box_prior_beyond():
+    """``screen_beyond``: rows and Jacobians of points within the cutoff are the learned field's,
+    those beyond are the box prior's (its closed-form gradient), and the Jacobian matches finite
+    differences away from the cutoff."""
+    field, box = _box_field()
+    kwargs = dict(margin=0.05, groups=2, state_dim=3, reduce="softmin", temperature=0.01)
+    exact = FieldConstraint(field, _two_groups, **kwargs)
+    screened = FieldConstraint(field, _two_groups, screen_beyond=0.2, **kwargs)
+    prior = FieldConstraint(box, _two_groups, **kwargs)
+    s = torch.tensor([[0.0, 0.0, 0.18], [0.35, 0.05, 0.0], [-0.1, 0.25, 0.05]], dtype=torch.float64)
+    got, want, far = screened.evaluate(s), exact.evaluate(s), prior.evaluate(s)
+    torch.testing.assert_close(got.k[:, 0], want.k[:, 0])  # group 0: every point within 0.2 m of the box
+    torch.testing.assert_close(got.jac[:, 0], want.jac[:, 0])
+    torch.testing.assert_close(got.k[:, 1], far.k[:, 1])  # group 1: 0.65 m and more from it
+    torch.testing.assert_close(got.jac[:, 1], far.jac[:, 1])
+    torch.testing.assert_close(screened.value(s), got.k)
+    torch.testing.assert_close(got.jac, fd_jacobian(screened.value, s), atol=1e-6, rtol=1e-5)
+    assert not torch.allclose(want.k[:, 1], far.k[:, 1], atol=1e-9)  # the prior differs from the untrained net
+
+
+def test_screen_beyond_is_refused_for_articulated_fields_and_at_or_inside_the_margin():
+    field, _ = _box_field()
+    with pytest.raises(RedsdfError, match="above the margin"):
+        FieldConstraint(field, _two_groups, 0.05, 2, 3, screen_beyond=0.05)
+    with pytest.raises(RedsdfError, match="above the margin"):
+        FieldConstraint(field, _two_groups, 0.05, 2, 3, screen_beyond=float("nan"))
+    with pytest.raises(RedsdfError, match="rigid fields"):
+        FieldConstraint(MovingSphere(), lambda s: s[:, None, :], 0.05, 1, 3, screen_beyond=0.2)

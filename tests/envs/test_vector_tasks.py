@@ -16,6 +16,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 import redsdf.envs  # noqa: F401  (registers the tasks)
+from redsdf.envs.arm import VECTOR_FIELD_SCREEN
 from redsdf.envs.vector import HRIVectorEnv, NavigationVectorEnv, ShelfVectorEnv, TableVectorEnv
 from redsdf.errors import RedsdfError
 
@@ -134,6 +135,9 @@ def test_batched_safe_task_members():
     assert k.shape == (4, 5) and (k < 0).all()
     table = gym.make_vec(IDS["table"], num_envs=2)
     assert isinstance(table, TableVectorEnv) and table.external_state is None and table.state.shape == (2, 7)
+    assert table.constraints["table"].screen_beyond == VECTOR_FIELD_SCREEN  # the batch runs the net near the table
+    assert gym.make_vec(IDS["table"], num_envs=2, field_screen=None).constraints["table"].screen_beyond is None
+    assert gym.make(IDS["table"]).unwrapped.constraints["table"].screen_beyond is None  # the single task is exact
 
 
 def test_bad_input():
@@ -159,3 +163,4 @@ def test_bench_vector_writes_its_document(tmp_path):
     with pytest.raises(RedsdfError, match="envs"):
         parse_envs("1,0")
     assert main(["bench", "vector", "--task", "airhockey", "--envs", "1", "--output-dir", str(tmp_path)]) == 2
+    assert main(["bench", "vector", "--task", "navigation", "--exact-field", "--output-dir", str(tmp_path)]) == 2

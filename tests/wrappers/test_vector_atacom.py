@@ -7,6 +7,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 from redsdf.envs import atacom_settings
+from redsdf.envs.arm import VECTOR_FIELD_SCREEN
 from redsdf.errors import RedsdfError
 from redsdf.wrappers import ATACOMWrapper, BackupShield, VectorATACOMWrapper
 
@@ -21,10 +22,12 @@ def _vector(task: str, n: int, **kwargs) -> VectorATACOMWrapper:
 @pytest.mark.parametrize("task", ["navigation", "table", "hri"])
 def test_same_controls_as_the_single_wrapper(task):
     """Environment i of the vector wrapper gets the single wrapper's control at the same state and
-    action (to 1e-10: the batched linear algebra may round in another order than a batch of 1)."""
+    action (to 1e-10: the batched linear algebra may round in another order than a batch of 1),
+    the single arm tasks given the vector tasks' field screen."""
     n = 3
     env = _vector(task, n)
-    singles = [ATACOMWrapper(gym.make(IDS[task]), **atacom_settings(task, shield=False)) for _ in range(n)]
+    screen = {} if task == "navigation" else {"field_screen": VECTOR_FIELD_SCREEN}
+    singles = [ATACOMWrapper(gym.make(IDS[task], **screen), **atacom_settings(task, shield=False)) for _ in range(n)]
     assert isinstance(env, VectorATACOMWrapper) and env.action_space.shape == (n, env.atacom.action_dim)
     assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
     env.reset(seed=4)
