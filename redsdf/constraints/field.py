@@ -102,7 +102,8 @@ class FieldConstraint(Constraint):
             field tends to its prior, so the rows jump there by the field's own ``|d - g|`` (under
             1 mm at 0.2 m for ``builtin:table``), where the slack's gain makes them inactive. A
             batch of many states, most of whose points are far, then evaluates the network on
-            the few near ones (the vector tasks); variable sizes do not suit ``torch.compile``.
+            the few near ones (the vector tasks). Under ``torch.compile`` (ATACOM's ``compile=True``)
+            :meth:`evaluate` is exact instead: the screen's variable sizes would break its graph.
     """
 
     def __init__(self, field: DistanceField | Sequence[DistanceField], points: PointsFn, margin: float | str,
@@ -195,7 +196,9 @@ class FieldConstraint(Constraint):
         """Distances ``(B, M)`` at the distinct points ``x`` ``(B, M, 3)``; ``config`` ``(B, G, Q)`` is
         each group's configuration (articulated fields), and a kinematic field poses its links once per group."""
         if config is None:
-            return f.distance(x) if self.screen_beyond is None else f.screened_distance(x, cutoff=self.screen_beyond)
+            if self.screen_beyond is None or torch.compiler.is_compiling():  # compiled graphs need fixed shapes
+                return f.distance(x)
+            return f.screened_distance(x, cutoff=self.screen_beyond)
         group = layout.group.to(x.device)
         if f.has_link_poses:
             return f.distance_at_poses(x, f.link_poses(config)[:, group])

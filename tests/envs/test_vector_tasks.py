@@ -164,3 +164,27 @@ def test_bench_vector_writes_its_document(tmp_path):
         parse_envs("1,0")
     assert main(["bench", "vector", "--task", "airhockey", "--envs", "1", "--output-dir", str(tmp_path)]) == 2
     assert main(["bench", "vector", "--task", "navigation", "--exact-field", "--output-dir", str(tmp_path)]) == 2
+
+
+def test_the_random_action_check_runs_through_the_vector_tasks(tmp_path):
+    """``benchmarks.safety_random --envs N``: every environment step counted (the final step of an
+    environment that reset in it from ``final_info``), no contact, and its bad input refused."""
+    from benchmarks import safety_random
+
+    info = {"contact": np.array([False, False, True]), "_final_info": np.array([False, True, False]),
+            "final_info": {"contact": np.array([False, True, False])}}
+    assert safety_random._this_step(info, "contact").tolist() == [False, True, True]
+    output = tmp_path / "random.json"
+    assert safety_random.main(["--tasks", "navigation,table", "--envs", "2", "--steps", "60", "--hold", "5",
+                               "--output", str(output)]) == 0
+    doc = json.loads(output.read_text())
+    assert doc["settings"]["envs"] == 2 and doc["provenance"]["torch_threads"] == 1
+    for result in doc["tasks"].values():
+        assert result["steps"] == 60 and result["num_envs"] == 2 and result["batched_steps"] == 30
+        assert result["contacts"] == 0 and result["margin_violations"] == 0
+        assert result["min_exact_distance_m"] >= result["declared_margin_m"]
+    for argv, message in ((["--envs", "0"], "at least 1"), (["--envs", "2", "--compile"], "--compile"),
+                          (["--envs", "2", "--tasks", "airhockey"], "no vector version")):
+        with pytest.raises(RedsdfError, match=message):
+            safety_random.main([*argv, "--output", str(tmp_path / "x.json")])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["random.json"]
