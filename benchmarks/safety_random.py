@@ -17,8 +17,8 @@ the environment step (which includes the audit), and the audit alone.
 ``--envs N`` (N > 1) runs the native vector tasks (``gym.make_vec``, one batched ATACOM call per step,
 their learned fields screened as by default, HRI without the shield, which vector environments do
 not offer) for ``--steps`` environment steps in all, each environment audited every step; the
-minimum distance is then over the audit's exact distances and its lower bounds, which are at
-least the margin.
+minimum distance is then over the steps whose distance the audit computed exactly (elsewhere its
+screen showed the margin kept, ``info["exact_distance_is_bound"]``).
 
 Prints one JSON document and writes it to benchmarks/results/safety_random.json
 (``safety_random_vector.json`` with ``--envs``; or ``--output``).
@@ -158,7 +158,10 @@ def run_vector_task(task: str, steps: int, hold: int, seed: int, kwargs: dict, n
         for i in np.flatnonzero(contact):
             obstacle = pairs[i][1].split(":")[0]
             by_obstacle[obstacle] = by_obstacle.get(obstacle, 0) + 1
-        closest = min(closest, float(_this_step(info, "exact_distance").min()))
+        distance = _this_step(info, "exact_distance")
+        if "exact_distance_is_bound" in info:  # where the audit's screen ruled out the margin: a bound, not a distance
+            distance = distance[~_this_step(info, "exact_distance_is_bound").astype(bool)]
+        closest = min(closest, float(distance.min(initial=np.inf)))
     wall = time.perf_counter() - started
     control_ms, env_ms = 1e3 * np.median(control_s), 1e3 * np.median(env_s)
     task_env = base.template
