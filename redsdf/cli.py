@@ -301,7 +301,8 @@ def cmd_bench_safe_rl(args) -> int:
             doc = run_safe_rl(task, algo, args.steps, args.seeds, args.quick, args.threads, args.output_dir,
                               fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile,
                               first_seed=args.first_seed, atacom_overrides=atacom_overrides(args),
-                              envs=args.envs, gradient_steps=args.gradient_steps)
+                              envs=args.envs, gradient_steps=args.gradient_steps,
+                              learning_rate=args.learning_rate)
             if _reported(doc, summary_table, args.json):
                 return 130
     return 0
@@ -660,6 +661,8 @@ def _add_bench_safe_rl(benchmarks) -> None:
                         "shelf, hri with --no-shield; default %(default)s)")
     r.add_argument("--gradient-steps", type=int, default=None, metavar="G",
                    help="SAC gradient steps per (batched) step (default 1)")
+    r.add_argument("--learning-rate", type=float, default=None, metavar="LR",
+                   help="SAC's learning rate (default 3e-4)")
     r.add_argument("--compile", action="store_true",
                    help="atacom-sac: torch.compile each ATACOM step (2.4-2.7x faster on the arm tasks; "
                         "the first step compiles, up to 45 s; needs a C++ compiler)")

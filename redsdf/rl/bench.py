@@ -56,6 +56,7 @@ environment steps. Ctrl-C or SIGTERM (``kill PID``) stops training, writes what 
 
 from __future__ import annotations
 
+import math
 import signal
 import time
 from pathlib import Path
@@ -203,7 +204,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                 env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = (),
                 compile_atacom: bool = False, first_seed: int = 0,
                 atacom_overrides: dict[str, float | bool] | None = None, envs: int = 1,
-                gradient_steps: int | None = None) -> dict:
+                gradient_steps: int | None = None, learning_rate: float | None = None) -> dict:
     """Train ``algo`` on ``task`` for seeds ``first_seed .. first_seed + seeds - 1``; write and
     return the JSON document.
 
@@ -227,6 +228,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         envs: environments N trained at once (``n_envs``); N > 1: :data:`VECTOR_ALGORITHMS` on the
             tasks with a native vector version, HRI with ``{"shield": False}`` (module docstring).
         gradient_steps: SAC's gradient steps per (batched) step; ``None``: the shared setting (1).
+        learning_rate: SAC's learning rate (actor, critics and entropy coefficient); ``None``: the
+            shared setting (3e-4).
 
     Raises:
         RedsdfError: unknown task, algorithm or fields, a bad count or ATACOM override, N > 1 for
@@ -243,12 +246,16 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
             raise RedsdfError(f"{name} must be a positive integer, got {value!r}", params=(name,))
     if not isinstance(first_seed, int) or first_seed < 0:
         raise RedsdfError(f"first_seed must be a non-negative integer, got {first_seed!r}", params=("first_seed",))
+    if learning_rate is not None and not (isinstance(learning_rate, (int, float)) and 0 < learning_rate < math.inf):
+        raise RedsdfError(f"learning_rate must be a positive number, got {learning_rate!r}", params=("learning_rate",))
     seed_list = list(range(first_seed, first_seed + seeds))
     overrides = _checked_overrides(task, algo, atacom_overrides)
     _check_vector(task, algo, envs, overrides)
     hp = hyperparameters(quick, compile_atacom, overrides)
     if gradient_steps is not None:
         hp["sac"]["gradient_steps"] = gradient_steps
+    if learning_rate is not None:
+        hp["sac"]["learning_rate"] = float(learning_rate)
     json_path, png_path = result_paths(output_dir, task, algo)
     sb3_version = require_sb3()
     kwargs, field_args = field_kwargs(task, fields)

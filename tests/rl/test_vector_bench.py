@@ -13,13 +13,15 @@ from redsdf.rl.callbacks import CURVE_KEYS, EpisodeLogger
 
 def test_quick_vector_run_on_table_logs_every_environment_episode(tmp_path, capsys):
     code = main(["bench", "safe-rl", "--task", "table", "--algo", "atacom-sac", "--envs", "4", "--gradient-steps", "2",
-                 "--steps", "480", "--seeds", "1", "--quick", "--json", "--output-dir", str(tmp_path)])
+                 "--learning-rate", "1e-3", "--steps", "480", "--seeds", "1", "--quick", "--json",
+                 "--output-dir", str(tmp_path)])
     out = capsys.readouterr()
     assert code == 0, out.err
     doc = json.loads(out.out)
     assert json.loads((tmp_path / "safe_rl_table_atacom-sac.json").read_text()) == doc
     s = doc["settings"]
     assert s["envs"] == 4 and s["hyperparameters"]["sac"]["gradient_steps"] == 2 and s["max_episode_steps"] == 100
+    assert s["hyperparameters"]["sac"]["learning_rate"] == 1e-3
     run = doc["runs"][0]
     assert run["env_steps"] == 480  # 120 batched steps of 4 environments
     curves = run["curves"]
@@ -78,6 +80,8 @@ def test_a_single_environment_logs_as_before():
     ({"envs": 4, "task": "airhockey"}, "not atacom-sac on airhockey"),
     ({"envs": 4, "task": "hri"}, "HRI's backup shield does not run on vector environments"),
     ({"gradient_steps": 0}, "gradient_steps must be a positive integer"),
+    ({"learning_rate": 0.0}, "learning_rate must be a positive number"),
+    ({"learning_rate": float("nan")}, "learning_rate must be a positive number"),
 ])
 def test_bad_vector_input_raises_one_line_errors_before_any_work(tmp_path, kwargs, message):
     args = {"task": "table", "algo": "atacom-sac", "quick": True, "output_dir": tmp_path, "progress": False, **kwargs}
