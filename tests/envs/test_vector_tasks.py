@@ -182,7 +182,9 @@ def test_the_random_action_check_runs_through_the_vector_tasks(tmp_path):
     for result in doc["tasks"].values():
         assert result["steps"] == 60 and result["num_envs"] == 2 and result["batched_steps"] == 30
         assert result["contacts"] == 0 and result["margin_violations"] == 0
-        assert result["min_exact_distance_m"] >= result["declared_margin_m"]
+        closest = result["min_exact_distance_m"]  # None where the audit's screen decided every step
+        assert closest is None or closest >= result["declared_margin_m"]
+    assert doc["tasks"]["navigation"]["min_exact_distance_m"] is not None  # navigation's audit is exact every step
     for argv, message in ((["--envs", "0"], "at least 1"), (["--envs", "2", "--compile"], "--compile"),
                           (["--envs", "2", "--tasks", "airhockey"], "no vector version")):
         with pytest.raises(RedsdfError, match=message):
