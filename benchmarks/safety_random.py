@@ -154,10 +154,11 @@ def run_vector_task(task: str, steps: int, hold: int, seed: int, kwargs: dict, n
         counts["successes"] += int(_this_step(info, "success").sum())
         counts["atacom_bounds_violated"] += int(np.sum(bounds_violated))
         counts["episodes"] += int(np.sum(terminated | truncated))
-        pairs = _this_step(info, "closest_pair")
-        for i in np.flatnonzero(contact):
-            obstacle = pairs[i][1].split(":")[0]
-            by_obstacle[obstacle] = by_obstacle.get(obstacle, 0) + 1
+        if contact.any():  # which obstacle, only for the steps that touched one
+            pairs = _this_step(info, "closest_pair")
+            for i in np.flatnonzero(contact):
+                obstacle = pairs[i][1].split(":")[0]
+                by_obstacle[obstacle] = by_obstacle.get(obstacle, 0) + 1
         distance = _this_step(info, "exact_distance")
         if "exact_distance_is_bound" in info:  # where the audit's screen ruled out the margin: a bound, not a distance
             distance = distance[~_this_step(info, "exact_distance_is_bound").astype(bool)]

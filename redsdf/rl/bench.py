@@ -246,7 +246,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
             raise RedsdfError(f"{name} must be a positive integer, got {value!r}", params=(name,))
     if not isinstance(first_seed, int) or first_seed < 0:
         raise RedsdfError(f"first_seed must be a non-negative integer, got {first_seed!r}", params=("first_seed",))
-    if learning_rate is not None and not (isinstance(learning_rate, (int, float)) and 0 < learning_rate < math.inf):
+    if learning_rate is not None and (isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float))
+                                      or not 0 < learning_rate < math.inf):
         raise RedsdfError(f"learning_rate must be a positive number, got {learning_rate!r}", params=("learning_rate",))
     seed_list = list(range(first_seed, first_seed + seeds))
     overrides = _checked_overrides(task, algo, atacom_overrides)
