@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import tempfile
+import threading
 from pathlib import Path
 from typing import Iterator
 
@@ -32,18 +34,39 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     temporary file is removed, so no partially written output ever appears under ``path``.
     """
     path = check_output_path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
-    tmp_path = Path(tmp)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp_path, 0o666 & ~umask)
+    held = _hold_stop_signals()  # a SIGINT/SIGTERM between creating the file and the try would orphan it
+    tmp_path = None
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+        tmp_path = Path(tmp)
+        os.close(fd)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp_path, 0o666 & ~umask)
+        held = _release(held)  # a signal that came meanwhile is raised here, inside the try
         yield tmp_path
         os.replace(tmp_path, path)
     finally:
-        if tmp_path.exists():
+        _release(held)
+        if tmp_path is not None and tmp_path.exists():
             tmp_path.unlink()
+
+
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _hold_stop_signals() -> set | None:
+    """Block SIGINT and SIGTERM (they stay pending) and return the previous mask; None where the
+    platform cannot (no ``pthread_sigmask``) or outside the main thread, where Python handles none."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+
+
+def _release(held: set | None) -> None:
+    """Restore the mask :func:`_hold_stop_signals` returned (nothing for None); returns None."""
+    if held is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def save_png(fig, path: str | os.PathLike, dpi: int = 90) -> None:

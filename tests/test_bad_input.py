@@ -358,6 +358,21 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+def test_a_signal_while_the_temporary_file_is_made_leaves_no_file(tmp_path, monkeypatch):
+    """SIGTERM arriving between the temporary file's creation and the write (here: from inside its
+    chmod) is held until the cleanup is armed, so it raises there and the file goes."""
+    from redsdf._atomic import atomic_path
+    from redsdf._signals import signals_raise
+    from redsdf.errors import Interrupted
+
+    chmod = os.chmod
+    monkeypatch.setattr(os, "chmod", lambda *args: (chmod(*args), os.kill(os.getpid(), signal.SIGTERM)))
+    with pytest.raises(Interrupted), signals_raise():
+        with atomic_path(tmp_path / "x.json") as tmp:
+            tmp.write_text("{}")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_sigterm_during_a_dataset_write_leaves_no_file(out):
     proc = subprocess.Popen([sys.executable, "-c", SLOW_WRITE, "generate", "builtin:table", "-o", str(out / "d.h5"),
                              "--surface", "100", "--near", "100", "--mid", "100", "--far", "100", "--quiet"],
