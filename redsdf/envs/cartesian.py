@@ -39,20 +39,13 @@ from scipy.spatial.transform import Rotation
 
 from redsdf.errors import RedsdfError
 from redsdf.kinematics import Robot
+from redsdf.sct.se3 import displacement
 
 #: the longest step (of the 6-D pose error [m, rad]) of one :meth:`CartesianArm.solve` iteration
 MAX_IK_STEP = 0.1
 #: :meth:`CartesianArm.follow`'s default pose tolerance (m and rad) and its most FK passes a step
 FOLLOW_TOLERANCE = 1e-4
 FOLLOW_ITERATIONS = 4
-
-
-def pose_error(target: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """The twist (6,) [translation (m), rotation vector (rad)] that takes ``pose`` to ``target``
-    ((4, 4) each, rigid: their rotations orthonormal), in the axes of their common frame, the rotation
-    about the pose's origin."""
-    rotation = Rotation.from_matrix(target[:3, :3] @ pose[:3, :3].T, assume_valid=True).as_rotvec()
-    return np.concatenate([target[:3, 3] - pose[:3, 3], rotation])
 
 
 def displaced(pose: np.ndarray, twist: np.ndarray, duration: float | np.ndarray) -> np.ndarray:
@@ -174,7 +167,7 @@ class CartesianArm:
             moved = q
             for _ in range(periods):
                 moved = self.advance(moved, twist)[0]
-        return moved, pose_error(self.tool(moved)[0], start) / duration
+        return moved, displacement(start, self.tool(moved)[0]) / duration
 
     def _converge(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, target: np.ndarray,
                   duration: float, iterations: int, tolerance: float) -> np.ndarray | None:
@@ -187,7 +180,7 @@ class CartesianArm:
         for _ in range(iterations):
             moved = np.clip(moved + step, self.lower, self.upper)
             pose, jacobian = self.tool(moved)
-            error = pose_error(target, pose)
+            error = displacement(pose, target)
             size = max(np.linalg.norm(error[:3]), np.linalg.norm(error[3:]))
             if size < tolerance:
                 return moved if np.all(np.abs(moved - q) <= duration * self.velocity_limits) else None
@@ -205,7 +198,7 @@ class CartesianArm:
         error = np.inf
         for _ in range(iterations):
             pose, jacobian = self.tool(q)
-            twist = pose_error(target, pose)
+            twist = displacement(pose, target)
             error = max(np.linalg.norm(twist[:3]), np.linalg.norm(twist[3:]))
             pull = self.null_space_pull(jacobian, q, 0.5)
             if error < tolerance and np.linalg.norm(pull) < tolerance:
@@ -213,6 +206,6 @@ class CartesianArm:
             twist *= min(1.0, MAX_IK_STEP / max(np.linalg.norm(twist), tolerance))  # short steps: no jumps
             q = np.clip(q + self.joint_velocity(jacobian, twist) + pull, self.lower, self.upper)
         else:  # out of iterations: the error where the last step went
-            twist = pose_error(target, self.tool(q)[0])
+            twist = displacement(self.tool(q)[0], target)
             error = max(np.linalg.norm(twist[:3]), np.linalg.norm(twist[3:]))
         return q, float(error)

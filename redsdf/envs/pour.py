@@ -90,6 +90,7 @@ from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
 from redsdf.fields.primitives import Box
 from redsdf.kinematics import load_robot
+from redsdf.sct.se3 import rotation_of
 
 #: the tilt α (rad) past which the balls leave the thermos
 BALL_RELEASE_TILT = 1.75
@@ -186,7 +187,7 @@ def tilt(poses: np.ndarray) -> np.ndarray:
 
 def euler(pose: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (3,) (rad) of a rigid pose's rotation (orthonormal): R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    return Rotation.from_matrix(pose[:3, :3], assume_valid=True).as_euler("xyz")
+    return rotation_of(pose[:3, :3]).as_euler("xyz")
 
 
 def ball_outcome(position: np.ndarray, velocity: np.ndarray) -> tuple[bool, float]:

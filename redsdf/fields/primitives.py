@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import numpy as np
 import torch
 
 from redsdf.errors import RedsdfError
@@ -29,6 +30,10 @@ def _unit(v: torch.Tensor) -> torch.Tensor:
     return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True).clamp(min=torch.finfo(v.dtype).tiny)
 
 
+def _array(buffer: torch.Tensor) -> np.ndarray:
+    return buffer.cpu().numpy()  # a float32 buffer upcasts exactly against float64 points
+
+
 class AnalyticField(DistanceField):
     """An exact signed distance whose gradient has a closed form: subclasses implement :meth:`closed_form`."""
 
@@ -45,6 +50,14 @@ class AnalyticField(DistanceField):
         with torch.no_grad():
             d, grad = self.closed_form(x)
         return d.to(answer), grad.to(answer)
+
+    def numpy_distance(self, x: np.ndarray) -> np.ndarray:
+        """Signed distance ``(...)`` (m) at points ``x`` ``(..., 3)``, float64 NumPy, no input checks.
+
+        The same closed form as :meth:`distance`, for a controller's per-step query of a few
+        points, where torch's few microseconds per operation are most of the cost.
+        """
+        raise NotImplementedError
 
 
 class Sphere(AnalyticField):
@@ -64,6 +77,9 @@ class Sphere(AnalyticField):
     def closed_form(self, x):
         offset = x - self.center.to(x)
         return torch.linalg.vector_norm(offset, dim=-1) - self.radius, _unit(offset)
+
+    def numpy_distance(self, x):
+        return np.linalg.norm(x - _array(self.center), axis=-1) - self.radius
 
 
 class Box(AnalyticField):
@@ -107,6 +123,10 @@ class Box(AnalyticField):
         grad_local = torch.where(is_outside[..., None], _unit(positive), nearest_face) * sign
         return outside + largest.squeeze(-1).clamp(max=0.0), grad_local @ rot.T
 
+    def numpy_distance(self, x):
+        excess = np.abs((x - _array(self.center)) @ _array(self.rotation)) - _array(self.half_extents)
+        return np.sqrt(np.square(np.maximum(excess, 0.0)).sum(axis=-1)) + np.minimum(excess.max(axis=-1), 0.0)
+
 
 class Capsule(AnalyticField):
     """Capsule: all points within ``radius`` of the segment from ``a`` to ``b`` (metres)."""
@@ -134,6 +154,11 @@ class Capsule(AnalyticField):
         offset = x - (a + t * ab)
         return torch.linalg.vector_norm(offset, dim=-1) - self.radius, _unit(offset)
 
+    def numpy_distance(self, x):
+        a, ab = _array(self.a), _array(self.b) - _array(self.a)
+        t = np.clip((x - a) @ ab / max(float(ab @ ab), np.finfo(np.float64).tiny), 0.0, 1.0)
+        return np.linalg.norm(x - (a + t[..., None] * ab), axis=-1) - self.radius
+
 
 class Plane(AnalyticField):
     """Half-space below a plane: d = n·x - offset, positive on the side ``normal`` points to."""
@@ -153,3 +178,6 @@ class Plane(AnalyticField):
     def closed_form(self, x):
         n = self.normal.to(x)
         return x @ n - self.offset, n.expand_as(x)
+
+    def numpy_distance(self, x):
+        return x @ _array(self.normal) - self.offset

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import ClassVar, Mapping
 
 import numpy as np
@@ -18,8 +19,9 @@ from scipy.spatial.transform import Rotation
 
 from redsdf.errors import RedsdfError
 from redsdf.fields.base import DistanceField
+from redsdf.fields.primitives import AnalyticField
 from redsdf.sct.mappings import floats, horizontal_unit, positive
-from redsdf.sct.se3 import rotate, tilt_angle, tilt_axis
+from redsdf.sct.se3 import rotate, tilt_angle, tilt_axis, z_cross
 
 
 class ActiveConstraint:
@@ -107,8 +109,8 @@ class TiltFromDistance(ActiveConstraint):
 
     def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
-        alpha = self.tilt(float(np.linalg.norm(out[:3, 3] - self.target)))
-        axis = np.cross((0.0, 0.0, 1.0), self.direction)
+        alpha = self.tilt(math.dist(out[:3, 3], self.target))
+        axis = z_cross(self.direction)
         out[:3, :3] = Rotation.from_rotvec(axis * alpha).as_matrix()
         return out
 
@@ -189,9 +191,16 @@ class FixedOrientation(ActiveConstraint):
     def __post_init__(self):
         object.__setattr__(self, "rotvec", floats(self.rotvec, 3, "rotvec"))
 
+    @cached_property
+    def matrix(self) -> np.ndarray:
+        """The fixed orientation ``(3, 3)`` (read-only)."""
+        m = Rotation.from_rotvec(self.rotvec).as_matrix()
+        m.flags.writeable = False
+        return m
+
     def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
-        out[:3, :3] = Rotation.from_rotvec(self.rotvec).as_matrix()
+        out[:3, :3] = self.matrix
         return out
 
 
@@ -245,17 +254,33 @@ class KeepOut(ActiveConstraint):
                               "name one of those or pass a DistanceField")
         return replace(self, field=fields[self.field])
 
+    def points_at(self, pose: np.ndarray) -> np.ndarray:
+        """The tool points ``(k, 3)`` (m, task frame) at ``pose`` ``(4, 4)``."""
+        return np.asarray(self.points) @ pose[:3, :3].T + pose[:3, 3]
+
     def clearance(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(d (k,), ∇d (k, 3))``: the field's distance (m) and gradient at the tool points of ``pose``."""
+        field = self._field()
+        d, g = field.distance_and_gradient(torch.as_tensor(self.points_at(pose), dtype=torch.float64))
+        return d.detach().cpu().double().numpy(), g.detach().cpu().double().numpy()
+
+    def _field(self) -> DistanceField:
         if isinstance(self.field, str):
             raise RedsdfError(f"keep-out field {self.field!r} is a name: call template.resolve(fields) first")
-        x = np.asarray(self.points) @ pose[:3, :3].T + pose[:3, 3]
-        d, g = self.field.distance_and_gradient(torch.as_tensor(x, dtype=torch.float64))
-        return d.detach().cpu().double().numpy(), g.detach().cpu().double().numpy()
+        return self.field
+
+    def _kept(self, pose: np.ndarray) -> bool:
+        """Whether every point is within ``tolerance`` of the margin or better, by an analytic field's
+        NumPy distance (a few microseconds where torch takes a few hundred); False for other fields."""
+        field = self._field()
+        return isinstance(field, AnalyticField) and bool(
+            (self.margin - field.numpy_distance(self.points_at(pose))).max() <= self.tolerance)
 
     def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
         for _ in range(self.iterations):
+            if self._kept(out):
+                break
             d, g = self.clearance(out)
             gap = self.margin - d
             worst = int(np.argmax(gap))

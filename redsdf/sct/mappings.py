@@ -15,6 +15,7 @@ from typing import ClassVar, Sequence
 import numpy as np
 
 from redsdf.errors import RedsdfError
+from redsdf.sct.se3 import z_cross
 
 
 def floats(value: Sequence[float], n: int, name: str) -> tuple[float, ...]:
@@ -139,7 +140,7 @@ class TiltProjection(InputMapping):
     @property
     def axis(self) -> np.ndarray:
         """The task-frame tilt axis ``z × direction`` (3,)."""
-        return np.cross((0.0, 0.0, 1.0), self.direction)
+        return z_cross(self.direction)
 
     def rates(self, a: np.ndarray) -> np.ndarray:
         tilt = self.angular_speed * float(np.dot((a[0], a[1], 0.0), self.direction))

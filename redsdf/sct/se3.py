@@ -11,6 +11,7 @@ turning the tool about its own origin: :func:`displace` gives ``p' = p + Δp`` a
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -20,6 +21,27 @@ from redsdf.errors import RedsdfError
 
 #: the last row of a homogeneous transform and the identity its rotation block's R Rᵀ must equal
 _BOTTOM_ROW, _EYE3 = np.array([0.0, 0.0, 0.0, 1.0]), np.eye(3)
+
+
+def _valid_matrix_option() -> dict:
+    """``{"assume_valid": True}`` where scipy's ``Rotation.from_matrix`` takes it (scipy >= 1.17), else ``{}``."""
+    try:
+        Rotation.from_matrix(_EYE3, assume_valid=True)
+    except TypeError:
+        return {}
+    return {"assume_valid": True}
+
+
+_VALID_MATRIX = _valid_matrix_option()
+
+
+def rotation_of(matrix: np.ndarray) -> Rotation:
+    """The rotation of a matrix ``(..., 3, 3)`` that is already orthonormal with determinant 1.
+
+    scipy >= 1.17 then skips its re-orthonormalisation (6x faster on one matrix, which is what a
+    per-step controller converts); older scipy re-orthonormalises, with the same result.
+    """
+    return Rotation.from_matrix(matrix, **_VALID_MATRIX)
 
 
 def as_pose(pose: np.ndarray | Sequence, name: str = "pose") -> np.ndarray:
@@ -49,22 +71,29 @@ def displace(pose: np.ndarray, xi: np.ndarray) -> np.ndarray:
     """``pose`` ``(4, 4)`` moved by the displacement ``xi`` ``(6,)``: ``p + Δp``, ``exp(Δθ) R`` (task frame)."""
     out = np.array(pose, dtype=np.float64)
     out[:3, 3] += xi[:3]
-    out[:3, :3] = Rotation.from_rotvec(xi[3:]).as_matrix() @ out[:3, :3]
+    if xi[3:].any():
+        out[:3, :3] = Rotation.from_rotvec(xi[3:]).as_matrix() @ out[:3, :3]
     return out
 
 
 def displacement(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     """The displacement ``(6,)`` that takes ``start`` to ``end`` (both ``(4, 4)``): ``[p' - p, rotvec(R' Rᵀ)]``.
 
-    The inverse of :func:`displace` for rotations below π.
+    The inverse of :func:`displace` for rotations below π. Both rotation blocks must be orthonormal
+    (rigid poses, as :func:`as_pose` checks).
     """
-    rot = Rotation.from_matrix(end[:3, :3] @ start[:3, :3].T).as_rotvec()
+    rot = rotation_of(end[:3, :3] @ start[:3, :3].T).as_rotvec()
     return np.concatenate([end[:3, 3] - start[:3, 3], rot])
 
 
 def rotate(pose: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     """``pose`` turned about its own origin by the task-frame rotation vector ``rotvec`` (3,) rad."""
     return displace(pose, np.concatenate([np.zeros(3), rotvec]))
+
+
+def z_cross(v: np.ndarray | Sequence[float]) -> np.ndarray:
+    """``ẑ × v`` ``(3,)`` of a 3-vector: ``[-v_y, v_x, 0]`` (``np.cross`` takes tens of µs on one pair)."""
+    return np.array([-v[1], v[0], 0.0])
 
 
 def tilt_angle(pose: np.ndarray) -> float:
@@ -79,8 +108,8 @@ def tilt_axis(pose: np.ndarray) -> np.ndarray:
     ``z_task × z_tool`` normalised; upright (or upside-down) tools, where it vanishes, tilt about
     their own x axis, which is the pouring convention (positive roll).
     """
-    axis = np.cross((0.0, 0.0, 1.0), pose[:3, 2])
-    norm = np.linalg.norm(axis)
+    axis = z_cross(pose[:3, 2])
+    norm = math.hypot(axis[0], axis[1])
     if norm < 1e-12:
         return pose[:3, 0] / np.linalg.norm(pose[:3, 0])
     return axis / norm

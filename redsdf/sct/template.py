@@ -36,7 +36,7 @@ from redsdf.sct.se3 import displace, tilt_angle
 
 
 def _tip(pose: np.ndarray) -> float:
-    return float(np.linalg.norm(pose[:3, 3]))
+    return math.hypot(*pose[:3, 3].tolist())
 
 
 def _z(pose: np.ndarray) -> float:

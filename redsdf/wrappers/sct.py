@@ -88,9 +88,12 @@ def fit_twist(twist: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[np.
     Scaling keeps the commanded motion on the segment towards the desired pose, which stays in
     a convex constraint set (cuboid, cone) that holds both ends; ``low < 0 < high`` per axis.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        room = np.where(twist > 0, high / twist, np.where(twist < 0, low / twist, np.inf))
-    scale = min(1.0, float(room.min()))
+    scale = 1.0
+    for v, lo, hi in zip(twist.tolist(), low.tolist(), high.tolist()):
+        if v > hi:
+            scale = min(scale, hi / v)
+        elif v < lo:
+            scale = min(scale, lo / v)
     return twist * scale, scale < 1.0 - CLIP_TOLERANCE
 
 

@@ -9,9 +9,10 @@ from gymnasium.utils.env_checker import check_env
 from scipy.spatial.transform import Rotation
 
 from redsdf.envs import SCT_TASKS, pour
-from redsdf.envs.cartesian import CartesianArm, displaced, pose_error
+from redsdf.envs.cartesian import CartesianArm, displaced
 from redsdf.envs.pour import PourEnv, ball_outcome, euler, shaped_reward
 from redsdf.errors import RedsdfError
+from redsdf.sct.se3 import displacement
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +123,7 @@ def test_displaced_moves_the_origin_along_v_and_turns_about_it():
     np.testing.assert_allclose(moved[2, :3, 3], pose[:3, 3] + 0.4 * twist[:3], atol=1e-15)
     np.testing.assert_allclose(moved[2, :3, :3], Rotation.from_euler("z", 0.2).as_matrix() @ pose[:3, :3], atol=1e-12)
     np.testing.assert_allclose(displaced(pose, twist, 0.4), moved[2], atol=1e-15)
-    np.testing.assert_allclose(pose_error(moved[1], pose), 0.2 * twist, atol=1e-12)
+    np.testing.assert_allclose(displacement(pose, moved[1]), 0.2 * twist, atol=1e-12)
 
 
 def _arm(env, rest=None):
@@ -143,10 +144,10 @@ def test_follow_reaches_the_end_pose_the_100_hz_controller_drifts_around(env):
     start = arm.tool(q)[0]
     target = displaced(start, twist, 0.1)
     moved, mean = arm.follow(q, twist, 0.1)
-    error = pose_error(target, arm.tool(moved)[0])
+    error = displacement(arm.tool(moved)[0], target)
     assert max(np.linalg.norm(error[:3]), np.linalg.norm(error[3:])) < 1e-4
     np.testing.assert_allclose(mean, twist, atol=1e-3)
-    controlled = pose_error(target, arm.tool(_periods(arm, q, twist))[0])  # explicit Euler: the drift
+    controlled = displacement(arm.tool(_periods(arm, q, twist))[0], target)  # explicit Euler: the drift
     assert np.linalg.norm(controlled[:3]) < 2e-3 and np.linalg.norm(controlled[3:]) < 5e-3
     with pytest.raises(RedsdfError, match="multiple of control_dt"):
         arm.follow(q, twist, 0.015)

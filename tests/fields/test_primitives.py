@@ -72,3 +72,13 @@ def test_closed_form_gradient_equals_autograd_inside_and_outside(field):
     torch.testing.assert_close(d, d_auto.detach())
     torch.testing.assert_close(grad, grad_auto.detach(), atol=1e-9, rtol=1e-9)
     assert not grad.requires_grad
+
+
+@pytest.mark.parametrize("field", [Sphere((0.1, 0.2, 0.3), 0.4), Capsule((0, 0, 0), (0.5, 0.2, 0), 0.1),
+                                   Plane((1, 1, 0), 0.2),
+                                   Box((0.1, 0, 0), (0.3, 0.2, 0.1),
+                                       torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]))])
+def test_numpy_distance_equals_the_torch_distance_inside_and_outside(field):
+    x = np.random.default_rng(0).normal(size=(4, 250, 3)) * 0.4
+    expected = field.double()(torch.as_tensor(x)).numpy()
+    np.testing.assert_allclose(field.float().numpy_distance(x), expected, atol=1e-12, rtol=0)

@@ -181,6 +181,26 @@ def test_keep_out_projection_leaves_every_tool_point_margin_away(field):
         np.testing.assert_allclose(keep_out.project(once), once, atol=1e-6)
 
 
+class TorchOnly(DistanceField):
+    """An analytic field seen as any other field (no NumPy distance): the keep-out's torch path."""
+
+    def __init__(self, field):
+        super().__init__()
+        self.field = field
+
+    def distance(self, x, q=None):
+        return self.field.distance(x)
+
+
+@pytest.mark.parametrize("field", [Box(center=(0.05, 0.0, -0.02), half_extents=(0.15, 0.1, 0.05)),
+                                   Sphere(center=(0.0, 0.05, 0.0), radius=0.12)], ids=["box", "sphere"])
+def test_keep_out_screens_an_analytic_field_in_numpy_with_the_same_projections(field):
+    points = ((0.0, 0.0, 0.0), (0.0, 0.0, -0.1), (0.05, 0.0, -0.2))
+    screened, torch_only = (KeepOut(f, margin=0.03, points=points, iterations=20) for f in (field, TorchOnly(field)))
+    for h in random_poses(80, 11, spread=0.25):
+        np.testing.assert_allclose(screened.project(h), torch_only.project(h), atol=1e-9)
+
+
 class ScaledSphere(DistanceField):
     """Not a true SDF: d = (|x - c|² - r²) / (2 r), zero on the sphere, gradient by autograd (as a learned field)."""
 
