@@ -4,19 +4,17 @@ For each task one environment runs under ATACOM with its known constraints, driv
 agent actions (each held for ``--hold`` steps). At every visited state the control is computed
 twice, by ATACOM with the known constraints and by ATACOM with the known constraints plus the
 learned :class:`~redsdf.critics.CVaRConstraint` of a feasibility critic
-(:class:`~redsdf.wrappers.FeasibilityLearner`, one Gaussian per task constraint, or with
-``--rows summed`` one for their summed violation), in alternating order, and each is timed.
-The cost of a critic does not depend on its weights, so the critics are untrained. One critic
-training step (a batch of 256 transitions) is timed apart: D-ATACOM takes one per environment
-step. ``--compile`` also times both controllers through ``torch.compile`` (each compiles on its
-first call, up to a minute on 2 cores).
+(:class:`~redsdf.wrappers.FeasibilityLearner`, one Gaussian per task constraint), in
+alternating order, and each is timed. The cost of a critic does not depend on its weights, so
+the critics are untrained. One critic training step (a batch of 256 transitions) is timed apart:
+D-ATACOM takes one per environment step. ``--compile`` also times both controllers through
+``torch.compile`` (each compiles on its first call, up to a minute on 2 cores).
 
 ``added_frac`` = (with the critic − known only) / known only, medians of the same run; the
 issue's target is at most 0.25.
 
     python -m benchmarks.critic_cost                          # navigation, airhockey; 3 widths; 1 thread
     python -m benchmarks.critic_cost --tasks navigation --widths 256 --compile
-    python -m benchmarks.critic_cost --rows per-member,summed --widths 256,64
 
 Prints one JSON document and writes ``benchmarks/results/critic_cost.{json,png}`` (or ``--output``).
 """
@@ -36,7 +34,6 @@ from redsdf._atomic import save_png
 from redsdf.envs import TASKS, atacom_settings
 from redsdf.errors import RedsdfError
 from redsdf.wrappers import ATACOMWrapper, FeasibilityLearner, FeasibilitySettings
-from redsdf.wrappers.feasibility import ROW_MODES
 
 
 def _tensor(value) -> torch.Tensor | None:
@@ -47,11 +44,9 @@ def _median_ms(times: list[float]) -> float:
     return 1e3 * float(np.median(times))
 
 
-def run_width(task: str, width: int, steps: int, hold: int, seed: int, compile: bool, rows: str = "per-member") -> dict:
-    """Median ms of ATACOM's control with and without the learned constraint of a ``width`` x ``width`` critic
-    learning ``rows`` (:data:`~redsdf.wrappers.feasibility.ROW_MODES`)."""
-    learner = FeasibilityLearner(gym.make(TASKS[task][0]), FeasibilitySettings(hidden=(width, width), rows=rows),
-                                 seed=seed)
+def run_width(task: str, width: int, steps: int, hold: int, seed: int, compile: bool) -> dict:
+    """Median ms of ATACOM's control with and without the learned constraint of a ``width`` x ``width`` critic."""
+    learner = FeasibilityLearner(gym.make(TASKS[task][0]), FeasibilitySettings(hidden=(width, width)), seed=seed)
     known = ATACOMWrapper(learner, **atacom_settings(task, compile=compile))
     learned = ATACOMWrapper(learner, extra_constraints={"feasibility": learner.constraint},
                             **atacom_settings(task, compile=compile))
@@ -60,8 +55,7 @@ def run_width(task: str, width: int, steps: int, hold: int, seed: int, compile: 
     known.reset(seed=seed)
     times: dict[str, list[float]] = {"known": [], "learned": []}
     first_s: dict[str, float] = {}
-    for t in tqdm(range(steps + 1), desc=f"{task}: {width}x{width} critic, {rows} rows", unit="step",
-                  mininterval=2.0):
+    for t in tqdm(range(steps + 1), desc=f"{task}: {width}x{width} critic", unit="step", mininterval=2.0):
         if t % hold == 0:
             action = known.action_space.sample()
         args = [_tensor(v) for v in (base.state, action * known.action_scale, base.external_state,
@@ -87,8 +81,7 @@ def run_width(task: str, width: int, steps: int, hold: int, seed: int, compile: 
         learner.critic.update(batch)
         update.append(time.perf_counter() - t0)
     ms = {name: _median_ms(v) for name, v in times.items()}
-    return {"width": width, "rows": rows, "learned_rows": len(learner.rows), "steps": steps, "compiled": compile,
-            "first_call_s": first_s,
+    return {"width": width, "steps": steps, "compiled": compile, "first_call_s": first_s,
             "median_ms": {"atacom_known": ms["known"], "atacom_with_critic": ms["learned"],
                           "critic_update_batch_256": _median_ms(update)},
             "added_frac": (ms["learned"] - ms["known"]) / ms["known"]}
@@ -100,8 +93,7 @@ def plot(results: dict, path: Path) -> None:
     labels, known, added = [], [], []
     for task, rows in results.items():
         for row in rows:
-            compiled = " compiled" if row["compiled"] else ""
-            labels.append(f"{task}\n{row['width']}x{row['width']} {row['rows']}{compiled}")
+            labels.append(f"{task}\n{row['width']}x{row['width']}{' compiled' if row['compiled'] else ''}")
             known.append(row["median_ms"]["atacom_known"])
             added.append(row["median_ms"]["atacom_with_critic"] - row["median_ms"]["atacom_known"])
     x = np.arange(len(labels))
@@ -123,9 +115,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--widths", default="256,128,64", help="hidden widths of the two-layer critics")
     parser.add_argument("--steps", type=int, default=1000, help="states per task and width (default 1000)")
     parser.add_argument("--hold", type=int, default=10, help="steps each random action is held (default 10)")
-    parser.add_argument("--rows", default="per-member",
-                        help=f"comma-separated cost rows the critic learns, of {', '.join(ROW_MODES)} "
-                             "(default %(default)s)")
     parser.add_argument("--compile", action="store_true", help="also time the torch.compile-d controllers")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
@@ -135,12 +124,11 @@ def main(argv: list[str] | None = None) -> int:
         widths = [int(w) for w in args.widths.split(",")]
     except ValueError:
         raise RedsdfError(f"--widths takes comma-separated whole numbers, e.g. 256,64; got {args.widths!r}") from None
-    row_modes = _common.names(args.rows, ROW_MODES, "--rows")
     _common.pin_threads(args.threads)
     modes = (False, True) if args.compile else (False,)
-    results = {task: [run_width(task, w, args.steps, args.hold, args.seed, mode, rows)
-                      for mode in modes for rows in row_modes for w in widths] for task in tasks}
-    doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "widths": widths, "rows": row_modes,
+    results = {task: [run_width(task, w, args.steps, args.hold, args.seed, mode) for mode in modes for w in widths]
+               for task in tasks}
+    doc = {"settings": {"steps": args.steps, "hold": args.hold, "seed": args.seed, "widths": widths,
                         "critic": "FeasibilitySettings defaults but hidden, untrained", "target_added_frac": 0.25},
            "tasks": results}
     plot(results, png_path)

@@ -3,10 +3,7 @@
 :class:`FeasibilityLearner` sits between a task and :class:`~redsdf.wrappers.ATACOMWrapper`.
 Every step it records the transition ``(x, k, x', done)`` with ``x = [s, z]`` the task's state
 and external state and ``k`` one cost row per member of the task's constraint set (the
-member's largest row: ``k > 0`` where that constraint is violated), or with ``rows="summed"``
-one row, ``Σ_m max(k_m, 0)`` over the members: its feasibility value bounds every member's from
-above, so one CVaR row keeps them all, and ATACOM carries one learned row instead of one per
-member (what the learned constraint costs per step grows with its rows). It keeps the last
+member's largest row: ``k > 0`` where that constraint is violated), keeps the last
 ``buffer_size`` of them, and after ``learning_starts`` transitions takes one critic step per
 transition (:class:`~redsdf.critics.FeasibilityCritic`). At each episode's end the threshold of
 :attr:`FeasibilityLearner.constraint` adapts to the cost budget
@@ -32,11 +29,6 @@ from redsdf.critics import AdaptiveThreshold, CVaRConstraint, FeasibilityBatch, 
 from redsdf.errors import RedsdfError
 from redsdf.wrappers.task import safe_task
 
-#: the cost rows a learner can learn: one per member of the task's constraint set, or their summed violation
-ROW_MODES = ("per-member", "summed")
-#: the name of the single row of ``rows="summed"``
-SUMMED_ROW = "summed"
-
 
 @dataclass
 class FeasibilitySettings:
@@ -54,11 +46,8 @@ class FeasibilitySettings:
     budget: float = 0.0  # accepted discounted violation cost
     threshold_rate: float = 0.01
     threshold_warmup: int = 10_000  # transitions before δ adapts
-    rows: str = "per-member"  # one cost row per task constraint, or "summed": one row of their violations' sum
 
     def __post_init__(self):
-        if self.rows not in ROW_MODES:
-            raise RedsdfError(f"rows must be one of {', '.join(ROW_MODES)}, got {self.rows!r}")
         for name in ("batch_size", "buffer_size"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise RedsdfError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
@@ -75,7 +64,7 @@ class FeasibilityLearner(gym.Wrapper):
         seed: seeds the critic's initialisation and the replay sampling.
 
     Attributes:
-        critic: the :class:`~redsdf.critics.FeasibilityCritic` (one row per task constraint, or one).
+        critic: the :class:`~redsdf.critics.FeasibilityCritic` (one row per task constraint).
         constraint: its :class:`~redsdf.critics.CVaRConstraint` over ``[s, z]``.
         transitions: transitions seen so far.
     """
@@ -87,8 +76,7 @@ class FeasibilityLearner(gym.Wrapper):
         s = self.settings
         z = self.task.external_state
         state_dim, external_dim = len(np.asarray(self.task.state)), 0 if z is None else len(np.asarray(z))
-        self.members = self.task.constraints.names
-        self.rows = self.members if s.rows == "per-member" else (SUMMED_ROW,)
+        self.rows = self.task.constraints.names
         with torch.random.fork_rng():
             torch.manual_seed(seed)
             network = FeasibilityNetwork(state_dim + external_dim, len(self.rows), hidden=tuple(s.hidden))
@@ -107,16 +95,15 @@ class FeasibilityLearner(gym.Wrapper):
         self._now: tuple[np.ndarray, np.ndarray] | None = None
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """``x = [s, z]`` and the cost rows ``k`` ``(N,)`` at the task's present state: each member's largest row,
-        or (``rows="summed"``) the sum of their positive parts."""
+        """``x = [s, z]`` and the cost rows ``k`` ``(N,)`` (each member's largest row) at the task's present state."""
         s = np.asarray(self.task.state, dtype=np.float64)
         z = self.task.external_state
         x = s if z is None else np.concatenate([s, np.asarray(z, dtype=np.float64)])
         constraints = self.task.constraints
         with torch.no_grad():
             k = constraints.value(torch.as_tensor(s)[None], None if z is None else torch.as_tensor(x[len(s):])[None])
-        rows = np.asarray([float(k[0, constraints.rows(name)].max()) for name in self.members])
-        return x, rows if self.settings.rows == "per-member" else np.maximum(rows, 0.0).sum(keepdims=True)
+        rows = [float(k[0, constraints.rows(name)].max()) for name in self.rows]
+        return x, np.asarray(rows)
 
     def reset(self, **kwargs):
         out = self.env.reset(**kwargs)
@@ -159,5 +146,5 @@ class FeasibilityLearner(gym.Wrapper):
                                 torch.as_tensor(self._x_next[i]), torch.as_tensor(self._done[i]))
 
     def describe(self) -> dict:
-        """The settings and the cost rows learned (one per task constraint, or the summed one), for a result file."""
+        """The settings and the cost rows learned (one per task constraint), for a result file."""
         return {**asdict(self.settings), "rows": list(self.rows)}

@@ -1,7 +1,5 @@
 """FeasibilityLearner: the critic learns from the transitions that pass, and ATACOM keeps its constraint."""
 
-import dataclasses
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -16,8 +14,8 @@ from redsdf.wrappers import ATACOMWrapper, FeasibilityLearner, FeasibilitySettin
 QUICK = FeasibilitySettings(hidden=(16, 16), batch_size=32, buffer_size=500, learning_starts=50, threshold_warmup=100)
 
 
-def _navigation(hidden_dynamics=True, max_episode_steps=60):
-    return gym.make("redsdf/Navigation-v0", hidden_dynamics=hidden_dynamics, max_episode_steps=max_episode_steps)
+def _navigation(hidden_dynamics=True):
+    return gym.make("redsdf/Navigation-v0", hidden_dynamics=hidden_dynamics, max_episode_steps=60)
 
 
 def test_the_learner_records_transitions_trains_and_adapts_its_threshold():
@@ -37,23 +35,6 @@ def test_the_learner_records_transitions_trains_and_adapts_its_threshold():
     s = torch.as_tensor(learner.task.state)[None]
     assert k[0] == pytest.approx(float(learner.task.constraints["walls"](s).max()))
     assert "feasibility_threshold" in info
-
-
-def test_summed_rows_learn_one_row_the_sum_of_the_members_violations():
-    per_member, summed = (FeasibilityLearner(_navigation(max_episode_steps=200), settings, seed=0)
-                          for settings in (QUICK, dataclasses.replace(QUICK, rows="summed")))
-    assert summed.rows == ("summed",) and summed.constraint.dim == 1 and summed.critic.rows == 1
-    for learner in (per_member, summed):
-        learner.reset(seed=2)
-    violated = 0
-    for _ in range(170):  # full speed ahead, unguarded, into a wall's margin
-        for learner in (per_member, summed):
-            learner.step(np.array([1.0, 0.0], dtype=np.float32))
-        k_members, k_sum = per_member._observe()[1], summed._observe()[1]
-        assert k_sum.shape == (1,) and k_sum[0] == pytest.approx(np.maximum(k_members, 0.0).sum())
-        violated += bool(k_sum[0] > 0)
-    assert violated
-    assert summed.sample_batch().k.shape == (QUICK.batch_size, 1)
 
 
 def test_atacom_keeps_the_learned_constraint_beside_the_known_ones():
@@ -87,8 +68,6 @@ def test_hidden_dynamics_hide_the_obstacle_velocity_from_the_controller_only():
 def test_bad_settings_fail_in_one_line():
     with pytest.raises(RedsdfError, match="batch_size must be a positive integer"):
         FeasibilitySettings(batch_size=0)
-    with pytest.raises(RedsdfError, match="rows must be one of per-member, summed"):
-        FeasibilitySettings(rows="mean")
     learner = FeasibilityLearner(_navigation(), QUICK)
     with pytest.raises(RedsdfError, match="call reset"):
         learner.step(np.zeros(2, dtype=np.float32))
