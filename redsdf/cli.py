@@ -327,7 +327,8 @@ def cmd_bench_sct(args) -> int:
         return _names(text, lambda name: None)
 
     doc = run_sct(args.task, None if args.settings is None else listed(args.settings), listed(args.algo), args.seeds,
-                  args.episodes, args.quick, args.threads, args.output_dir, first_seed=args.first_seed)
+                  args.episodes, args.quick, args.threads, args.output_dir, first_seed=args.first_seed,
+                  template=args.template)
     return 130 if _reported(doc, sct_summary_table, args.json) else 0
 
 
@@ -691,6 +692,8 @@ def _add_bench_sct(benchmarks) -> None:
     r.add_argument("--episodes", type=int, default=None,
                    help="training episodes per run (default: pour "
                         f"{DEFAULT_EPISODES['pour']}, insert {DEFAULT_EPISODES['insert']})")
+    r.add_argument("--template", default=None, metavar="FILE.toml",
+                   help="a template file (docs/sct.md) for the rl-sct-* settings instead of the task's built-in one")
     r.add_argument("--quick", action="store_true", help="smoke run: 3 short episodes, tiny networks")
     r.add_argument("--threads", type=int, default=1, help="torch CPU threads (default %(default)s)")
     r.add_argument("--json", action="store_true", help="print the JSON document instead of the summary table")

@@ -7,7 +7,7 @@ Fig. 6: success, spills and collisions against episodes) and ``sct_<task>_boxes.
 episodes until convergence, % spills, % collisions per setting)::
 
     {"provenance", "task", "quick", "interrupted",
-     "settings": {"episodes", "seeds", "threads", "algos", "settings", "hyperparameters",
+     "settings": {"episodes", "seeds", "threads", "algos", "settings", "template", "hyperparameters",
                   "convergence", "torch", "stable_baselines3", "sb3_contrib"},
      "runs": [{"setting", "algo", "seed", "interrupted", "episodes", "env_steps",
                "curves": {"return", "length", "success", "spill", "collision", "mean_force"},
@@ -47,6 +47,7 @@ from redsdf.errors import RedsdfError
 from redsdf.provenance import started, write_result_json
 from redsdf.rl.algorithms import require_sb3
 from redsdf.rl.bench import sigterm_interrupts
+from redsdf.sct import SharedControlTemplate, dumps_template, load_template
 
 #: the tasks (:data:`redsdf.envs.SCT_TASKS`' names)
 SCT_TASK_NAMES = ("pour", "insert")
@@ -107,9 +108,11 @@ def episodes_to_converge(success: Sequence[bool], run: int = CONVERGENCE) -> int
     return None
 
 
-def make_sct_env(task: str, setting: str, max_episode_steps: int | None = None):
+def make_sct_env(task: str, setting: str, max_episode_steps: int | None = None,
+                 template: SharedControlTemplate | None = None):
     """The environment stack of one setting: ``(timed task, agent env)``, both timed with
-    :class:`~redsdf.rl.timing.StepTimer` (the agent env's time less the task's is the SCT's cost)."""
+    :class:`~redsdf.rl.timing.StepTimer` (the agent env's time less the task's is the SCT's cost).
+    ``template`` replaces the task's built-in one in the RL-SCT settings."""
     import gymnasium as gym
 
     from redsdf.envs import SCT_TASKS
@@ -122,7 +125,9 @@ def make_sct_env(task: str, setting: str, max_episode_steps: int | None = None):
     inner = StepTimer(gym.make(SCT_TASKS[task][0], reward=reward, **limit))
     if not through_sct:
         return inner, inner
-    template = builtin_template(task) if force_cost else dataclasses.replace(builtin_template(task), force_cost=0.0)
+    template = builtin_template(task) if template is None else template
+    if not force_cost:
+        template = dataclasses.replace(template, force_cost=0.0)
     return inner, StepTimer(SCTWrapper(inner, template, reward=reward))
 
 
@@ -174,10 +179,10 @@ def _episode_logger(episodes: int, desc: str, progress: bool):
 
 
 def _train(task: str, setting: str, algo: str, seed: int, episodes: int, hp: dict,
-           max_episode_steps: int | None, progress: bool) -> dict:
+           max_episode_steps: int | None, progress: bool, template: SharedControlTemplate | None = None) -> dict:
     """One run; its record (``interrupted`` on Ctrl-C)."""
     logger = _episode_logger(episodes, f"{task}/{setting}/{algo} seed {seed}", progress)
-    inner, outer = make_sct_env(task, setting, max_episode_steps)
+    inner, outer = make_sct_env(task, setting, max_episode_steps, template)
     interrupted, started_at = False, time.perf_counter()
     try:
         model = _model(algo, outer, hp, seed)
@@ -223,7 +228,8 @@ def _summary(runs: list[dict]) -> dict:
 
 def run_sct(task: str, settings: Sequence[str] | None = None, algos: Sequence[str] = ("sac",), seeds: int = 5,
             episodes: int | None = None, quick: bool = False, threads: int = 1,
-            output_dir: str | Path = "benchmarks/results", first_seed: int = 0, progress: bool = True) -> dict:
+            output_dir: str | Path = "benchmarks/results", first_seed: int = 0, progress: bool = True,
+            template: str | Path | None = None) -> dict:
     """Train every ``algo`` in every setting on ``task`` for ``seeds`` seeds; write and return the JSON.
 
     Args:
@@ -235,9 +241,12 @@ def run_sct(task: str, settings: Sequence[str] | None = None, algos: Sequence[st
         quick: smoke run (short episodes, tiny networks, early learning start); not comparable.
         threads: torch CPU threads.
         output_dir: existing folder for ``sct_<task>.json`` and its two PNGs.
+        template: a TOML template file (:func:`redsdf.sct.load_template`) for the RL-SCT settings in
+            place of the task's built-in one; the result records its path and its text.
 
     Raises:
-        RedsdfError: an unknown task, setting or algorithm, a bad count, a missing output folder.
+        RedsdfError: an unknown task, setting or algorithm, a bad count, a missing output folder, a
+            template that does not load.
     """
     started()
     if task not in SCT_TASK_NAMES:
@@ -252,17 +261,20 @@ def run_sct(task: str, settings: Sequence[str] | None = None, algos: Sequence[st
              for kind, suffix in (("json", ".json"), ("curves", "_curves.png"), ("boxes", "_boxes.png"))}
     versions = {"stable_baselines3": require_sb3(), "sb3_contrib": require_sb3_contrib() if "tqc" in algos else None}
     hp = {**HYPERPARAMETERS[task], **(QUICK_HYPERPARAMETERS if quick else {})}
+    custom = None if template is None else load_template(template)
     torch.set_num_threads(threads)
     runs: list[dict[str, Any]] = []
     with sigterm_interrupts():
         for setting, algo, seed in itertools.product(settings, algos, range(first_seed, first_seed + seeds)):
             runs.append(_train(task, setting, algo, seed, episodes, hp, QUICK_EPISODE_STEPS if quick else None,
-                               progress))
+                               progress, custom))
             if runs[-1]["interrupted"]:
                 break
     doc = {"task": task, "quick": quick, "interrupted": any(r["interrupted"] for r in runs),
            "settings": {"episodes": episodes, "seeds": list(range(first_seed, first_seed + seeds)),
                         "threads": threads, "algos": algos, "settings": settings,
+                        "template": "built-in" if custom is None else {"path": str(template),
+                                                                       "toml": dumps_template(custom)},
                         "hyperparameters": {k: list(v) if isinstance(v, tuple) else v for k, v in hp.items()},
                         "convergence": f"episodes until {CONVERGENCE} successive successes",
                         "max_episode_steps": QUICK_EPISODE_STEPS if quick else "the task's own",

@@ -1,11 +1,13 @@
 """The SCT benchmark: a quick run writes its JSON and figures; convergence is counted as the paper counts it."""
 
+import dataclasses
 import json
 
 import pytest
 
 from redsdf.errors import RedsdfError
 from redsdf.rl.sct_bench import CONVERGENCE, episodes_to_converge, run_sct
+from redsdf.sct import builtin_template, loads_template, save_template
 
 
 def test_episodes_to_converge_counts_until_the_first_run_of_successes_ends():
@@ -21,6 +23,17 @@ def test_a_quick_insertion_run_records_every_episode(tmp_path):
     assert run["env_steps"] == sum(run["curves"]["length"]) and run["ms_per_step"]["sct"] > 0
     assert json.loads((tmp_path / "sct_insert.json").read_text())["summary"]["rl-sct-shaped/sac"]
     assert (tmp_path / "sct_insert_curves.png").stat().st_size > 0 and (tmp_path / "sct_insert_boxes.png").exists()
+
+
+def test_a_template_file_replaces_the_built_in_one_and_is_recorded(tmp_path):
+    template = dataclasses.replace(builtin_template("insert"), k=3e5)
+    save_template(template, tmp_path / "insert_mm.toml")
+    doc = run_sct("insert", ["rl-sct-shaped"], ["sac"], seeds=1, quick=True, output_dir=tmp_path, progress=False,
+                  template=tmp_path / "insert_mm.toml")
+    recorded = doc["settings"]["template"]
+    assert recorded["path"].endswith("insert_mm.toml") and loads_template(recorded["toml"]) == template
+    with pytest.raises(RedsdfError, match="cannot read the template"):
+        run_sct("insert", ["rl-sct-shaped"], quick=True, output_dir=tmp_path, template=tmp_path / "none.toml")
 
 
 @pytest.mark.parametrize("kwargs, message", [
