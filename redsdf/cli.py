@@ -302,7 +302,8 @@ def cmd_bench_safe_rl(args) -> int:
                               fields=args.fields, env_kwargs=env_kwargs, compile_atacom=args.compile,
                               first_seed=args.first_seed, atacom_overrides=atacom_overrides(args),
                               envs=args.envs, gradient_steps=args.gradient_steps,
-                              learning_rate=args.learning_rate)
+                              learning_rate=args.learning_rate, eval_episodes=args.eval_episodes,
+                              calibration_states=args.calibration_states)
             if _reported(doc, summary_table, args.json):
                 return 130
     return 0
@@ -664,6 +665,12 @@ def _add_bench_safe_rl(benchmarks) -> None:
                    help="SAC gradient steps per (batched) step (default 1)")
     r.add_argument("--learning-rate", type=float, default=None, metavar="LR",
                    help="SAC's learning rate (default 3e-4)")
+    r.add_argument("--eval-episodes", type=int, default=None, metavar="N",
+                   help="deterministic episodes of the final policy after training (one environment; 0: none; "
+                        "default 50, --quick 2)")
+    r.add_argument("--calibration-states", type=int, default=None, metavar="N",
+                   help="spf, dspf: states at which the critic's safe probability is checked against rollouts "
+                        "(0: none; default 50, --quick 4)")
     r.add_argument("--compile", action="store_true",
                    help="atacom-sac: torch.compile each ATACOM step (2.4-2.7x faster on the arm tasks; "
                         "the first step compiles, up to 45 s; needs a C++ compiler)")

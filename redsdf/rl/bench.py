@@ -13,6 +13,9 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
                "atacom_over_limit_steps", "shield_backup_steps", "wall_s", "setup_s",
                "ms_per_step": {"env", "safety_layer", "training"}, "first_step_s",
                "safety_overhead_frac", "safety_overhead_frac_of_training_step",
+               ["final_policy": {"episodes", "mean_return", "success_rate", "violation_rate",
+                                 "violating_episodes", "contacts", "steps", "deterministic"}],
+               ["calibration": {"ece", "bins", "predicted", "observed", ...}],
                ["atacom_settings" | "pretraining"]}],
      "summary": {METRIC: {"mean", "std", "n"}},
      "files": {"json", "plot"}}
@@ -37,6 +40,15 @@ leave out the first step, timed apart as ``first_step_s`` (it compiles a ``torch
 ``safety_overhead_frac_of_training_step = safety_layer / (training - safety_layer)``, the layer's
 cost against a training step without it (env step plus SAC update). ``summary`` aggregates the runs over seeds (std
 with ddof 0).
+
+``final_policy`` (one environment): after training, the final policy's deterministic episodes on
+the stack it trained on (``eval_episodes``, 50 by default; seeds 10,000 + seed on), with their
+mean return, success rate and violation rate (steps ending in a margin violation or a contact
+over all steps; :func:`~redsdf.rl.evaluation.evaluate_final_policy`). D-ATACOM's learned
+constraint keeps learning through them, as it does online. ``calibration`` (SPF and DSPF): the
+critic's reliability diagram and expected calibration error against rollouts
+(:func:`~redsdf.rl.evaluation.safe_probability_calibration`), drawn beside the learning curves
+as ``safe_rl_<task>_<algo>_calibration.png``.
 
 ``envs = N > 1`` (``sac`` and ``atacom-sac`` on the tasks with a native vector version; HRI with
 its shield off) trains SB3 SAC with ``n_envs = N`` on :class:`~redsdf.rl.vector.SB3VectorEnv` over
@@ -83,10 +95,16 @@ QUICK_STEPS, QUICK_EPISODE_STEPS = 300, 100
 QUICK_NOTE = (f"smoke run: {QUICK_EPISODE_STEPS}-step episodes, tiny networks and short SafeLayer pretraining "
               "(see hyperparameters); not comparable with full runs")
 FINAL_SUCCESS = "mean success over the last 10 % of training episodes (at least one), stochastic policy"
+#: the final policy's deterministic evaluation episodes (the issues' 50), SPF / DSPF's calibration
+#: states, and their ``--quick`` sizes; evaluation episodes start from seeds offset from training's
+EVAL_EPISODES, CALIBRATION_STATES = 50, 50
+QUICK_EVAL_EPISODES, QUICK_CALIBRATION_STATES = 2, 4
+EVAL_SEED_OFFSET = 10_000
 SUMMARY_KEYS = ("final_success_rate", "final_return", "total_contacts", "total_margin_violations",
                 "atacom_over_limit_steps", "shield_backup_steps", "episodes",
                 "wall_s", "env_step_ms", "safety_layer_ms", "safety_overhead_frac",
-                "safety_overhead_frac_of_training_step")
+                "safety_overhead_frac_of_training_step", "final_policy_return", "final_policy_success_rate",
+                "final_policy_violation_rate", "calibration_ece")
 
 
 def result_paths(output_dir: str | Path, task: str, algo: str) -> tuple[Path, Path]:
@@ -107,10 +125,35 @@ def sigterm_interrupts():
     return signals_raise((signal.SIGTERM,), lambda signum: KeyboardInterrupt())
 
 
+def _timing(inner, outer, envs: int) -> dict[str, float | None]:
+    """The timers' means (ms per environment step) and the first step's seconds, read once training ends."""
+    env_ms = inner.mean_ms() if inner is not None else None
+    return {"env_ms": env_ms, "layer_ms": None if outer is None or outer.steps == 0 else outer.mean_ms() - env_ms,
+            "first_s": outer.first_s if outer is not None and outer.first_s is not None else 0.0}
+
+
+def _final_checks(model, env, seed: int, eval_episodes: int, calibration_states: int, quick: bool) -> dict:
+    """The deterministic final policy's evaluation and, for SPF / DSPF, the critic's calibration
+    (:mod:`redsdf.rl.evaluation`), on the stack the agent trained on."""
+    from redsdf.rl.constrained_sac import SafeProbabilityTerm
+    from redsdf.rl.evaluation import evaluate_final_policy, safe_probability_calibration
+
+    out: dict[str, Any] = {}
+    if eval_episodes:
+        out["final_policy"] = evaluate_final_policy(model, env, eval_episodes, seed=EVAL_SEED_OFFSET + seed)
+    term = getattr(model, "safety", None)
+    if calibration_states and isinstance(term, SafeProbabilityTerm):
+        sizes = {"rollouts": 2, "horizon": 20, "stride": 5} if quick else {}
+        out["calibration"] = safe_probability_calibration(model, term, env, calibration_states,
+                                                          seed=EVAL_SEED_OFFSET + seed, **sizes)
+    return out
+
+
 def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwargs: dict, max_episode_steps,
-                progress: bool, callbacks: Sequence, envs: int = 1) -> dict:
+                progress: bool, callbacks: Sequence, envs: int = 1, eval_episodes: int = 0,
+                calibration_states: int = 0, quick: bool = False) -> dict:
     """One seed: build the env stack (``envs > 1``: the vector task's, in :class:`SB3VectorEnv`), train,
-    and return the run's record (``interrupted`` on Ctrl-C)."""
+    check the final policy (one environment only), and return the run's record (``interrupted`` on Ctrl-C)."""
     from redsdf.rl.callbacks import EpisodeLogger
     from redsdf.rl.timing import StepTimer, VectorStepTimer
     from redsdf.rl.vector import SB3VectorEnv
@@ -118,9 +161,9 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
     timer = StepTimer if envs == 1 else VectorStepTimer
 
     logger = EpisodeLogger(steps, f"{task}/{algo} seed {seed}", progress)
-    inner = outer = None
+    inner = outer = timing = None
     details: dict[str, Any] = {}
-    interrupted, learn_started = False, None
+    interrupted, learn_started, learn_ended = False, None, None
     started = time.perf_counter()
     try:
         inner = timer(make_task(task, env_kwargs, max_episode_steps, None if envs == 1 else envs))
@@ -130,20 +173,24 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
         model = check_algorithm(algo).model(outer if envs == 1 else SB3VectorEnv(outer), hp, seed)
         learn_started = time.perf_counter()
         model.learn(total_timesteps=steps, callback=[logger, *callbacks])
+        learn_ended = time.perf_counter()
+        timing = _timing(inner, outer, envs)  # before the checks step the same stack
+        if envs == 1:
+            details = {**details, **_final_checks(model, env, seed, eval_episodes, calibration_states, quick)}
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        ended = time.perf_counter()
+        ended = learn_ended or time.perf_counter()
         logger.close()
+        if timing is None:
+            timing = _timing(inner, outer, envs)
         if inner is not None:
             inner.close()
     setup_s = (learn_started or ended) - started
     wall_s = ended - learn_started if learn_started else 0.0
     curves = logger.curves
-    env_ms = inner.mean_ms() if inner is not None else None
-    layer_ms = None if outer is None or outer.steps == 0 else outer.mean_ms() - env_ms
+    env_ms, layer_ms, first_s = timing["env_ms"], timing["layer_ms"], timing["first_s"]
     env_steps = logger.num_timesteps
-    first_s = outer.first_s if outer is not None and outer.first_s is not None else 0.0
     training_ms = 1e3 * (wall_s - first_s) / (env_steps - envs) if env_steps > envs else None
     return {"seed": seed, "interrupted": interrupted, "env_steps": env_steps, "episodes": len(curves["return"]),
             "curves": curves, "final_success_rate": _final(curves["success"]), "final_return": _final(curves["return"]),
@@ -161,7 +208,11 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
 def _summary(runs: list[dict]) -> dict[str, dict]:
     """Mean, std (ddof 0) and count over the runs of each of :data:`SUMMARY_KEYS` (missing values skipped)."""
     pick = {"env_step_ms": lambda r: r["ms_per_step"]["env"],
-            "safety_layer_ms": lambda r: r["ms_per_step"]["safety_layer"]}
+            "safety_layer_ms": lambda r: r["ms_per_step"]["safety_layer"],
+            "final_policy_return": lambda r: r.get("final_policy", {}).get("mean_return"),
+            "final_policy_success_rate": lambda r: r.get("final_policy", {}).get("success_rate"),
+            "final_policy_violation_rate": lambda r: r.get("final_policy", {}).get("violation_rate"),
+            "calibration_ece": lambda r: r.get("calibration", {}).get("ece")}
     out = {}
     for key in SUMMARY_KEYS:
         values = [v for v in (pick.get(key, lambda r: r[key])(run) for run in runs) if v is not None]
@@ -204,7 +255,8 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                 env_kwargs: dict[str, Any] | None = None, progress: bool = True, callbacks: Sequence = (),
                 compile_atacom: bool = False, first_seed: int = 0,
                 atacom_overrides: dict[str, float | bool] | None = None, envs: int = 1,
-                gradient_steps: int | None = None, learning_rate: float | None = None) -> dict:
+                gradient_steps: int | None = None, learning_rate: float | None = None,
+                eval_episodes: int | None = None, calibration_states: int | None = None) -> dict:
     """Train ``algo`` on ``task`` for seeds ``first_seed .. first_seed + seeds - 1``; write and
     return the JSON document.
 
@@ -230,6 +282,11 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
         gradient_steps: SAC's gradient steps per (batched) step; ``None``: the shared setting (1).
         learning_rate: SAC's learning rate (actor, critics and entropy coefficient); ``None``: the
             shared setting (3e-4).
+        eval_episodes: deterministic episodes of the final policy after training (one environment
+            only; 0: none; ``None``: :data:`EVAL_EPISODES`, quick :data:`QUICK_EVAL_EPISODES`).
+        calibration_states: SPF / DSPF: states at which the critic's ψ is compared with rollouts
+            (:func:`~redsdf.rl.evaluation.safe_probability_calibration`; 0: none; ``None``:
+            :data:`CALIBRATION_STATES`, quick :data:`QUICK_CALIBRATION_STATES`).
 
     Raises:
         RedsdfError: unknown task, algorithm or fields, a bad count or ATACOM override, N > 1 for
@@ -244,6 +301,12 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                         ("gradient_steps", 1 if gradient_steps is None else gradient_steps)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise RedsdfError(f"{name} must be a positive integer, got {value!r}", params=(name,))
+    eval_episodes = (QUICK_EVAL_EPISODES if quick else EVAL_EPISODES) if eval_episodes is None else eval_episodes
+    calibration_states = ((QUICK_CALIBRATION_STATES if quick else CALIBRATION_STATES) if calibration_states is None
+                          else calibration_states)
+    for name, value in (("eval_episodes", eval_episodes), ("calibration_states", calibration_states)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise RedsdfError(f"{name} must be a whole number >= 0, got {value!r}", params=(name,))
     if not isinstance(first_seed, int) or first_seed < 0:
         raise RedsdfError(f"first_seed must be a non-negative integer, got {first_seed!r}", params=("first_seed",))
     if learning_rate is not None and (isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float))
@@ -273,11 +336,11 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
     with sigterm_interrupts():
         for seed in seed_list:
             runs.append(_train_seed(task, algo, seed, steps, hp, kwargs, max_episode_steps, progress, callbacks,
-                                    envs))
+                                    envs, eval_episodes, calibration_states, quick))
             if runs[-1]["interrupted"]:
                 break
     from redsdf.envs import TASKS
-    from redsdf.rl.plot import plot_learning_curves
+    from redsdf.rl.plot import plot_calibration, plot_learning_curves
 
     doc = {"task": task, "algo": algo, "description": algorithm.description, "quick": quick,
            **({"quick_note": QUICK_NOTE} if quick else {}), "interrupted": any(r["interrupted"] for r in runs),
@@ -286,11 +349,19 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                         "fields": fields if FIELD_ARGS[task] else "none (the task has no learned field)",
                         "field_args": field_args,
                         "hyperparameters": recorded,
-                        "final_success": FINAL_SUCCESS, "torch": torch.__version__,
+                        "final_success": FINAL_SUCCESS, "eval_episodes": eval_episodes if envs == 1 else 0,
+                        "calibration_states": calibration_states if algo in ("spf", "dspf") and envs == 1 else 0,
+                        "torch": torch.__version__,
                         "stable_baselines3": sb3_version},
            "runs": runs, "summary": _summary(runs), "files": {"json": str(json_path), "plot": str(png_path)}}
+    calibrated = any("calibration" in run for run in runs)
+    calibration_png = png_path.with_name(f"{png_path.stem}_calibration.png")
+    if calibrated:
+        doc["files"]["calibration_plot"] = str(calibration_png)
     doc = write_result_json(json_path, doc)
     plot_learning_curves(doc, png_path)
+    if calibrated:
+        plot_calibration(doc, calibration_png)
     return doc
 
 

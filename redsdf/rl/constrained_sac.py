@@ -48,16 +48,17 @@ class CostInfo(gym.Wrapper):
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self._cost = _cost(info)
+        self._cost = step_cost(info)
         return obs, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        before, self._cost = self._cost, _cost(info)
+        before, self._cost = self._cost, step_cost(info)
         return obs, reward, terminated, truncated, {**info, "cost": self._cost, "cost_before": before}
 
 
-def _cost(info: dict) -> float:
+def step_cost(info: dict) -> float:
+    """1.0 where a step's exact audit (``info``) found a margin violation or a contact, else 0.0."""
     if "margin_violation" not in info or "contact" not in info:
         raise RedsdfError("the task's info must carry the exact audit's margin_violation and contact: "
                           "use a redsdf.envs task")

@@ -55,6 +55,33 @@ def plot_learning_curves(doc: dict, path: str | Path) -> None:
     save_png(fig, path)
 
 
+def plot_calibration(doc: dict, path: str | Path) -> None:
+    """SPF / DSPF's reliability diagram: per seed, the mean observed ``1 − γ^τ`` against the mean
+    predicted ψ in each bin of ``run["calibration"]`` (marker area ∝ states), with the diagonal. PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.6, 4.4), constrained_layout=True)
+    ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="calibrated")
+    for run in doc["runs"]:
+        cal = run.get("calibration")
+        if not cal:
+            continue
+        rows = [b for b in cal["bins"] if b["count"]]
+        ax.plot([b["mean_predicted"] for b in rows], [b["mean_observed"] for b in rows], marker="o", lw=1,
+                label=f"seed {run['seed']}: ECE {cal['ece']:.3f}")
+        ax.scatter([b["mean_predicted"] for b in rows], [b["mean_observed"] for b in rows],
+                   s=[12 + 200 * b["count"] / cal["states"] for b in rows], alpha=0.3)
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("predicted safe probability ψ(s, a)")
+    ax.set_ylabel("observed 1 − γ^τ over rollouts")
+    ax.set_title(f"{doc['task']} / {doc['algo']}: calibration of ψ", fontsize=10)
+    ax.legend(fontsize=7)
+    save_png(fig, path)
+
+
 def _groups(doc: dict) -> dict[str, list[dict]]:
     """The runs of an SCT benchmark document by ``setting/algo``, in the document's order."""
     groups: dict[str, list[dict]] = {}

@@ -19,9 +19,10 @@ DOC_KEYS = {"provenance", "task", "algo", "description", "quick", "quick_note", 
 RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_success_rate", "final_return",
             "total_contacts", "total_margin_violations", "contact_events", "atacom_over_limit_steps",
             "shield_backup_steps", "wall_s", "setup_s", "ms_per_step",
-            "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step"}
+            "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step", "final_policy"}
 EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"},
-         "d-atacom": {"atacom_settings", "feasibility"}, "lag-sac": set(), "spf": set(), "dspf": set()}
+         "d-atacom": {"atacom_settings", "feasibility"}, "lag-sac": set(), "spf": {"calibration"},
+         "dspf": {"calibration"}}
 OWN = {"safelayer": {"safelayer"}, "atacom-sac": {"atacom"}, "d-atacom": {"atacom", "datacom"},
        "lag-sac": {"lagrangian"}, "spf": {"safe_probability"}, "dspf": {"safe_probability"}}
 ATACOM_BASED = ("atacom-sac", "d-atacom")
@@ -56,6 +57,13 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         assert 0.0 <= run["final_success_rate"] <= 1.0
         assert run["ms_per_step"]["env"] > 0 and run["ms_per_step"]["safety_layer"] is not None
         assert run["first_step_s"] > 0  # timed apart from the means
+        final = run["final_policy"]
+        assert final["episodes"] == 2 and final["deterministic"] and 0 <= final["violation_rate"] <= 1
+        if algo in ATACOM_BASED:
+            assert final["contacts"] == 0
+        if "calibration" in EXTRA[algo]:
+            assert run["calibration"]["states"] == 4 and 0 <= run["calibration"]["ece"] <= 1
+            assert (tmp_path / f"safe_rl_navigation_{algo}_calibration.png").stat().st_size > 0
     assert set(doc["summary"]) == set(SUMMARY_KEYS)
     assert doc["summary"]["total_contacts"]["n"] == seeds
     if algo in ATACOM_BASED:
