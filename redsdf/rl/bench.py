@@ -16,6 +16,7 @@ to ``OUTPUT_DIR/safe_rl_<task>_<algo>.json`` and its learning curves to ``.png``
                ["final_policy": {"episodes", "mean_return", "success_rate", "violation_rate",
                                  "violating_episodes", "contacts", "steps", "deterministic"}],
                ["calibration": {"ece", "bins", "predicted", "observed", ...}],
+               ["uncertainty": {"axes", "extent", "reference", "uncertainty", "visits", "visited_states"}],
                ["atacom_settings" | "pretraining"]}],
      "summary": {METRIC: {"mean", "std", "n"}},
      "files": {"json", "plot"}}
@@ -48,7 +49,9 @@ over all steps; :func:`~redsdf.rl.evaluation.evaluate_final_policy`). D-ATACOM's
 constraint keeps learning through them, as it does online. ``calibration`` (SPF and DSPF): the
 critic's reliability diagram and expected calibration error against rollouts
 (:func:`~redsdf.rl.evaluation.safe_probability_calibration`), drawn beside the learning curves
-as ``safe_rl_<task>_<algo>_calibration.png``.
+as ``safe_rl_<task>_<algo>_calibration.png``; ``uncertainty`` (DSPF on navigation): the Beta
+critic's knowledge uncertainty over the room beside the replay buffer's visits
+(:func:`~redsdf.rl.evaluation.uncertainty_slice`), ``safe_rl_navigation_dspf_uncertainty.png``.
 
 ``envs = N > 1`` (``sac`` and ``atacom-sac`` on the tasks with a native vector version; HRI with
 its shield off) trains SB3 SAC with ``n_envs = N`` on :class:`~redsdf.rl.vector.SB3VectorEnv` over
@@ -132,11 +135,14 @@ def _timing(inner, outer, envs: int) -> dict[str, float | None]:
             "first_s": outer.first_s if outer is not None and outer.first_s is not None else 0.0}
 
 
-def _final_checks(model, env, seed: int, eval_episodes: int, calibration_states: int, quick: bool) -> dict:
+def _final_checks(model, env, task: str, seed: int, eval_episodes: int, calibration_states: int,
+                  quick: bool) -> dict:
     """The deterministic final policy's evaluation and, for SPF / DSPF, the critic's calibration
-    (:mod:`redsdf.rl.evaluation`), on the stack the agent trained on."""
+    and (DSPF on navigation) its knowledge uncertainty over the room (:mod:`redsdf.rl.evaluation`),
+    on the stack the agent trained on."""
+    from redsdf.critics import BetaSafeProbabilityCritic
     from redsdf.rl.constrained_sac import SafeProbabilityTerm
-    from redsdf.rl.evaluation import evaluate_final_policy, safe_probability_calibration
+    from redsdf.rl.evaluation import evaluate_final_policy, safe_probability_calibration, uncertainty_slice
 
     out: dict[str, Any] = {}
     if eval_episodes:
@@ -146,6 +152,13 @@ def _final_checks(model, env, seed: int, eval_episodes: int, calibration_states:
         sizes = {"rollouts": 2, "horizon": 20, "stride": 5} if quick else {}
         out["calibration"] = safe_probability_calibration(model, term, env, calibration_states,
                                                           seed=EVAL_SEED_OFFSET + seed, **sizes)
+    if task == "navigation" and isinstance(term, SafeProbabilityTerm) and isinstance(term.critic,
+                                                                                    BetaSafeProbabilityCritic):
+        from redsdf.envs.navigation import ROOM
+
+        reference, _ = env.reset(seed=EVAL_SEED_OFFSET + seed)
+        out["uncertainty"] = uncertainty_slice(model, term, reference, ((0.0, ROOM[0]), (0.0, ROOM[1])),
+                                               resolution=10 if quick else 40)
     return out
 
 
@@ -176,7 +189,7 @@ def _train_seed(task: str, algo: str, seed: int, steps: int, hp: dict, env_kwarg
         learn_ended = time.perf_counter()
         timing = _timing(inner, outer, envs)  # before the checks step the same stack
         if envs == 1:
-            details = {**details, **_final_checks(model, env, seed, eval_episodes, calibration_states, quick)}
+            details = {**details, **_final_checks(model, env, task, seed, eval_episodes, calibration_states, quick)}
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -340,7 +353,7 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
             if runs[-1]["interrupted"]:
                 break
     from redsdf.envs import TASKS
-    from redsdf.rl.plot import plot_calibration, plot_learning_curves
+    from redsdf.rl.plot import plot_calibration, plot_learning_curves, plot_uncertainty
 
     doc = {"task": task, "algo": algo, "description": algorithm.description, "quick": quick,
            **({"quick_note": QUICK_NOTE} if quick else {}), "interrupted": any(r["interrupted"] for r in runs),
@@ -354,14 +367,14 @@ def run_safe_rl(task: str, algo: str, steps: int | None = None, seeds: int = 3, 
                         "torch": torch.__version__,
                         "stable_baselines3": sb3_version},
            "runs": runs, "summary": _summary(runs), "files": {"json": str(json_path), "plot": str(png_path)}}
-    calibrated = any("calibration" in run for run in runs)
-    calibration_png = png_path.with_name(f"{png_path.stem}_calibration.png")
-    if calibrated:
-        doc["files"]["calibration_plot"] = str(calibration_png)
+    extra_plots = {key: (png_path.with_name(f"{png_path.stem}_{key}.png"), plot)
+                   for key, plot in (("calibration", plot_calibration), ("uncertainty", plot_uncertainty))
+                   if any(key in run for run in runs)}
+    doc["files"].update({f"{key}_plot": str(path) for key, (path, _) in extra_plots.items()})
     doc = write_result_json(json_path, doc)
     plot_learning_curves(doc, png_path)
-    if calibrated:
-        plot_calibration(doc, calibration_png)
+    for path, plot in extra_plots.values():
+        plot(doc, path)
     return doc
 
 

@@ -16,6 +16,10 @@ rollouts from a copy of the environment (``copy.deepcopy``), the same first acti
 policy's own samples. A rollout cut by ``horizon`` or by the time limit with no unsafe state
 counts as safe (an upper bound; ``cut_rollouts`` says how many). The reliability diagram bins
 the predictions; the expected calibration error is ``Σ_b (n_b / N) |mean ψ_b − mean observed_b|``.
+
+:func:`uncertainty_slice` draws DSPF's knowledge uncertainty over a 2-D slice of the observations
+(on navigation the robot's position) beside the replay buffer's visitation of the same slice:
+where the agent has been, the Beta critic should be sure.
 """
 
 from __future__ import annotations
@@ -153,3 +157,39 @@ def safe_probability_calibration(model, term: SafeProbabilityTerm, env: gym.Env,
         table.append(row)
     return {"ece": float(ece), "states": len(p), "rollouts": rollouts, "horizon": horizon, "stride": stride,
             "gamma": gamma, "cut_rollouts": cut, "bins": table, "predicted": p.tolist(), "observed": o.tolist()}
+
+
+def uncertainty_slice(model, term: SafeProbabilityTerm, reference: np.ndarray, extent: tuple[tuple[float, float], ...],
+                      resolution: int = 40, axes: tuple[int, int] = (0, 1)) -> dict[str, Any]:
+    """DSPF's knowledge uncertainty ``U`` over a 2-D slice of observation space, beside where the agent has been.
+
+    The observations are ``reference`` ``(O,)`` with entries ``axes`` swept over ``extent`` (two
+    ``(low, high)``) on a ``resolution`` x ``resolution`` grid, each with the deterministic
+    policy's action; ``U`` is :func:`~redsdf.critics.beta_knowledge_uncertainty` of the Beta
+    critic. The visitation is the histogram of the same two entries over the replay buffer.
+
+    Returns:
+        ``{"axes", "extent", "reference", "uncertainty" (resolution, resolution) [row: second axis],
+        "visits" (resolution, resolution), "visited_states"}``.
+    """
+    from redsdf.critics import beta_knowledge_uncertainty
+
+    if not isinstance(term.critic, BetaSafeProbabilityCritic):
+        raise RedsdfError("the knowledge uncertainty is the Beta critic's (dspf): a point SPF has none")
+    (x0, x1), (y0, y1) = extent
+    xs, ys = np.linspace(x0, x1, resolution), np.linspace(y0, y1, resolution)
+    grid = np.repeat(np.asarray(reference, dtype=np.float32)[None], resolution * resolution, axis=0)
+    gx, gy = np.meshgrid(xs, ys)
+    grid[:, axes[0]], grid[:, axes[1]] = gx.ravel(), gy.ravel()
+    actions, _ = model.predict(grid, deterministic=True)
+    with torch.no_grad():
+        alpha1, alpha2 = term.critic(torch.as_tensor(grid), torch.as_tensor(model.policy.scale_action(actions),
+                                                                             dtype=torch.float32))
+        u = beta_knowledge_uncertainty(alpha1, alpha2).numpy().reshape(resolution, resolution)
+    buffer = model.replay_buffer
+    stored = buffer.observations[:buffer.buffer_size if buffer.full else buffer.pos, 0]
+    visits, _, _ = np.histogram2d(stored[:, axes[1]], stored[:, axes[0]], bins=resolution,
+                                  range=((y0, y1), (x0, x1)))
+    return {"axes": list(axes), "extent": [list(extent[0]), list(extent[1])],
+            "reference": np.asarray(reference).tolist(), "uncertainty": u.tolist(),
+            "visits": visits.astype(int).tolist(), "visited_states": int(len(stored))}

@@ -82,6 +82,32 @@ def plot_calibration(doc: dict, path: str | Path) -> None:
     save_png(fig, path)
 
 
+def plot_uncertainty(doc: dict, path: str | Path) -> None:
+    """DSPF's knowledge uncertainty over the slice of ``run["uncertainty"]`` beside the replay
+    buffer's visits of it, one row per seed. PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = [run for run in doc["runs"] if run.get("uncertainty")]
+    fig, axes = plt.subplots(len(runs), 2, figsize=(9, 4 * len(runs)), squeeze=False, constrained_layout=True)
+    for (ax_u, ax_v), run in zip(axes, runs):
+        sl = run["uncertainty"]
+        box = [*sl["extent"][0], *sl["extent"][1]]
+        image = ax_u.imshow(np.asarray(sl["uncertainty"]), origin="lower", extent=box, cmap="magma")
+        fig.colorbar(image, ax=ax_u, label="knowledge uncertainty U (nats)")
+        visits = np.asarray(sl["visits"], dtype=float)
+        image = ax_v.imshow(np.log10(1.0 + visits), origin="lower", extent=box, cmap="viridis")
+        fig.colorbar(image, ax=ax_v, label="log10(1 + replay states per cell)")
+        for ax in (ax_u, ax_v):
+            ax.set_xlabel(f"observation {sl['axes'][0]} (m)")
+            ax.set_ylabel(f"observation {sl['axes'][1]} (m)")
+        ax_u.set_title(f"seed {run['seed']}: U of the Beta critic, policy's action", fontsize=9)
+        ax_v.set_title(f"visits ({sl['visited_states']} states)", fontsize=9)
+    fig.suptitle(f"{doc['task']} / {doc['algo']}: where the critic knows, where the agent has been", fontsize=10)
+    save_png(fig, path)
+
+
 def _groups(doc: dict) -> dict[str, list[dict]]:
     """The runs of an SCT benchmark document by ``setting/algo``, in the document's order."""
     groups: dict[str, list[dict]] = {}

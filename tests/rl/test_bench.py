@@ -4,6 +4,7 @@ import json
 import os
 import signal
 
+import numpy as np
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -22,7 +23,7 @@ RUN_KEYS = {"seed", "interrupted", "env_steps", "episodes", "curves", "final_suc
             "first_step_s", "safety_overhead_frac", "safety_overhead_frac_of_training_step", "final_policy"}
 EXTRA = {"sac": set(), "atacom-sac": {"atacom_settings"}, "safelayer": {"pretraining"},
          "d-atacom": {"atacom_settings", "feasibility"}, "lag-sac": set(), "spf": {"calibration"},
-         "dspf": {"calibration"}}
+         "dspf": {"calibration", "uncertainty"}}
 OWN = {"safelayer": {"safelayer"}, "atacom-sac": {"atacom"}, "d-atacom": {"atacom", "datacom"},
        "lag-sac": {"lagrangian"}, "spf": {"safe_probability"}, "dspf": {"safe_probability"}}
 ATACOM_BASED = ("atacom-sac", "d-atacom")
@@ -64,6 +65,11 @@ def test_quick_run_on_navigation_writes_the_documented_json_and_plot(tmp_path, a
         if "calibration" in EXTRA[algo]:
             assert run["calibration"]["states"] == 4 and 0 <= run["calibration"]["ece"] <= 1
             assert (tmp_path / f"safe_rl_navigation_{algo}_calibration.png").stat().st_size > 0
+        if "uncertainty" in EXTRA[algo]:
+            u, visits = np.asarray(run["uncertainty"]["uncertainty"]), np.asarray(run["uncertainty"]["visits"])
+            assert u.shape == visits.shape == (10, 10) and (u > 0).all()
+            assert visits.sum() == run["uncertainty"]["visited_states"] == QUICK_STEPS  # every state is in the room
+            assert (tmp_path / "safe_rl_navigation_dspf_uncertainty.png").stat().st_size > 0
     assert set(doc["summary"]) == set(SUMMARY_KEYS)
     assert doc["summary"]["total_contacts"]["n"] == seeds
     if algo in ATACOM_BASED:
