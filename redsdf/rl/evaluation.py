@@ -124,7 +124,7 @@ def safe_probability_calibration(model, term: SafeProbabilityTerm, env: gym.Env,
     while len(predicted) < states:
         obs, info = env.reset(seed=seed + episode)
         episode += 1
-        cost_now, done, t = 0.0, False, 0
+        cost_now, done, t = step_cost(info), False, 0
         while not done and len(predicted) < states:
             action, _ = model.predict(obs, deterministic=False)
             if t % stride == 0:
