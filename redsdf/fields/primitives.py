@@ -30,6 +30,10 @@ def _unit(v: torch.Tensor) -> torch.Tensor:
     return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True).clamp(min=torch.finfo(v.dtype).tiny)
 
 
+def _numpy_unit(v: np.ndarray, norm: np.ndarray) -> np.ndarray:
+    return v / np.maximum(norm, np.finfo(np.float64).tiny)[..., None]
+
+
 def _array(buffer: torch.Tensor) -> np.ndarray:
     return buffer.cpu().numpy()  # a float32 buffer upcasts exactly against float64 points
 
@@ -51,11 +55,11 @@ class AnalyticField(DistanceField):
             d, grad = self.closed_form(x)
         return d.to(answer), grad.to(answer)
 
-    def numpy_distance(self, x: np.ndarray) -> np.ndarray:
-        """Signed distance ``(...)`` (m) at points ``x`` ``(..., 3)``, float64 NumPy, no input checks.
+    def numpy_closed_form(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(d (...), ∇x d (..., 3))`` at points ``x`` ``(..., 3)``, float64 NumPy, no input checks.
 
-        The same closed form as :meth:`distance`, for a controller's per-step query of a few
-        points, where torch's few microseconds per operation are most of the cost.
+        :meth:`closed_form` in NumPy, for a controller's per-step query of a few points, where
+        torch's few microseconds per operation are most of the cost.
         """
         raise NotImplementedError
 
@@ -78,8 +82,10 @@ class Sphere(AnalyticField):
         offset = x - self.center.to(x)
         return torch.linalg.vector_norm(offset, dim=-1) - self.radius, _unit(offset)
 
-    def numpy_distance(self, x):
-        return np.linalg.norm(x - _array(self.center), axis=-1) - self.radius
+    def numpy_closed_form(self, x):
+        offset = x - _array(self.center)
+        norm = np.sqrt(np.square(offset).sum(axis=-1))
+        return norm - self.radius, _numpy_unit(offset, norm)
 
 
 class Box(AnalyticField):
@@ -123,9 +129,17 @@ class Box(AnalyticField):
         grad_local = torch.where(is_outside[..., None], _unit(positive), nearest_face) * sign
         return outside + largest.squeeze(-1).clamp(max=0.0), grad_local @ rot.T
 
-    def numpy_distance(self, x):
-        excess = np.abs((x - _array(self.center)) @ _array(self.rotation)) - _array(self.half_extents)
-        return np.sqrt(np.square(np.maximum(excess, 0.0)).sum(axis=-1)) + np.minimum(excess.max(axis=-1), 0.0)
+    def numpy_closed_form(self, x):
+        rot = _array(self.rotation)
+        local = (x - _array(self.center)) @ rot
+        excess = np.abs(local) - _array(self.half_extents)
+        positive = np.maximum(excess, 0.0)
+        outside = np.sqrt(np.square(positive).sum(axis=-1))
+        largest = excess.max(axis=-1)
+        nearest_face = np.zeros_like(excess)
+        np.put_along_axis(nearest_face, excess.argmax(axis=-1)[..., None], 1.0, axis=-1)
+        grad_local = np.where((largest > 0)[..., None], _numpy_unit(positive, outside), nearest_face)
+        return outside + np.minimum(largest, 0.0), (grad_local * np.where(local >= 0, 1.0, -1.0)) @ rot.T
 
 
 class Capsule(AnalyticField):
@@ -154,10 +168,13 @@ class Capsule(AnalyticField):
         offset = x - (a + t * ab)
         return torch.linalg.vector_norm(offset, dim=-1) - self.radius, _unit(offset)
 
-    def numpy_distance(self, x):
+    def numpy_closed_form(self, x):
         a, ab = _array(self.a), _array(self.b) - _array(self.a)
-        t = np.clip((x - a) @ ab / max(float(ab @ ab), np.finfo(np.float64).tiny), 0.0, 1.0)
-        return np.linalg.norm(x - (a + t[..., None] * ab), axis=-1) - self.radius
+        t = np.clip(((x - a) * ab).sum(axis=-1, keepdims=True) / max(float((ab * ab).sum()), np.finfo(np.float64).tiny),
+                    0.0, 1.0)
+        offset = x - (a + t * ab)
+        norm = np.sqrt(np.square(offset).sum(axis=-1))
+        return norm - self.radius, _numpy_unit(offset, norm)
 
 
 class Plane(AnalyticField):
@@ -179,5 +196,6 @@ class Plane(AnalyticField):
         n = self.normal.to(x)
         return x @ n - self.offset, n.expand_as(x)
 
-    def numpy_distance(self, x):
-        return x @ _array(self.normal) - self.offset
+    def numpy_closed_form(self, x):
+        n = _array(self.normal)
+        return x @ n - self.offset, np.broadcast_to(n, x.shape).astype(np.float64)

@@ -259,28 +259,22 @@ class KeepOut(ActiveConstraint):
         return np.asarray(self.points) @ pose[:3, :3].T + pose[:3, 3]
 
     def clearance(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(d (k,), ∇d (k, 3))``: the field's distance (m) and gradient at the tool points of ``pose``."""
-        field = self._field()
-        d, g = field.distance_and_gradient(torch.as_tensor(self.points_at(pose), dtype=torch.float64))
-        return d.detach().cpu().double().numpy(), g.detach().cpu().double().numpy()
+        """``(d (k,), ∇d (k, 3))``: the field's distance (m) and gradient at the tool points of ``pose``.
 
-    def _field(self) -> DistanceField:
+        An analytic field answers in NumPy (:meth:`~redsdf.fields.primitives.AnalyticField.numpy_closed_form`:
+        tens of µs where a torch query of a few points takes hundreds); any other through torch.
+        """
         if isinstance(self.field, str):
             raise RedsdfError(f"keep-out field {self.field!r} is a name: call template.resolve(fields) first")
-        return self.field
-
-    def _kept(self, pose: np.ndarray) -> bool:
-        """Whether every point is within ``tolerance`` of the margin or better, by an analytic field's
-        NumPy distance (a few microseconds where torch takes a few hundred); False for other fields."""
-        field = self._field()
-        return isinstance(field, AnalyticField) and bool(
-            (self.margin - field.numpy_distance(self.points_at(pose))).max() <= self.tolerance)
+        x = np.asarray(self.points) @ pose[:3, :3].T + pose[:3, 3]
+        if isinstance(self.field, AnalyticField):
+            return self.field.numpy_closed_form(x)
+        d, g = self.field.distance_and_gradient(torch.as_tensor(x, dtype=torch.float64))
+        return d.detach().cpu().double().numpy(), g.detach().cpu().double().numpy()
 
     def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)
         for _ in range(self.iterations):
-            if self._kept(out):
-                break
             d, g = self.clearance(out)
             gap = self.margin - d
             worst = int(np.argmax(gap))

@@ -78,7 +78,9 @@ def test_closed_form_gradient_equals_autograd_inside_and_outside(field):
                                    Plane((1, 1, 0), 0.2),
                                    Box((0.1, 0, 0), (0.3, 0.2, 0.1),
                                        torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]))])
-def test_numpy_distance_equals_the_torch_distance_inside_and_outside(field):
+def test_numpy_closed_form_equals_the_torch_closed_form_inside_and_outside(field):
     x = np.random.default_rng(0).normal(size=(4, 250, 3)) * 0.4
-    expected = field.double()(torch.as_tensor(x)).numpy()
-    np.testing.assert_allclose(field.float().numpy_distance(x), expected, atol=1e-12, rtol=0)
+    d_torch, grad_torch = (t.numpy() for t in field.double().closed_form(torch.as_tensor(x)))
+    d, grad = field.float().numpy_closed_form(x)
+    np.testing.assert_allclose(d, d_torch, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(grad, grad_torch, atol=1e-6, rtol=0)  # a unit offset: rounding / |offset|

@@ -182,7 +182,7 @@ def test_keep_out_projection_leaves_every_tool_point_margin_away(field):
 
 
 class TorchOnly(DistanceField):
-    """An analytic field seen as any other field (no NumPy distance): the keep-out's torch path."""
+    """An analytic field seen as any other field (no NumPy closed form): the keep-out's torch path."""
 
     def __init__(self, field):
         super().__init__()
@@ -194,7 +194,7 @@ class TorchOnly(DistanceField):
 
 @pytest.mark.parametrize("field", [Box(center=(0.05, 0.0, -0.02), half_extents=(0.15, 0.1, 0.05)),
                                    Sphere(center=(0.0, 0.05, 0.0), radius=0.12)], ids=["box", "sphere"])
-def test_keep_out_screens_an_analytic_field_in_numpy_with_the_same_projections(field):
+def test_keep_out_on_an_analytic_field_projects_in_numpy_as_through_torch(field):
     points = ((0.0, 0.0, 0.0), (0.0, 0.0, -0.1), (0.05, 0.0, -0.2))
     screened, torch_only = (KeepOut(f, margin=0.03, points=points, iterations=20) for f in (field, TorchOnly(field)))
     for h in random_poses(80, 11, spread=0.25):
