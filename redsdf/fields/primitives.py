@@ -55,11 +55,12 @@ class AnalyticField(DistanceField):
             d, grad = self.closed_form(x)
         return d.to(answer), grad.to(answer)
 
-    def numpy_closed_form(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def numpy_closed_form(self, x: np.ndarray, gradient: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """``(d (...), ∇x d (..., 3))`` at points ``x`` ``(..., 3)``, float64 NumPy, no input checks.
 
         :meth:`closed_form` in NumPy, for a controller's per-step query of a few points, where
-        torch's few microseconds per operation are most of the cost.
+        torch's few microseconds per operation are most of the cost. ``gradient=False`` returns
+        ``(d, None)`` at about half the cost (a check that usually finds every point clear).
         """
         raise NotImplementedError
 
@@ -82,10 +83,10 @@ class Sphere(AnalyticField):
         offset = x - self.center.to(x)
         return torch.linalg.vector_norm(offset, dim=-1) - self.radius, _unit(offset)
 
-    def numpy_closed_form(self, x):
+    def numpy_closed_form(self, x, gradient=True):
         offset = x - _array(self.center)
         norm = np.sqrt(np.square(offset).sum(axis=-1))
-        return norm - self.radius, _numpy_unit(offset, norm)
+        return norm - self.radius, _numpy_unit(offset, norm) if gradient else None
 
 
 class Box(AnalyticField):
@@ -129,13 +130,15 @@ class Box(AnalyticField):
         grad_local = torch.where(is_outside[..., None], _unit(positive), nearest_face) * sign
         return outside + largest.squeeze(-1).clamp(max=0.0), grad_local @ rot.T
 
-    def numpy_closed_form(self, x):
+    def numpy_closed_form(self, x, gradient=True):
         rot = _array(self.rotation)
         local = (x - _array(self.center)) @ rot
         excess = np.abs(local) - _array(self.half_extents)
         positive = np.maximum(excess, 0.0)
         outside = np.sqrt(np.square(positive).sum(axis=-1))
         largest = excess.max(axis=-1)
+        if not gradient:
+            return outside + np.minimum(largest, 0.0), None
         nearest_face = np.zeros_like(excess)
         np.put_along_axis(nearest_face, excess.argmax(axis=-1)[..., None], 1.0, axis=-1)
         grad_local = np.where((largest > 0)[..., None], _numpy_unit(positive, outside), nearest_face)
@@ -168,13 +171,13 @@ class Capsule(AnalyticField):
         offset = x - (a + t * ab)
         return torch.linalg.vector_norm(offset, dim=-1) - self.radius, _unit(offset)
 
-    def numpy_closed_form(self, x):
+    def numpy_closed_form(self, x, gradient=True):
         a, ab = _array(self.a), _array(self.b) - _array(self.a)
-        t = np.clip(((x - a) * ab).sum(axis=-1, keepdims=True) / max(float((ab * ab).sum()), np.finfo(np.float64).tiny),
-                    0.0, 1.0)
+        length_sq = max(float((ab * ab).sum()), np.finfo(np.float64).tiny)
+        t = np.clip(((x - a) * ab).sum(axis=-1, keepdims=True) / length_sq, 0.0, 1.0)
         offset = x - (a + t * ab)
         norm = np.sqrt(np.square(offset).sum(axis=-1))
-        return norm - self.radius, _numpy_unit(offset, norm)
+        return norm - self.radius, _numpy_unit(offset, norm) if gradient else None
 
 
 class Plane(AnalyticField):
@@ -196,6 +199,6 @@ class Plane(AnalyticField):
         n = self.normal.to(x)
         return x @ n - self.offset, n.expand_as(x)
 
-    def numpy_closed_form(self, x):
+    def numpy_closed_form(self, x, gradient=True):
         n = _array(self.normal)
-        return x @ n - self.offset, np.broadcast_to(n, x.shape).astype(np.float64)
+        return x @ n - self.offset, np.broadcast_to(n, x.shape).astype(np.float64) if gradient else None

@@ -84,3 +84,5 @@ def test_numpy_closed_form_equals_the_torch_closed_form_inside_and_outside(field
     d, grad = field.float().numpy_closed_form(x)
     np.testing.assert_allclose(d, d_torch, atol=1e-12, rtol=0)
     np.testing.assert_allclose(grad, grad_torch, atol=1e-6, rtol=0)  # a unit offset: rounding / |offset|
+    d_only, none = field.numpy_closed_form(x, gradient=False)
+    assert none is None and np.array_equal(d_only, d)
