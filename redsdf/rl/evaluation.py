@@ -96,7 +96,7 @@ def _rollout_value(env: gym.Env, model, first_action: np.ndarray, gamma: float, 
 
 
 def safe_probability_calibration(model, term: SafeProbabilityTerm, env: gym.Env, states: int = 50,
-                                 rollouts: int = 8, horizon: int = 200, stride: int = 10, bins: int = 10,
+                                 rollouts: int = 8, horizon: int = 200, stride: int = 50, bins: int = 10,
                                  seed: int = 0) -> dict[str, Any]:
     """The reliability of ``term``'s ψ on ``env`` (the stack ``model`` trained on); see the module docstring.
 
@@ -104,7 +104,8 @@ def safe_probability_calibration(model, term: SafeProbabilityTerm, env: gym.Env,
         model: the trained SB3 agent (its stochastic policy drives the episodes and rollouts).
         term: its :class:`~redsdf.rl.constrained_sac.SafeProbabilityTerm` (SPF or DSPF critic).
         env: the agent's environment, whose info carries the exact audit.
-        states: states sampled, every ``stride`` steps of the episodes.
+        states: states sampled, every ``stride`` steps of the episodes (a long stride spreads them
+            over more episodes: at stride 10 a navigation run's 50 states came from its first two).
         rollouts: rollouts per state.
         horizon: the longest rollout (steps).
         bins: equal-width bins of ψ in [0, 1] for the diagram.
