@@ -264,7 +264,7 @@ class KeepOut(ActiveConstraint):
         An analytic field answers in NumPy (:meth:`~redsdf.fields.primitives.AnalyticField.numpy_closed_form`:
         tens of µs where a torch query of a few points takes hundreds); any other through torch.
         """
-        field, x = self._field(), self._points_at(pose)
+        field, x = self._field(), self.points_at(pose)
         if isinstance(field, AnalyticField):
             return field.numpy_closed_form(x)
         d, g = field.distance_and_gradient(torch.as_tensor(x, dtype=torch.float64))
@@ -275,15 +275,12 @@ class KeepOut(ActiveConstraint):
             raise RedsdfError(f"keep-out field {self.field!r} is a name: call template.resolve(fields) first")
         return self.field
 
-    def _points_at(self, pose: np.ndarray) -> np.ndarray:
-        return np.asarray(self.points) @ pose[:3, :3].T + pose[:3, 3]
-
     def _clear(self, pose: np.ndarray) -> bool:
         """Whether an analytic field's distances alone show every point within ``tolerance`` of the margin or
         better (the usual case, at half the cost of the gradients); False for other fields."""
         field = self._field()
         return isinstance(field, AnalyticField) and bool(
-            (self.margin - field.numpy_closed_form(self._points_at(pose), gradient=False)[0]).max() <= self.tolerance)
+            (self.margin - field.numpy_closed_form(self.points_at(pose), gradient=False)[0]).max() <= self.tolerance)
 
     def project(self, pose: np.ndarray) -> np.ndarray:
         out = np.array(pose, dtype=np.float64)

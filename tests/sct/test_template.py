@@ -28,7 +28,7 @@ from redsdf.sct import (
     loads_template,
     save_template,
 )
-from redsdf.sct.se3 import displace, displacement, make_pose, tilt_angle
+from redsdf.sct.se3 import displace, displacement, make_pose, rotation_of, tilt_angle, z_cross
 
 
 def random_poses(n: int, seed: int, spread: float = 0.3) -> list[np.ndarray]:
@@ -53,6 +53,12 @@ def test_displacement_inverts_displace():
     for h in random_poses(10, 0):
         xi = np.random.default_rng(1).uniform(-0.5, 0.5, 6)
         np.testing.assert_allclose(displacement(h, displace(h, xi)), xi, atol=1e-12)
+
+
+def test_rotation_of_and_z_cross_agree_with_scipy_and_numpy():
+    for h in random_poses(10, 12):
+        np.testing.assert_allclose(rotation_of(h[:3, :3]).as_matrix(), h[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(z_cross(h[:3, 2]), np.cross((0.0, 0.0, 1.0), h[:3, 2]), atol=1e-15)
 
 
 def test_translation_maps_three_inputs_to_the_three_translations():
